@@ -1,0 +1,388 @@
+"""The linear (frequency-domain) engine: Hessian of the packing and its damped steady state.
+
+At small drive amplitude the MD steady state is the linear response of the packing about its
+relaxed positions. With the driven ports (source, inputs) prescribed and every other particle
+free (mass m, viscous damping B), the complex amplitudes ``u`` (``x(t) = Im(u e^{i omega t})``)
+of the free degrees of freedom solve
+
+    (K_ff - omega^2 M + i omega B) u_f = -K_fp u_p,
+
+K the Hessian of the potential energy. A driven port has a prescribed x (amplitude ``a e^{i phi}``)
+and a fixed y, so both of its DOFs are in the prescribed set. The four input cases share one
+matrix: they are four right-hand sides of one factorisation per frequency.
+
+DOF order everywhere: ``x0, y0, x1, y1, ...`` (index ``2*i`` is x of particle i, ``2*i+1`` its y).
+Positions are ``[n, 2]`` arrays (x, y); x need not be wrapped into the box (minimum image in x,
+which requires ``lx > 2*diameter``). Pure numpy/scipy; no LAMMPS.
+"""
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+import scipy.linalg
+import scipy.sparse
+import scipy.sparse.linalg
+from scipy.optimize import minimize
+from scipy.spatial import cKDTree
+
+CONTACTS = ("harmonic", "lj")
+MIXINGS = ("published", "series")
+CASES = ((0, 0), (0, 1), (1, 0), (1, 1))  # (input1, input2) bits, the published case order
+_ALL_PAIRS_MAX_N = 400  # above this the O(n^2) candidate list costs more than a k-d tree
+_DENSE_MAX_DOF = 800  # above this sparse LU beats dense LAPACK for these banded matrices
+_WCA_SIGMA_FACTOR = 2.0 ** (-1.0 / 6.0)  # sigma = cutoff / 2^(1/6): the cutoff is the LJ minimum
+
+
+def _check(mixing: str, contact: str) -> None:
+    if mixing not in MIXINGS:
+        raise ValueError(f"mixing must be one of {MIXINGS}, got {mixing!r}")
+    if contact not in CONTACTS:
+        raise ValueError(f"contact must be one of {CONTACTS}, got {contact!r}")
+
+
+def pair_stiffness(ki: np.ndarray, kj: np.ndarray, mixing: str = "published") -> np.ndarray:
+    """Contact stiffness k_ij of the pairs, same shape as ``ki``/``kj``.
+
+    ``series``: k_i k_j/(k_i+k_j). ``published``: the same except k_ij = k_i when k_i == k_j,
+    the discontinuity of the published code (kept so its gains are reproduced).
+    """
+    ki = np.asarray(ki, float)
+    kj = np.asarray(kj, float)
+    kij = ki * kj / (ki + kj)
+    if mixing == "published":
+        kij = np.where(ki == kj, ki, kij)
+    elif mixing != "series":
+        raise ValueError(f"mixing must be one of {MIXINGS}, got {mixing!r}")
+    return kij
+
+
+def _radial(r: np.ndarray, cut: float, k: np.ndarray, contact: str):
+    """Energy, dE/dr and d2E/dr2 of a contact at separation ``r`` (< ``cut``), stiffness ``k``.
+
+    Both laws have curvature k/cut^2 at r = cut, so they agree to first order at touching.
+    """
+    if contact == "harmonic":
+        s = 1.0 - r / cut
+        return 0.5 * k * s * s, -k * s / cut, np.broadcast_to(k / (cut * cut), np.shape(r))
+    # WCA: 4 eps [(sigma/r)^12 - (sigma/r)^6] + eps, cut at its minimum; eps = k/72 gives
+    # E''(cut) = 72 eps / cut^2 = k / cut^2.
+    eps = k / 72.0
+    sr6 = (cut * _WCA_SIGMA_FACTOR / r) ** 6
+    sr12 = sr6 * sr6
+    e = 4.0 * eps * (sr12 - sr6) + eps
+    de = 24.0 * eps * (sr6 - 2.0 * sr12) / r
+    d2e = 4.0 * eps * (156.0 * sr12 - 42.0 * sr6) / (r * r)
+    return e, de, d2e
+
+
+@functools.lru_cache(maxsize=16)
+def _triu(n: int):
+    i, j = np.triu_indices(n, 1)
+    return i, j
+
+
+def contacts(pos: np.ndarray, diameter: float, lx: float, ly: float):
+    """Overlapping pairs (r < diameter), minimum image in x.
+
+    Returns ``(i, j, dx, dy, r)``, each ``[m]``, with i < j and (dx, dy) = p_j - p_i.
+    ``ly`` is unused (walls are not periodic); it is accepted for a uniform signature.
+    """
+    pos = np.asarray(pos, float)
+    n = len(pos)
+    if n <= _ALL_PAIRS_MAX_N:
+        i, j = _triu(n)
+    else:
+        # the tree wants coordinates inside [0, boxsize); y is made "periodic" with a period far
+        # larger than the cutoff so that no spurious y images appear
+        x = np.mod(pos[:, 0], lx)
+        y = pos[:, 1] - pos[:, 1].min()
+        by = (y.max() + 4 * diameter) * 2
+        pts = np.column_stack([np.where(x >= lx, 0.0, x), y])
+        pairs = cKDTree(pts, boxsize=[lx, by]).query_pairs(diameter, output_type="ndarray")
+        if len(pairs) == 0:
+            e = np.zeros(0, int)
+            return e, e, np.zeros(0), np.zeros(0), np.zeros(0)
+        i, j = np.sort(pairs, axis=1).T
+    dx = pos[j, 0] - pos[i, 0]
+    dx -= np.round(dx / lx) * lx
+    dy = pos[j, 1] - pos[i, 1]
+    r2 = dx * dx + dy * dy
+    on = r2 < diameter * diameter
+    i, j, dx, dy = i[on], j[on], dx[on], dy[on]
+    return i, j, dx, dy, np.sqrt(r2[on])
+
+
+def _wall_contacts(pos: np.ndarray, diameter: float, ly: float):
+    """Wall contacts: particle index, distance d < R to the wall, and sign of dd/dy, each ``[w]``."""
+    y = np.asarray(pos, float)[:, 1]
+    radius = diameter / 2
+    bot = np.flatnonzero(y < radius)
+    top = np.flatnonzero(ly - y < radius)
+    idx = np.concatenate([bot, top])
+    d = np.concatenate([y[bot], ly - y[top]])
+    sign = np.concatenate([np.ones(len(bot)), -np.ones(len(top))])
+    return idx, d, sign
+
+
+def energy_and_forces(pos, k, diameter, lx, ly, mixing="published", contact="harmonic"):
+    """Potential energy (float) and forces ``[n, 2]`` (= -dE/dpos) of the packing."""
+    _check(mixing, contact)
+    pos = np.asarray(pos, float)
+    k = np.asarray(k, float)
+    n = len(pos)
+    i, j, dx, dy, r = contacts(pos, diameter, lx, ly)
+    e, de, _ = _radial(r, diameter, pair_stiffness(k[i], k[j], mixing), contact)
+    # dE/dp_j = E'(r) n_ij, dE/dp_i = -E'(r) n_ij
+    gx, gy = de * dx / r, de * dy / r
+    fx = np.bincount(i, gx, n) - np.bincount(j, gx, n)
+    fy = np.bincount(i, gy, n) - np.bincount(j, gy, n)
+    w, d, sign = _wall_contacts(pos, diameter, ly)
+    ew, dew, _ = _radial(d, diameter / 2, k[w], contact)
+    fy -= np.bincount(w, dew * sign, n)
+    return float(e.sum() + ew.sum()), np.column_stack([fx, fy])
+
+
+def _hessian_coo(pos, k, diameter, lx, ly, mixing, contact):
+    """(rows, cols, values) of the Hessian, duplicates to be summed."""
+    _check(mixing, contact)
+    pos = np.asarray(pos, float)
+    k = np.asarray(k, float)
+    i, j, dx, dy, r = contacts(pos, diameter, lx, ly)
+    _, de, d2e = _radial(r, diameter, pair_stiffness(k[i], k[j], mixing), contact)
+    nx, ny = dx / r, dy / r
+    # block = E'' n n^T + (E'/r)(1 - n n^T); E'/r < 0 when compressed: the tangential softening
+    t = de / r
+    kxx = d2e * nx * nx + t * (1 - nx * nx)
+    kyy = d2e * ny * ny + t * (1 - ny * ny)
+    kxy = (d2e - t) * nx * ny
+    blk = np.stack([kxx, kxy, kxy, kyy], axis=1)  # [m, 4] in (xx, xy, yx, yy) order
+    a = np.array([0, 0, 1, 1])
+    b = np.array([0, 1, 0, 1])
+    ii, jj = 2 * i[:, None], 2 * j[:, None]
+    rows = np.concatenate([ii + a, jj + a, ii + a, jj + a], axis=None)
+    cols = np.concatenate([ii + b, jj + b, jj + b, ii + b], axis=None)
+    vals = np.concatenate([blk, blk, -blk, -blk], axis=None)
+    w, d, _ = _wall_contacts(pos, diameter, ly)
+    if len(w):
+        # a flat wall's normal is fixed, so it has no tangential term: yy only
+        _, _, d2w = _radial(d, diameter / 2, k[w], contact)
+        rows = np.concatenate([rows, 2 * w + 1])
+        cols = np.concatenate([cols, 2 * w + 1])
+        vals = np.concatenate([vals, d2w])
+    return rows, cols, vals
+
+
+def hessian(pos, k, diameter, lx, ly, mixing="published", contact="harmonic") -> np.ndarray:
+    """Dense Hessian d2E/dq dq, ``[2n, 2n]`` (q = x0, y0, x1, y1, ...); symmetric.
+
+    Args: pos ``[n, 2]``; k ``[n]`` disk stiffnesses; diameter, lx, ly floats.
+    """
+    n2 = 2 * len(pos)
+    rows, cols, vals = _hessian_coo(pos, k, diameter, lx, ly, mixing, contact)
+    return np.bincount(rows * n2 + cols, vals, n2 * n2).reshape(n2, n2)
+
+
+def hessian_sparse(pos, k, diameter, lx, ly, mixing="published", contact="harmonic"):
+    """The Hessian of :func:`hessian` as a ``scipy.sparse.csr_matrix`` ``[2n, 2n]``."""
+    n2 = 2 * len(pos)
+    rows, cols, vals = _hessian_coo(pos, k, diameter, lx, ly, mixing, contact)
+    return scipy.sparse.coo_matrix((vals, (rows, cols)), shape=(n2, n2)).tocsr()
+
+
+def relax(pos0, k, diameter, lx, ly, mixing="published", contact="harmonic", newton_steps=3):
+    """Minimise the energy from ``pos0`` ``[n, 2]``; returns relaxed positions ``[n, 2]``.
+
+    L-BFGS-B with tight tolerances, then up to ``newton_steps`` Newton steps with the analytic
+    Hessian: L-BFGS stalls at |F| ~ 1e-12 in double precision while Newton reaches round-off,
+    which matters because the linear gains inherit the residual force as an error. Newton
+    needs the x-translation zero mode (periodic x, flat walls) removed; it is regularised by a
+    rank-one term, harmless since the gradient has no component along it.
+    """
+    pos0 = np.asarray(pos0, float)
+    k = np.asarray(k, float)
+    n = len(pos0)
+
+    def fun(q):
+        e, f = energy_and_forces(q.reshape(n, 2), k, diameter, lx, ly, mixing, contact)
+        return e, -f.ravel()
+
+    res = minimize(fun, pos0.ravel(), jac=True, method="L-BFGS-B",
+                   options=dict(maxiter=100_000, maxcor=50, ftol=1e-30, gtol=1e-16))
+    q = res.x
+    if newton_steps and 2 * n <= _DENSE_MAX_DOF:
+        t = np.zeros(2 * n)
+        t[0::2] = 1.0 / math.sqrt(n)
+        g = fun(q)[1]
+        for _ in range(newton_steps):
+            h = hessian(q.reshape(n, 2), k, diameter, lx, ly, mixing, contact)
+            scale = np.abs(np.diag(h)).max()
+            try:
+                step = np.linalg.solve(h + scale * np.outer(t, t), -g)
+            except np.linalg.LinAlgError:  # a rattler makes another zero mode; keep L-BFGS's answer
+                break
+            g_new = fun(q + step)[1]
+            if not np.abs(g_new).max() < np.abs(g).max():  # not converging (or done): stop
+                break
+            q, g = q + step, g_new
+    return q.reshape(n, 2)
+
+
+def _dof_vector(value, n: int) -> np.ndarray:
+    """A per-particle scalar or ``[n]`` array expanded to the ``[2n]`` DOFs."""
+    v = np.asarray(value, float)
+    return np.full(2 * n, float(v)) if v.ndim == 0 else np.repeat(v, 2)
+
+
+def _port_dofs(ports, n2: int):
+    ports = np.asarray(ports, int).ravel()
+    fixed = np.sort(np.concatenate([2 * ports, 2 * ports + 1]))
+    if len(np.unique(fixed)) != len(fixed):
+        raise ValueError(f"ports must be distinct, got {ports.tolist()}")
+    free = np.setdiff1d(np.arange(n2), fixed)
+    return ports, free
+
+
+class _Solver:
+    """Factorises (K_ff - w^2 M + i w B) once and solves for any number of port drives."""
+
+    def __init__(self, H, mass, damping, omega, ports):
+        self.sparse = scipy.sparse.issparse(H)
+        n2 = H.shape[0]
+        self.n2 = n2
+        self.ports, self.free = _port_dofs(ports, n2)
+        m = _dof_vector(mass, n2 // 2)[self.free]
+        b = _dof_vector(damping, n2 // 2)[self.free]
+        diag = -omega * omega * m + 1j * omega * b
+        if self.sparse:
+            H = H.tocsr()
+            hff = H[self.free][:, self.free]
+            self.hfp = H[self.free][:, 2 * self.ports].toarray()  # only x of a port moves
+            a = (hff + scipy.sparse.diags(diag)).tocsc().astype(complex)
+            self.lu = scipy.sparse.linalg.splu(a)
+        else:
+            H = np.asarray(H)
+            a = H[np.ix_(self.free, self.free)] + np.diag(diag)
+            self.hfp = H[np.ix_(self.free, 2 * self.ports)]
+            self.lu = None
+            self.a = a
+
+    def solve(self, port_amplitudes) -> np.ndarray:
+        """``port_amplitudes`` complex ``[p, c]`` -> complex DOF amplitudes ``[2n, c]``."""
+        up = np.asarray(port_amplitudes, complex)
+        rhs = -(self.hfp @ up)
+        uf = self.lu.solve(rhs) if self.sparse else np.linalg.solve(self.a, rhs)
+        u = np.zeros((self.n2, up.shape[1]), complex)
+        u[self.free] = uf
+        u[2 * self.ports] = up
+        return u
+
+
+def steady_state(H, mass, damping, omega, ports, port_amplitudes) -> np.ndarray:
+    """Complex steady-state amplitudes of all DOFs, ``[2n]`` (or ``[2n, c]``).
+
+    Args:
+        H: Hessian ``[2n, 2n]``, dense ndarray or scipy sparse (sparse LU is used then).
+        mass, damping: scalar or per-particle ``[n]``.
+        omega: angular drive frequency.
+        ports: driven particle indices ``[p]``; their y is held, their x prescribed.
+        port_amplitudes: complex x amplitudes ``a_p e^{i phi_p}`` ``[p]``, or ``[p, c]`` for c
+            drive cases solved from one factorisation.
+    The physical motion is ``x(t) = Im(u e^{i omega t})`` so a drive ``a sin(omega t + phi)`` has
+    ``u = a e^{i phi}``; ``|u|`` is the amplitude.
+    """
+    up = np.asarray(port_amplitudes, complex)
+    u = _Solver(H, mass, damping, omega, ports).solve(up.reshape(len(up), -1))
+    return u[:, 0] if up.ndim == 1 else u
+
+
+def _case_amplitudes(amplitude: float, phase: float) -> np.ndarray:
+    """Port amplitudes ``[3, 4]`` (source, input1, input2) x cases 00, 01, 10, 11.
+
+    ``phase`` is the phase of input 2 against input 1 and the source (granwork.model.Model).
+    """
+    bits = np.array(CASES, float).T  # [2, 4]
+    return np.vstack([np.full(4, amplitude), amplitude * bits[0],
+                      amplitude * bits[1] * np.exp(1j * phase)]).astype(complex)
+
+
+def steady_state_cases(H, mass, damping, omegas, source, input1, input2, amplitude=1e-3,
+                       phase=0.0) -> np.ndarray:
+    """Every particle's complex (x, y) response for the four input cases and each frequency.
+
+    Returns complex ``[n_omega, 4, n, 2]`` (cases 00, 01, 10, 11; last axis x, y). The source
+    always carries ``amplitude``; an input carries ``amplitude`` for a 1 and is held fixed for
+    a 0. One factorisation per frequency.
+    """
+    omegas = np.atleast_1d(np.asarray(omegas, float))
+    up = _case_amplitudes(amplitude, phase)
+    ports = [source, input1, input2]
+    n = H.shape[0] // 2
+    out = np.empty((len(omegas), 4, n, 2), complex)
+    for w, omega in enumerate(omegas):
+        out[w] = _Solver(H, mass, damping, omega, ports).solve(up).T.reshape(4, n, 2)
+    return out
+
+
+def _hessian_auto(pos, k, diameter, lx, ly, mixing, contact):
+    if 2 * len(pos) > _DENSE_MAX_DOF:
+        return hessian_sparse(pos, k, diameter, lx, ly, mixing, contact)
+    return hessian(pos, k, diameter, lx, ly, mixing, contact)
+
+
+def linear_gain_maps(pos, k, diameter, lx, ly, source, input1, input2, omega, amplitude=1e-3,
+                     phase=0.0, damping=1.0, mass=1.0, mixing="published",
+                     contact="harmonic") -> np.ndarray:
+    """Gain of every particle taken as the output: ``[4, n]`` (``[n_omega, 4, n]`` for an array
+    ``omega``). Gain = |u_x| / (a_src + a_in1 + a_in2), the published denominator; the driven
+    ports themselves show their drive amplitude over that sum.
+
+    ``pos`` must be relaxed (see :func:`relax`); the linear response is about that state.
+    """
+    H = _hessian_auto(pos, k, diameter, lx, ly, mixing, contact)
+    u = steady_state_cases(H, mass, damping, omega, source, input1, input2, amplitude, phase)
+    denom = amplitude * (1.0 + np.array([b1 + b2 for b1, b2 in CASES], float))  # [4]
+    g = np.abs(u[..., 0]) / denom[:, None]
+    return g[0] if np.ndim(omega) == 0 else g
+
+
+def linear_gains(pos, k, diameter, lx, ly, source, input1, input2, output, omega,
+                 amplitude=1e-3, phase=0.0, damping=1.0, mass=1.0, mixing="published",
+                 contact="harmonic") -> np.ndarray:
+    """Gains ``[4]`` in case order 00, 01, 10, 11 (``[n_omega, 4]`` for an array ``omega``).
+
+    Same arguments as :func:`linear_gain_maps` plus the ``output`` particle index. The
+    amplitude cancels in linear response; it is accepted so calls mirror the MD engine.
+    """
+    return linear_gain_maps(pos, k, diameter, lx, ly, source, input1, input2, omega, amplitude,
+                            phase, damping, mass, mixing, contact)[..., output]
+
+
+def normal_modes(H, mass=1.0, free_mask=None) -> np.ndarray:
+    """Angular frequencies of the free block, sorted ascending, ``[f]``.
+
+    Eigenvalues lambda of M^-1/2 H_ff M^-1/2; returned as sign(lambda) sqrt(|lambda|) so an
+    unstable (negative-curvature) direction shows up as a negative frequency instead of being
+    hidden. ``free_mask``: boolean ``[2n]`` over DOFs or ``[n]`` over particles (both DOFs of
+    a particle), None for all free. Dense eigensolver: meant for spectra of small systems.
+    """
+    H = H.toarray() if scipy.sparse.issparse(H) else np.asarray(H)
+    n2 = H.shape[0]
+    if free_mask is None:
+        free = np.arange(n2)
+    else:
+        mask = np.asarray(free_mask, bool)
+        free = np.flatnonzero(np.repeat(mask, 2) if len(mask) == n2 // 2 else mask)
+    s = 1.0 / np.sqrt(_dof_vector(mass, n2 // 2)[free])
+    lam = scipy.linalg.eigvalsh(s[:, None] * H[np.ix_(free, free)] * s[None, :])
+    return np.sort(np.sign(lam) * np.sqrt(np.abs(lam)))
+
+
+def max_stable_dt(H, mass=1.0, free_mask=None) -> float:
+    """Velocity-Verlet stability limit 2/omega_max of the (undamped) free block.
+
+    With ``free_mask=None`` the full Hessian is used, which is conservative: by eigenvalue
+    interlacing its top frequency bounds that of any free block.
+    """
+    return 2.0 / normal_modes(H, mass, free_mask)[-1]

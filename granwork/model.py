@@ -1,0 +1,96 @@
+"""The simulated model and its numerical settings, with named fidelity presets.
+
+``Model`` holds everything that is not the material: contact law, stiffness mixing, drive,
+damping, integrator settings and the spectral estimator. ``FIDELITIES`` maps a preset name to
+settings; ``published`` reproduces the published simulator (REFERENCE.md) exactly.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, replace
+
+from .errors import InputError
+from .geometry import Lattice
+
+CONTACTS = ("harmonic", "lj")
+MIXINGS = ("published", "series")
+# How the viscous force -B v enters velocity Verlet:
+#   published  : v of the previous full step (the published code; first order in dt)
+#   half-step  : v at the half step, LAMMPS's own fix viscous (first order)
+#   second-order: v^{n-1/2} + dt/2 a^{n-1}, an O(dt^2) estimate of v^n
+DAMPING_SCHEMES = ("published", "half-step", "second-order")
+SPECTRAL = ("fft", "projection")
+
+
+@dataclass(frozen=True)
+class Model:
+    contact: str = "harmonic"
+    mixing: str = "published"
+    damping_scheme: str = "published"
+    spectral: str = "fft"
+    omega: float = 10.0  # angular drive frequency, rad per time unit
+    amplitude: float = 1e-3
+    phase: float = 0.0  # phase of input 2 against input 1 and the source, radians
+    damping: float = 1.0  # B in -B v
+    mass: float = 1.0
+    dt_ratio: float = 40.0  # dt = D / dt_ratio, unless dt is given
+    dt: float | None = None
+    steps: int = 10_000  # samples of the run, step 0 included (the published 1e4)
+    discard: float = 0.5  # leading fraction of the samples dropped as transient
+    rounding: int | None = 2  # decimals the gains are rounded to before scoring (None: none)
+    fire_ftol: float = 1e-11  # relaxation stops when sum |F components| < fire_ftol (published)
+
+    def timestep(self, lattice: Lattice) -> float:
+        return self.dt if self.dt is not None else lattice.diameter / self.dt_ratio
+
+    def record_start(self) -> int:
+        return int(round(self.steps * self.discard))
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+FIDELITIES: dict[str, dict] = {
+    "published": {},
+}
+DEFAULT_FIDELITY = "published"
+
+
+def model_for(fidelity: str = DEFAULT_FIDELITY, **overrides) -> Model:
+    """The preset ``fidelity`` with explicit overrides (``None`` values are ignored)."""
+    if fidelity not in FIDELITIES:
+        raise InputError("--fidelity", f"must be one of {', '.join(FIDELITIES)}, got {fidelity!r}")
+    settings = dict(FIDELITIES[fidelity])
+    settings.update({k: v for k, v in overrides.items() if v is not None})
+    return replace(Model(), **settings)
+
+
+def validate(model: Model, lattice: Lattice, omegas: list[float] | None = None) -> None:
+    """Refuse settings the simulation cannot honour, naming the option and the allowed range."""
+    if model.contact not in CONTACTS:
+        raise InputError("--contact", f"must be one of {', '.join(CONTACTS)}")
+    if model.mixing not in MIXINGS:
+        raise InputError("--mixing", f"must be one of {', '.join(MIXINGS)}")
+    if model.damping_scheme not in DAMPING_SCHEMES:
+        raise InputError("--damping-scheme", f"must be one of {', '.join(DAMPING_SCHEMES)}")
+    if model.spectral not in SPECTRAL:
+        raise InputError("--spectral", f"must be one of {', '.join(SPECTRAL)}")
+    for name, value in (("--amplitude", model.amplitude), ("--damping", model.damping),
+                        ("--mass", model.mass), ("--dt-ratio", model.dt_ratio)):
+        if not math.isfinite(value) or value <= 0:
+            raise InputError(name, f"must be a finite number > 0, got {value!r}")
+    if model.amplitude >= lattice.diameter:
+        raise InputError("--amplitude", f"must be below the disk diameter {lattice.diameter:.4g}, got {model.amplitude!r}")
+    if model.dt is not None and (not math.isfinite(model.dt) or model.dt <= 0):
+        raise InputError("--dt", f"must be a finite number > 0, got {model.dt!r}")
+    if not math.isfinite(model.phase):
+        raise InputError("--phase", f"must be a finite number, got {model.phase!r}")
+    if model.steps < 100:
+        raise InputError("--steps", f"must be an integer >= 100, got {model.steps!r}")
+    if not 0 <= model.discard < 1 or model.steps - model.record_start() < 16:
+        raise InputError("--discard", "must be in [0, 1) and leave at least 16 recorded samples")
+    dt = model.timestep(lattice)
+    nyquist = math.pi / dt
+    for w in [model.omega] + list(omegas or []):
+        if not math.isfinite(w) or w <= 0 or w >= nyquist:
+            raise InputError("--omega", f"must be in (0, {nyquist:.6g}) (the Nyquist limit of dt = {dt:.6g}), got {w!r}")
