@@ -1,12 +1,13 @@
 """The LAMMPS side: one in-process LAMMPS instance per process that relaxes a material and runs
 its driven cases from the rendered input text, handing back the recorded trajectories.
 
-Nothing here steps the simulation from Python: each case is one ``run`` whose per-step positions
-are kept by ``fix vector`` and read back at the end in one call per tracked particle.
+Nothing here steps the simulation from Python: the relaxation is one ``minimize`` and all driven
+cases of a material (every input case at every omega) are one ``run`` of stacked copies (see
+``render``), whose per-step positions ``fix vector`` keeps; they are read once at the end.
 """
 from __future__ import annotations
 
-import math
+import ctypes
 import time
 from dataclasses import dataclass, field
 
@@ -15,7 +16,7 @@ import numpy as np
 from . import render
 from .material import Material
 from .model import Model
-from .score import CASES
+from .render import Scene
 
 
 class SimulationFailed(RuntimeError):
@@ -27,23 +28,17 @@ class CaseRun:
     case: str
     omega: float
     tracked: list[int]
-    x: np.ndarray  # [len(tracked), steps] unwrapped x of the tracked particles, every step from 0
-    seconds: float
+    x: np.ndarray  # [len(tracked), steps] x of the tracked particles, every step from 0, unwrapped
 
 
 @dataclass
 class MaterialRun:
-    relaxed: np.ndarray  # [n, 2] relaxed positions (x unwrapped around the lattice)
+    relaxed: np.ndarray  # [n, 2] relaxed positions, x unwrapped around the lattice site
     fire_iterations: int
     dt: float
     cases: dict[tuple[float, str], CaseRun] = field(default_factory=dict)
     relax_seconds: float = 0.0
-
-
-def _unwrap(x: np.ndarray, period: float) -> np.ndarray:
-    """Undo the periodic wrap of x along the last axis (steps are far below half a box)."""
-    jumps = np.round(np.diff(x, axis=-1) / period)
-    return x - period * np.concatenate([np.zeros(x.shape[:-1] + (1,)), np.cumsum(jumps, axis=-1)], axis=-1)
+    run_seconds: float = 0.0
 
 
 def _lammps_message(err: Exception) -> str:
@@ -52,12 +47,22 @@ def _lammps_message(err: Exception) -> str:
     return msg.replace("ERROR: ", "LAMMPS: ", 1)
 
 
+def near_site(x: np.ndarray, site: np.ndarray, period: float) -> np.ndarray:
+    """x shifted by whole periods to lie within half a period of ``site`` (broadcasting)."""
+    return site + (x - site + period / 2) % period - period / 2
+
+
 class LammpsEngine:
     """Reusable LAMMPS instance (``-screen none -log none``) on ``MPI.COMM_SELF``."""
 
+    name = "lammps"
+
     def __init__(self):
         self._lmp = None
-        self._clock = 0  # next unused timestep (see run_case)
+        # LAMMPS caches a vector variable's value by timestep, even across a delete and a
+        # redefinition, so each read must happen on a step no earlier read used: the clock keeps
+        # timesteps increasing over the life of the instance.
+        self._clock = 0
 
     @property
     def lmp(self):
@@ -82,81 +87,121 @@ class LammpsEngine:
             self.close()  # a half-run instance is not trusted again
             raise SimulationFailed(_lammps_message(err)) from None
 
-    def relax(self, m: Material, model: Model) -> MaterialRun:
-        t0 = time.perf_counter()
-        self._commands("clear\n" + render.system(m, model) + "\n" + render.relax(m, model))
+    def _atoms(self, name: str, n: int, width: int | None = 2) -> np.ndarray:
         lmp = self.lmp
-        n = m.n
-        x = np.array(lmp.numpy.extract_atom("x")[:n, :2])
-        f = np.array(lmp.numpy.extract_atom("f")[:n, :2])
+        nlocal = lmp.extract_setting("nlocal")
+        if nlocal != n:
+            raise SimulationFailed(f"lost atoms: {n - nlocal} of {n}")
         ids = np.array(lmp.numpy.extract_atom("id")[:n])
-        order = np.argsort(ids)
-        x, f = x[order], f[order]
+        data = np.array(lmp.numpy.extract_atom(name)[:n])
+        data = data[np.argsort(ids)]
+        return data[:, :width] if width else data
+
+    def _vector(self, name: str) -> np.ndarray:
+        """A vector-style variable as an array, copied in one go (the wrapper copies per element)."""
+        lmp = self.lmp
+        lib = lmp.lib
+        lib.lammps_extract_variable.restype = ctypes.POINTER(ctypes.c_int)
+        size_ptr = lib.lammps_extract_variable(lmp.lmp, name.encode(), b"LMP_SIZE_VECTOR")
+        if not size_ptr:
+            raise SimulationFailed(f"LAMMPS returned no data for {name}")
+        size = size_ptr[0]
+        lib.lammps_free(size_ptr)
+        lib.lammps_extract_variable.restype = ctypes.POINTER(ctypes.c_double)
+        data = lib.lammps_extract_variable(lmp.lmp, name.encode(), None)
+        if not data:
+            raise SimulationFailed(f"LAMMPS returned no data for {name}")
+        return np.ctypeslib.as_array(data, shape=(size,)).copy()  # internal memory: copy, never free
+
+    def relax(self, m: Material, model: Model, scene: Scene) -> MaterialRun:
+        t0 = time.perf_counter()
+        self._commands("clear\n" + render.system(m, model, scene[:1]) + "\n" + render.relax(m, model))
+        n = m.n
+        x = self._atoms("x", n)
+        f = self._atoms("f", n)
         if not np.all(np.isfinite(x)):
             raise SimulationFailed("relaxation gave non-finite positions")
-        if not np.max(np.abs(f)) < render.fire_component_tolerance(model) * (1 + 1e-9):
-            raise SimulationFailed(f"relaxation did not converge (max |F| component {np.max(np.abs(f)):.3g})")
+        tol = render.fire_component_tolerance(model)
+        if not np.max(np.abs(f)) < tol * (1 + 1e-9):
+            raise SimulationFailed(f"relaxation did not converge (max |F| component {np.max(np.abs(f)):.3g} > {tol:.3g})")
+        self._check_walls(m, x, 0)
         lat = m.lattice
-        # Walls act on the wall rows only (render._walls); an interior disk that reached a wall would
-        # feel nothing, so such a packing is refused rather than scored wrongly.
-        interior = np.setdiff1d(np.arange(n), lat.wall_rows())
-        r = lat.diameter / 2
-        if interior.size and (np.min(x[interior, 1]) < r or np.max(x[interior, 1]) > lat.ly - r):
-            raise SimulationFailed("an interior disk reached a wall during relaxation")
-        ref = lat.positions()[:, 0]
-        x[:, 0] = ref + (x[:, 0] - ref + lat.lx / 2) % lat.lx - lat.lx / 2
-        run = MaterialRun(relaxed=x, fire_iterations=int(lmp.extract_global("ntimestep")),
-                          dt=model.timestep(lat), relax_seconds=time.perf_counter() - t0)
-        self.lmp.command(f"reset_timestep {self._clock}")
-        self._state = (np.array(lmp.numpy.extract_atom("x")[:n]), np.array(lmp.numpy.extract_atom("image")[:n]))
-        return run
+        self._relaxed_lammps = x.copy()  # exactly LAMMPS's numbers, wrapped into the box
+        x[:, 0] = near_site(x[:, 0], lat.positions()[:, 0], lat.lx)
+        return MaterialRun(relaxed=x, fire_iterations=int(self.lmp.extract_global("ntimestep")),
+                           dt=model.timestep(lat), relax_seconds=time.perf_counter() - t0)
 
-    def run_case(self, m: Material, model: Model, run: MaterialRun, case_name: str, omega: float,
-                 tracked: list[int]) -> CaseRun:
-        """One driven case from the relaxed state of the last ``relax`` call."""
+    def _check_walls(self, m: Material, pos: np.ndarray, copy: int) -> None:
+        # Walls act on the wall rows only (render._walls). An interior disk within D/2 of a wall
+        # would feel nothing there, so such a packing is refused rather than scored wrongly.
+        lat = m.lattice
+        interior = np.setdiff1d(np.arange(m.n), lat.wall_rows())
+        if interior.size == 0:
+            return
+        y = pos[interior, 1] - copy * render.pitch(m)
+        r = lat.diameter / 2
+        if np.min(y) < r or np.max(y) > lat.ly - r:
+            raise SimulationFailed("an interior disk reached a wall (the packing rearranged)")
+
+    def drive(self, m: Material, model: Model, run: MaterialRun, scene: Scene, tracked: list[int]) -> None:
+        """All of ``scene`` in one run from the relaxed state of ``run``; fills ``run.cases``."""
         t0 = time.perf_counter()
-        lmp = self.lmp
-        n = m.n
-        x0, image0 = self._state
-        lmp.numpy.extract_atom("x")[:n] = x0
-        lmp.numpy.extract_atom("image")[:n] = image0
-        lmp.numpy.extract_atom("v")[:n] = 0.0
-        self._commands(render.case(m, model, case_name, omega, tracked))
-        from lammps import LMP_VAR_VECTOR
-        names = render.record_variables(tracked)
-        cols = ["f_record"] if len(names) == 1 else [f"f_record[{j}]" for j in range(1, len(names) + 1)]
-        rows = []
+        self._commands("clear\n" + render.system(m, model, scene, self._relaxed_lammps)
+                       + f"\nreset_timestep {self._clock}\n" + render.case(m, model, scene, tracked))
+        cols = render.record_columns(m, scene, tracked)
         try:
-            # LAMMPS caches a vector variable's value by timestep (even across a delete and a
-            # redefinition), so every read must happen on a step no earlier read used: the
-            # engine's clock keeps timesteps increasing over the life of the instance.
-            for j, col in enumerate(cols, start=1):
-                lmp.command(f"variable rec{j} vector {col}")
-                rows.append(np.array(lmp.numpy.extract_variable(f"rec{j}", vartype=LMP_VAR_VECTOR), dtype=float))
-            self._clock = int(lmp.extract_global("ntimestep")) + 1
-            lmp.commands_list(render.case_cleanup(model, tracked, False))
+            data = []
+            for j in range(1, len(cols) + 1):
+                src = "f_record" if len(cols) == 1 else f"f_record[{j}]"
+                self.lmp.command(f"variable rec{j} vector {src}")
+                data.append(self._vector(f"rec{j}"))
+            self._clock = int(self.lmp.extract_global("ntimestep")) + 1
+            final = self._atoms("x", m.n * len(scene))
+            self.lmp.commands_list(render.case_cleanup(m, model, scene))
+        except SimulationFailed:
+            raise
         except Exception as err:
             self.close()
             raise SimulationFailed(_lammps_message(err)) from None
-        xs = _unwrap(np.vstack(rows), m.lattice.lx)
+        xs = np.vstack(data)
         if xs.shape[1] != model.steps:
             raise SimulationFailed(f"recorded {xs.shape[1]} samples, expected {model.steps}")
         if not np.all(np.isfinite(xs)):
             raise SimulationFailed("non-finite positions in the driven run")
-        base = run.relaxed[tracked, 0][:, None]
-        xs = base + (xs - base + m.lattice.lx / 2) % m.lattice.lx - m.lattice.lx / 2
-        if np.max(np.abs(xs - base)) > m.lattice.diameter:
+        lat = m.lattice
+        site = run.relaxed[[i for _, i in cols], 0][:, None]
+        xs = near_site(xs, site, lat.lx)  # undo the periodic wrap (steps are far below Lx/2)
+        if np.max(np.abs(xs - site)) > lat.diameter:
             raise SimulationFailed("a tracked disk moved more than a diameter (unstable run)")
-        return CaseRun(case_name, omega, list(tracked), xs, time.perf_counter() - t0)
+        for c in range(len(scene)):
+            self._check_walls(m, final[c * m.n:(c + 1) * m.n], c)
+        k = len(tracked)
+        for c, (case_name, w) in enumerate(scene):
+            run.cases[(w, case_name)] = CaseRun(case_name, w, list(tracked), xs[c * k:(c + 1) * k])
+        run.run_seconds += time.perf_counter() - t0
 
     def run_material(self, m: Material, model: Model, omegas: list[float],
-                     tracked: list[int] | None = None, cases=CASES) -> MaterialRun:
+                     tracked: list[int] | None = None, scene: Scene | None = None) -> MaterialRun:
         tracked = [m.output_index] if tracked is None else list(tracked)
-        run = self.relax(m, model)
-        for w in omegas:
-            for c in cases:
-                run.cases[(w, c)] = self.run_case(m, model, run, c, w, tracked)
+        scene = scene or render.full_scene(omegas)
+        run = self.relax(m, model, scene)
+        # LAMMPS allows 32 groups; a scene that needs more is split into runs that fit.
+        for part in _split(m, model, scene):
+            self.drive(m, model, run, part, tracked)
         return run
+
+
+def _split(m: Material, model: Model, scene: Scene) -> list[Scene]:
+    parts, current = [], []
+    for item in scene:
+        trial = tuple(current + [item])
+        if current and render.group_count(m, model, trial) > render.MAX_GROUPS:
+            parts.append(tuple(current))
+            current = [item]
+        else:
+            current.append(item)
+    parts.append(tuple(current))
+    return parts
 
 
 _ENGINE: LammpsEngine | None = None

@@ -30,8 +30,8 @@ from scipy.spatial import cKDTree
 CONTACTS = ("harmonic", "lj")
 MIXINGS = ("published", "series")
 CASES = ((0, 0), (0, 1), (1, 0), (1, 1))  # (input1, input2) bits, the published case order
-_ALL_PAIRS_MAX_N = 400  # above this the O(n^2) candidate list costs more than a k-d tree
-_DENSE_MAX_DOF = 800  # above this sparse LU beats dense LAPACK for these banded matrices
+_ALL_PAIRS_MAX_N = 100  # measured crossover: above it the k-d tree beats the O(n^2) pair list
+_DENSE_MAX_DOF = 200  # measured crossover (10x10): above it sparse LU beats dense LAPACK
 _WCA_SIGMA_FACTOR = 2.0 ** (-1.0 / 6.0)  # sigma = cutoff / 2^(1/6): the cutoff is the LJ minimum
 
 
@@ -191,41 +191,94 @@ def hessian_sparse(pos, k, diameter, lx, ly, mixing="published", contact="harmon
     return scipy.sparse.coo_matrix((vals, (rows, cols)), shape=(n2, n2)).tocsr()
 
 
-def relax(pos0, k, diameter, lx, ly, mixing="published", contact="harmonic", newton_steps=3):
+def _newton(q, fun, hess, n, maxiter=60):
+    """Damped Newton from ``q`` [2n]; returns the minimum [2n] or None when it fails.
+
+    Where the Hessian is not positive definite (far from the minimum) a Levenberg shift makes
+    the step a descent direction; the final point must factor without shift, so a saddle is
+    rejected (None) and so is a rattler's extra zero mode. The x-translation zero mode of the
+    periodic box is lifted by a rank-one term, harmless since the gradient has no component
+    along it.
+    """
+    t = np.zeros(2 * n)
+    t[0::2] = 1.0 / math.sqrt(n)
+    e, g = fun(q)
+    converged = False
+    for _ in range(maxiter):
+        h = hess(q)
+        scale = np.abs(np.diag(h)).max()
+        h += scale * np.outer(t, t)
+        shift = 0.0
+        while True:
+            try:
+                cho = scipy.linalg.cho_factor(h + shift * np.eye(2 * n) if shift else h)
+                break
+            except np.linalg.LinAlgError:
+                if converged:
+                    return None
+                shift = 1e-3 * scale if shift == 0.0 else 10 * shift
+                if shift > 1e3 * scale:
+                    return None
+        step = scipy.linalg.cho_solve(cho, -g)
+        if converged:  # one step past the tolerance lands on round-off
+            g2 = fun(q + step)[1]
+            return q + step if np.abs(g2).sum() <= np.abs(g).sum() else q
+        a = 1.0
+        while True:
+            e2, g2 = fun(q + a * step)
+            # near the minimum the energy change drowns in round-off; the force still tells
+            if e2 <= e + 1e-4 * a * (g @ step) or (
+                    abs(e2 - e) <= 1e-10 * abs(e) and np.abs(g2).sum() < np.abs(g).sum()):
+                break
+            a *= 0.5
+            if a < 1e-8:
+                return None
+        q, e, g = q + a * step, e2, g2
+        # the published FIRE stops at sum |F| < 1e-11 (REFERENCE.md)
+        converged = np.abs(g).sum() < 1e-11 * max(1.0, n / 30)
+    return None
+
+
+def relax(pos0, k, diameter, lx, ly, mixing="published", contact="harmonic", method="auto"):
     """Minimise the energy from ``pos0`` ``[n, 2]``; returns relaxed positions ``[n, 2]``.
 
-    L-BFGS-B with tight tolerances, then up to ``newton_steps`` Newton steps with the analytic
-    Hessian: L-BFGS stalls at |F| ~ 1e-12 in double precision while Newton reaches round-off,
-    which matters because the linear gains inherit the residual force as an error. Newton
-    needs the x-translation zero mode (periodic x, flat walls) removed; it is regularised by a
-    rank-one term, harmless since the gradient has no component along it.
+    ``method``:
+      ``newton``: damped Newton with the analytic Hessian (a few ms for 5x6, quadratic
+          convergence to round-off); raises RuntimeError if the start is outside the convex basin.
+      ``lbfgs``: L-BFGS-B with tight tolerances, then Newton polish when possible (L-BFGS alone
+          stalls near sum |F| ~ 1e-12 and the linear gains inherit the residual as an error).
+      ``auto``: newton, falling back to lbfgs.
+    Newton needs 2n <= 4000 DOFs (dense Cholesky); larger systems always use lbfgs.
+    From the lattice start all three land on the published FIRE minimum (to ~1e-14 for the
+    materials of shared/reference/relaxed_positions.json).
     """
     pos0 = np.asarray(pos0, float)
     k = np.asarray(k, float)
     n = len(pos0)
+    if method not in ("auto", "newton", "lbfgs"):
+        raise ValueError(f"method must be auto, newton or lbfgs, got {method!r}")
 
     def fun(q):
         e, f = energy_and_forces(q.reshape(n, 2), k, diameter, lx, ly, mixing, contact)
         return e, -f.ravel()
 
+    def hess(q):
+        return hessian(q.reshape(n, 2), k, diameter, lx, ly, mixing, contact)
+
+    dense_ok = 2 * n <= 4000  # Newton uses dense Cholesky (its convexity test): 40x40 takes ~2 s
+    if method in ("auto", "newton") and dense_ok:
+        q = _newton(pos0.ravel().copy(), fun, hess, n)
+        if q is not None:
+            return q.reshape(n, 2)
+        if method == "newton":
+            raise RuntimeError("Newton relaxation left the convex basin; use method='lbfgs'")
     res = minimize(fun, pos0.ravel(), jac=True, method="L-BFGS-B",
                    options=dict(maxiter=100_000, maxcor=50, ftol=1e-30, gtol=1e-16))
     q = res.x
-    if newton_steps and 2 * n <= _DENSE_MAX_DOF:
-        t = np.zeros(2 * n)
-        t[0::2] = 1.0 / math.sqrt(n)
-        g = fun(q)[1]
-        for _ in range(newton_steps):
-            h = hessian(q.reshape(n, 2), k, diameter, lx, ly, mixing, contact)
-            scale = np.abs(np.diag(h)).max()
-            try:
-                step = np.linalg.solve(h + scale * np.outer(t, t), -g)
-            except np.linalg.LinAlgError:  # a rattler makes another zero mode; keep L-BFGS's answer
-                break
-            g_new = fun(q + step)[1]
-            if not np.abs(g_new).max() < np.abs(g).max():  # not converging (or done): stop
-                break
-            q, g = q + step, g_new
+    if dense_ok:
+        polished = _newton(q.copy(), fun, hess, n, maxiter=5)
+        if polished is not None:
+            q = polished
     return q.reshape(n, 2)
 
 
@@ -357,6 +410,27 @@ def linear_gains(pos, k, diameter, lx, ly, source, input1, input2, output, omega
     """
     return linear_gain_maps(pos, k, diameter, lx, ly, source, input1, input2, omega, amplitude,
                             phase, damping, mass, mixing, contact)[..., output]
+
+
+def opening_amplitude(pos, diameter, lx, ly, u, amplitude) -> np.ndarray:
+    """Drive amplitude at which the linear response first opens a contact (pair or wall).
+
+    ``u`` complex ``[..., n, 2]`` is a response computed with drive ``amplitude`` (e.g. one case
+    of :func:`steady_state_cases`); returns ``[...]``. Linear theory is exact for harmonic
+    contacts only while every contact stays closed, so this is the validity limit of the linear
+    engine: against converged MD the gains stay within ~0.5% below it and typically break away
+    by a few % at 1.1-1.5 times it (scratch study on the reference materials).
+    """
+    pos = np.asarray(pos, float)
+    u = np.asarray(u) / amplitude
+    i, j, dx, dy, r = contacts(pos, diameter, lx, ly)
+    du = u[..., j, :] - u[..., i, :]
+    dr = np.abs(du[..., 0] * (dx / r) + du[..., 1] * (dy / r))  # overlap change per unit drive
+    w, d, _ = _wall_contacts(pos, diameter, ly)
+    gap = np.concatenate([diameter - r, diameter / 2 - d])
+    change = np.concatenate([dr, np.abs(u[..., w, 1])], axis=-1)
+    with np.errstate(divide="ignore"):
+        return np.min(gap / change, axis=-1)
 
 
 def normal_modes(H, mass=1.0, free_mask=None) -> np.ndarray:

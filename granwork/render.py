@@ -1,5 +1,10 @@
 """Material + model -> LAMMPS input text, from the files in ``lammps_templates/``.
 
+A *scene* is the list of (case, omega) runs simulated together: each gets its own copy of the
+packing, stacked in y with a gap wider than a contact, so one LAMMPS ``run`` advances all four
+input cases (and every frequency) at once and their per-step costs are paid once. A rendered
+single-case input is the same text with a one-copy scene.
+
 Rendering fills numbers and fixed identifiers only: every substituted value is produced here
 from validated numbers (``_num`` / ``int``), so no field of a material file can place a LAMMPS
 command in an input. Templates use ``@{name}`` placeholders because LAMMPS itself owns ``$``.
@@ -13,17 +18,18 @@ from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
+import numpy as np
+
 from . import __version__
-from .geometry import Lattice
 from .material import Material
 from .model import Model
 from .score import CASES
 
 TEMPLATE_DIR = Path(os.environ.get("GRANWORK_TEMPLATES", Path(__file__).resolve().parent.parent / "lammps_templates"))
 MAX_GROUPS = 32  # LAMMPS's limit, "all" included
-SYSTEM_GROUPS = 6  # all, source, input1, input2, ports, mobile
-SPARE_GROUPS = 2  # "tracked" for dumps, and one for the user
 LJ_MIN = 2 ** (1 / 6)
+
+Scene = tuple[tuple[str, float], ...]  # ((case, omega), ...): copy r runs scene[r]
 
 
 class _Template(string.Template):
@@ -47,11 +53,32 @@ def _num(v: float) -> str:
     return repr(v)
 
 
+def _ids(atom_ids) -> str:
+    return " ".join(str(int(i)) for i in atom_ids)
+
+
 def pair_stiffness(ki: float, kj: float, mixing: str) -> float:
     """Contact stiffness k_ij: the series value, except k_i itself for equal disks when published."""
     if mixing == "published" and ki == kj:
         return ki
     return ki * kj / (ki + kj)
+
+
+def case_amplitudes(case: str, amplitude: float) -> tuple[float, float]:
+    return (amplitude if case[0] == "1" else 0.0, amplitude if case[1] == "1" else 0.0)
+
+
+def full_scene(omegas) -> Scene:
+    return tuple((c, float(w)) for w in omegas for c in CASES)
+
+
+def pitch(m: Material) -> float:
+    """y offset between copies: the slab plus two diameters of empty space."""
+    return m.lattice.ly + 2 * m.lattice.diameter
+
+
+def atom_id(m: Material, copy: int, particle: int) -> int:
+    return copy * m.n + particle + 1
 
 
 @dataclass(frozen=True)
@@ -70,66 +97,65 @@ class Layout:
                         for k in sorted(set(m.stiffness[i] for i in wall)))
         return cls(type_k, tuple(index[k] for k in m.stiffness), classes)
 
-    @property
-    def grouped_walls(self) -> bool:
-        return len(self.wall_classes) <= MAX_GROUPS - SYSTEM_GROUPS - SPARE_GROUPS
+
+def _drive_groups(m: Material, model: Model, scene: Scene) -> tuple[list[tuple[str, list[int]]], list[int]]:
+    """[(group name, atom ids)] of moving ports per omega (and phase-shifted input 2), and held ids."""
+    phase = m.phase if m.phase is not None else model.phase
+    groups: dict[str, list[int]] = {}
+    held: list[int] = []
+    omegas = sorted({w for _, w in scene})
+    for r, (c, w) in enumerate(scene):
+        j = omegas.index(w) + 1
+        groups.setdefault(f"drive_w{j}", []).append(atom_id(m, r, m.source_index))
+        for bit, port in zip(c, (m.input1, m.input2)):
+            aid = atom_id(m, r, port)
+            if bit == "0":
+                held.append(aid)
+            elif port == m.input2 and phase != 0.0:
+                groups.setdefault(f"phase_w{j}", []).append(aid)
+            else:
+                groups[f"drive_w{j}"].append(aid)
+    return list(groups.items()), held
 
 
-def _ids(indices) -> str:
-    return " ".join(str(int(i) + 1) for i in indices)
+def group_count(m: Material, model: Model, scene: Scene) -> int:
+    drives, held = _drive_groups(m, model, scene)
+    return 3 + len(drives) + bool(held) + len(Layout.of(m).wall_classes)  # all, mobile, tracked
 
 
-def _header(m: Material, model: Model, what: str) -> str:
-    lines = [f"# {what}",
-             f"# Rendered by granwork {__version__}; runs unchanged with: lmp -in <this file>",
-             "# material: " + " ".join(f"{k}={v}" for k, v in m.to_dict().items() if k != "stiffness"),
-             "# stiffness: " + " ".join(f"{k:g}" for k in m.stiffness),
-             "# model: " + " ".join(f"{k}={v}" for k, v in model.to_dict().items()),
-             ""]
-    return "\n".join(lines)
-
-
-def _walls(m: Material, model: Model, layout: Layout) -> str:
+def _walls(m: Material, model: Model, scene: Scene, layout: Layout) -> tuple[str, str]:
     lat = m.lattice
     r = lat.diameter / 2
+    h = pitch(m)
+    slabs = [f"region          slab{c + 1} block INF INF {_num(c * h)} {_num(c * h + lat.ly)} INF INF"
+             for c in range(len(scene))]
+    if len(scene) > 1:
+        slabs.append(f"region          slabs union {len(scene)} " + " ".join(f"slab{c + 1}" for c in range(len(scene))))
+    region = "slabs" if len(scene) > 1 else "slab1"
     lines = []
-    if layout.grouped_walls:
-        for j, (k, members) in enumerate(layout.wall_classes, start=1):
-            lines.append(f"group           wall{j} id {_ids(members)}")
-            if model.contact == "harmonic":
-                eps, sig = k / (2 * r * r), 0.0
-                style = "wall/harmonic"
-            else:
-                eps, sig = k / 72.0, r / LJ_MIN
-                style = "wall/lj126"
-            face = f"{_num(eps)} {_num(sig)} {_num(r)}"
-            lines.append(f"fix             wall{j} wall{j} {style} ylo EDGE {face} yhi EDGE {face}")
-            lines.append(f"fix_modify      wall{j} energy yes")
-        return "\n".join(lines)
-    # Too many stiffness classes for one group each: one per-atom expression instead (slower).
-    if model.contact != "harmonic":
-        raise ValueError("the lj contact law needs at most "
-                         f"{MAX_GROUPS - SYSTEM_GROUPS - SPARE_GROUPS} stiffness classes in the wall rows")
-    wall = lat.wall_rows()
-    lines.append("fix             stiff all property/atom d_stiff")
-    lines += [f"set             atom {int(i) + 1} d_stiff {_num(m.stiffness[i])}" for i in wall]
-    lines.append(f"group           wallrows id {_ids(wall)}")
-    R, top = _num(r), _num(lat.ly - r)
-    ly = _num(lat.ly)
-    lines.append(f"variable        wallfy atom d_stiff/{R}*((y<{R})*(1-y/{R})-(y>{top})*(1-({ly}-y)/{R}))")
-    lines.append(f"variable        wallpe atom 0.5*d_stiff*((y<{R})*(1-y/{R})^2+(y>{top})*(1-({ly}-y)/{R})^2)")
-    lines.append("fix             walls wallrows addforce 0.0 v_wallfy 0.0 energy v_wallpe")
-    lines.append("fix_modify      walls energy yes")
-    return "\n".join(lines)
+    for j, (k, members) in enumerate(layout.wall_classes, start=1):
+        ids = [atom_id(m, c, i) for c in range(len(scene)) for i in members]
+        lines.append(f"group           wall{j} id {_ids(ids)}")
+        if model.contact == "harmonic":
+            args = f"harmonic {_num(k / (2 * r * r))} 0.0 {_num(r)}"
+        else:
+            args = f"lj126 {_num(k / 72.0)} {_num(r / LJ_MIN)} {_num(r)}"
+        lines.append(f"fix             wall{j} wall{j} wall/region {region} {args}")
+        lines.append(f"fix_modify      wall{j} energy yes")
+    return "\n".join(slabs), "\n".join(lines)
 
 
-def system(m: Material, model: Model) -> str:
+def system(m: Material, model: Model, scene: Scene, positions: np.ndarray | None = None) -> str:
+    """The packing in ``len(scene)`` copies; at ``positions`` [n, 2] (relaxed) or on the lattice."""
     lat = m.lattice
     layout = Layout.of(m)
+    if group_count(m, model, scene) > MAX_GROUPS:
+        raise ValueError(f"scene needs {group_count(m, model, scene)} LAMMPS groups, more than {MAX_GROUPS}")
     d = lat.diameter
-    pos = lat.positions()
-    atoms = "\n".join(f"create_atoms    {t} single {_num(x)} {_num(y)} 0.0 remap yes"
-                      for t, (x, y) in zip(layout.atom_type, pos))
+    pos = lat.positions() if positions is None else np.asarray(positions, dtype=float)
+    h = pitch(m)
+    atoms = "\n".join(f"create_atoms    {t} single {_num(x)} {_num(y + c * h)} 0.0 remap yes"
+                      for c in range(len(scene)) for t, (x, y) in zip(layout.atom_type, pos))
     coeffs = []
     for a, ka in enumerate(layout.type_k, start=1):
         for b, kb in enumerate(layout.type_k, start=1):
@@ -143,15 +169,24 @@ def system(m: Material, model: Model) -> str:
     if model.contact == "harmonic":
         pair_style, pair_modify = "harmonic/cut", ""
         comment = "E = k_ij/(2 D^2) (D - r)^2 for r < D, i.e. 1/2 k_ij (1 - r/D)^2"
+        wall_comment = "1/2 k_i (1 - d/R)^2, epsilon = k_i/(2 R^2), R = D/2"
     else:
         pair_style, pair_modify = f"lj/cut {_num(d)}", "pair_modify     shift yes"
-        comment = ("WCA, epsilon = k_ij/72 and sigma = D/2^(1/6) so that it is cut at its minimum r = D "
-                   "with the harmonic curvature k_ij/D^2 there")
-    return _fill("system.lmp", rows=lat.rows, cols=lat.cols, diameter=_num(d), lx=_num(lat.lx), ly=_num(lat.ly),
+        comment = ("WCA, epsilon = k_ij/72 and sigma = D/2^(1/6): cut at its minimum r = D, "
+                   "where its curvature is the harmonic k_ij/D^2")
+        wall_comment = "WCA with epsilon = k_i/72, sigma = R/2^(1/6), cut at R = D/2"
+    slabs, walls = _walls(m, model, scene, layout)
+    drives, held = _drive_groups(m, model, scene)
+    ports = [f"group           {name} id {_ids(ids)}" for name, ids in drives]
+    if held:
+        ports.append(f"group           held id {_ids(held)}")
+    ports.append("group           mobile subtract all " + " ".join([n for n, _ in drives] + (["held"] if held else [])))
+    return _fill("system.lmp", rows=lat.rows, cols=lat.cols, n=m.n, diameter=_num(d), lx=_num(lat.lx),
+                 ly=_num(lat.ly), nrep=len(scene), pitch=_num(h), box_ly=_num((len(scene) - 1) * h + lat.ly),
                  ntypes=len(layout.type_k), create_atoms=atoms, mass=_num(model.mass), contact_comment=comment,
                  pair_style=pair_style, pair_modify=pair_modify, pair_coeffs="\n".join(coeffs),
-                 skin=_num(0.1 * d), walls=_walls(m, model, layout),
-                 source_id=m.source_index + 1, input1_id=m.input1 + 1, input2_id=m.input2 + 1)
+                 skin=_num(0.1 * d), wall_comment=wall_comment, slabs=slabs, walls=walls,
+                 port_groups="\n".join(ports))
 
 
 def fire_component_tolerance(model: Model) -> float:
@@ -163,13 +198,8 @@ def fire_component_tolerance(model: Model) -> float:
 
 def relax(m: Material, model: Model) -> str:
     d = m.lattice.diameter
-    ftol = fire_component_tolerance(model)
-    return _fill("relax.lmp", ftol=_num(ftol), fire_ftol=_num(model.fire_ftol),
+    return _fill("relax.lmp", ftol=_num(fire_component_tolerance(model)), fire_ftol=_num(model.fire_ftol),
                  fire_dt=_num(0.01 * d * math.sqrt(10 / 11)), maxiter=max(100_000, 400 * m.n))
-
-
-def case_amplitudes(case: str, amplitude: float) -> tuple[float, float]:
-    return (amplitude if case[0] == "1" else 0.0, amplitude if case[1] == "1" else 0.0)
 
 
 def _damping_fixes(model: Model) -> str:
@@ -187,41 +217,47 @@ def _damping_fixes(model: Model) -> str:
     return "\n".join([f"fix             damping mobile viscous {_num(2 * b)}"] + prev).replace("{c}", _num(b))
 
 
-def record_variables(tracked: list[int]) -> list[str]:
-    return [f"x{int(i) + 1}" for i in tracked]
+def record_columns(m: Material, scene: Scene, tracked: list[int]) -> list[tuple[int, int]]:
+    """(copy, particle) of each column of ``fix record``, copy-major."""
+    return [(c, i) for c in range(len(scene)) for i in tracked]
 
 
-def case(m: Material, model: Model, case_name: str, omega: float, tracked: list[int],
-         dump_file: str | None = None) -> str:
-    a1, a2 = case_amplitudes(case_name, model.amplitude)
-    period = 2 * math.pi / omega
+def case(m: Material, model: Model, scene: Scene, tracked: list[int], dump_file: str | None = None) -> str:
+    dt = model.timestep(m.lattice)
     phase = m.phase if m.phase is not None else model.phase
-    if phase == 0.0:
-        drive2 = f"fix             drive_input2 input2 move wiggle {_num(a2)} 0.0 0.0 {_num(period)}"
-    else:
-        w, ph, a = _num(omega), _num(phase), _num(a2)
-        dt = _num(model.timestep(m.lattice))
-        drive2 = "\n".join([
-            f"variable        in2x equal {a}*sin({w}*elapsed*{dt}+{ph})",
-            f"variable        in2v equal {a}*{w}*cos({w}*elapsed*{dt}+{ph})",
-            "fix             drive_input2 input2 move variable v_in2x NULL NULL v_in2v NULL NULL"])
-    names = record_variables(tracked)
-    record = [f"variable        {n} equal x[{int(i) + 1}]" for n, i in zip(names, tracked)]
-    record.append("fix             record all vector 1 " + " ".join(f"v_{n}" for n in names))
+    omegas = sorted({w for _, w in scene})
+    drives, _ = _drive_groups(m, model, scene)
+    lines = []
+    for name, _ in drives:
+        w = omegas[int(name.rsplit("w", 1)[1]) - 1]
+        a = _num(model.amplitude)
+        if name.startswith("drive"):
+            lines.append(f"fix             {name} {name} move wiggle {a} 0.0 0.0 {_num(2 * math.pi / w)}")
+        else:
+            # input 2 carries a phase: x = x_relaxed + a*sin(omega*t + phase), t from this run's start
+            wt = f"{_num(w)}*elapsed*{_num(dt)}+{_num(phase)}"
+            lines += [f"variable        {name}_x equal {a}*sin({wt})",
+                      f"variable        {name}_v equal {a}*{_num(w)}*cos({wt})",
+                      f"fix             {name} {name} move variable v_{name}_x NULL NULL v_{name}_v NULL NULL"]
+    cols = record_columns(m, scene, tracked)
+    record = [f"variable        x{atom_id(m, c, i)} equal x[{atom_id(m, c, i)}]" for c, i in cols]
+    record.append("fix             record all vector 1 " + " ".join(f"v_x{atom_id(m, c, i)}" for c, i in cols))
     dumps = ""
     if dump_file is not None:
-        track_ids = sorted({m.source_index, m.input1, m.input2, *tracked})
-        dumps = _fill("dump.lmp", tracked_ids=_ids(track_ids), dump_file=dump_file)
-    return _fill("case.lmp", case=case_name, amplitude=_num(model.amplitude), a1=_num(a1), a2=_num(a2),
-                 omega=_num(omega), dt=_num(model.timestep(m.lattice)), period=_num(period),
-                 drive_input2=drive2, damping=_num(model.damping), damping_scheme=model.damping_scheme,
-                 damping_fixes=_damping_fixes(model), port_ids=_ids([m.source_index, m.input1, m.input2]),
-                 record="\n".join(record), dumps=dumps, nrun=model.steps - 1)
+        ids = sorted({atom_id(m, c, i) for c in range(len(scene))
+                      for i in (m.source_index, m.input1, m.input2, *tracked)})
+        dumps = _fill("dump.lmp", tracked_ids=_ids(ids), dump_file=dump_file)
+    cases_comment = "; ".join(f"copy {r}: case {c} at omega {w:g}" for r, (c, w) in enumerate(scene))
+    return _fill("case.lmp", cases_comment=cases_comment, amplitude=_num(model.amplitude), dt=_num(dt),
+                 drives="\n".join(lines), damping=_num(model.damping), damping_scheme=model.damping_scheme,
+                 damping_fixes=_damping_fixes(model), record="\n".join(record), dumps=dumps,
+                 nrun=model.steps - 1)
 
 
-def case_cleanup(model: Model, tracked: list[int], phase: bool) -> list[str]:
-    """Commands that undo ``case`` so the next case starts from the same definitions."""
-    cmds = ["unfix record", "unfix integrate", "unfix drive_source", "unfix drive_input1", "unfix drive_input2"]
+def case_cleanup(m: Material, model: Model, scene: Scene) -> list[str]:
+    """Commands that undo ``case``."""
+    drives, _ = _drive_groups(m, model, scene)
+    cmds = ["unfix record", "unfix integrate"] + [f"unfix {name}" for name, _ in drives]
     cmds += {"half-step": ["unfix damping"],
              "published": ["unfix damping_prev", "unfix vprev"],
              "second-order": ["unfix damping", "unfix damping_prev", "unfix vprev"]}[model.damping_scheme]
@@ -236,15 +272,27 @@ def dump_file_name(case_name: str, omega: float) -> str:
     return f"case_{case_name}_w{omega:g}.dump"
 
 
+def _header(m: Material, model: Model, what: str) -> str:
+    lines = [f"# {what}",
+             f"# Rendered by granwork {__version__}; runs unchanged with: lmp -in <this file>",
+             "# material: " + " ".join(f"{k}={v}" for k, v in m.to_dict().items() if k != "stiffness"),
+             "# stiffness: " + " ".join(f"{k:g}" for k in m.stiffness),
+             "# model: " + " ".join(f"{k}={v}" for k, v in model.to_dict().items()),
+             ""]
+    return "\n".join(lines)
+
+
 def files(m: Material, model: Model, omegas: list[float]) -> dict[str, str]:
     """Every input of a material: ``relax.lmp`` and one self-contained file per case and omega."""
     tracked = [m.output_index]
-    sys_, rel = system(m, model), relax(m, model)
+    first: Scene = ((CASES[0], float(omegas[0])),)
     out = {"relax.lmp": _header(m, model, "granwork: relaxation of the material (writes relaxed.dump)")
-           + sys_ + "\n" + rel + "\n" + _fill("write_relaxed.lmp")}
+           + system(m, model, first) + "\n" + relax(m, model) + "\n" + _fill("write_relaxed.lmp")}
     for w in omegas:
         for c in CASES:
+            scene: Scene = ((c, float(w)),)
             out[case_file_name(c, w)] = (
                 _header(m, model, f"granwork: input case {c} at omega {w:g} (relaxation, then the driven run)")
-                + sys_ + "\n" + rel + "\n" + case(m, model, c, w, tracked, dump_file_name(c, w)))
+                + system(m, model, scene) + "\n" + relax(m, model) + "\n"
+                + case(m, model, scene, tracked, dump_file_name(c, w)))
     return out

@@ -32,7 +32,9 @@ def gate_fitness(gains: np.ndarray, gate: str = "nand", decimals: int | None = 2
     g = rounded(gains, decimals)
     if not np.all(np.isfinite(g)):
         return WORST
-    return float(np.max(np.abs(np.asarray(GATES[gate], dtype=float) - g)))
+    f = float(np.max(np.abs(np.asarray(GATES[gate], dtype=float) - g)))
+    # 1 - 0.85 is 0.15000000000000002 in binary; the rounded gains make F exact to `decimals`.
+    return f if decimals is None else round(f, decimals)
 
 
 def nandness(gains: np.ndarray, decimals: int | None = 2) -> float:

@@ -1,0 +1,114 @@
+"""granwork evaluate: the four gains, fitness F and NAND-ness M of a material (or a batch)."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from ..evaluate import Evaluation, evaluate, evaluation_record, gains_from_signals
+from ..material import from_dict, load_materials, read_json
+from ..model import Model, validate
+from ..score import CASES
+from .common import add_model_options, model_from_args
+
+EXAMPLES = """examples:
+  granwork evaluate ../shared/reference/single_nand_seed1.json --json
+  granwork evaluate best.json --omega 20
+  granwork evaluate --batch population.json --json
+  granwork render best.json --out inputs/ && (cd inputs && for f in case_*.lmp; do lmp -in $f; done)
+  granwork evaluate --from-dumps inputs/"""
+
+
+def add_parser(sub):
+    p = sub.add_parser("evaluate", help="gains, fitness and NAND-ness of materials",
+                       description=__doc__, epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("material", nargs="?", help="material JSON (a {\"materials\": [...]} file is a batch)")
+    p.add_argument("--batch", metavar="FILE", help="evaluate every material of FILE in one process")
+    p.add_argument("--from-dumps", metavar="DIR", help="gains from the dumps of inputs written by `granwork render`")
+    p.add_argument("--json", action="store_true", help="one JSON object per material, one per line")
+    add_model_options(p)
+    return p
+
+
+def _print_human(index: int, name: str, rec: dict, out=sys.stdout) -> None:
+    label = name or f"material {index}"
+    if rec["status"] != "ok":
+        print(f"{label}: FAILED ({rec['reason']})  omega={rec['omega']:g}  {rec['seconds']:.3f} s", file=out)
+        return
+    g = "  ".join(f"G{c}={rec['gains'][c]:.6f}" for c in CASES)
+    m = rec["nandness"]
+    print(f"{label}: {g}  F={rec['fitness']:.2f}  M={'inf' if m is None else f'{m:.4g}'}  "
+          f"omega={rec['omega']:g}  {rec['seconds']:.3f} s", file=out)
+
+
+def gains_from_dumps(folder: Path) -> tuple[dict, Model, list[float], dict]:
+    """Gains per omega from a folder written by ``granwork render`` and run with ``lmp``."""
+    from ..dumps import read_dump
+    from ..render import dump_file_name
+    meta = read_json(folder / "granwork.json")
+    try:
+        material = from_dict(meta["material"])
+        model = Model(**meta["model"])
+        omegas = [float(w) for w in meta["omegas"]]
+    except (KeyError, TypeError) as err:
+        raise InputError(str(folder / "granwork.json"), f"is not a granwork render record ({err})") from None
+    dt = model.timestep(material.lattice)
+    start = model.record_start()
+    gains = {}
+    for w in omegas:
+        g = []
+        for c in CASES:
+            path = folder / dump_file_name(c, w)
+            if not path.exists():
+                raise InputError(str(path), "is missing: run the case input with lmp first "
+                                            f"(cd {folder} && lmp -in {path.name[:-5]}.lmp)")
+            _, ids, pos = read_dump(path)
+            if pos.shape[0] != model.steps:
+                raise InputError(str(path), f"has {pos.shape[0]} snapshots, expected {model.steps}")
+            col = {int(a) - 1: j for j, a in enumerate(ids)}
+            x = pos[start:, :, 0].T
+            ports = x[[col[material.source_index], col[material.input1], col[material.input2]]]
+            g.append(gains_from_signals(x[col[material.output_index]], ports, model, dt, w, start))
+        gains[w] = np.array(g)
+    return gains, model, omegas, meta
+
+
+def run(args) -> int:
+    if args.from_dumps:
+        gains, model, omegas, _ = gains_from_dumps(Path(args.from_dumps))
+        for w in omegas:
+            rec = evaluation_record(Evaluation("ok", None, {w: gains[w]}), w, model.rounding)
+            print(json.dumps(rec)) if args.json else _print_human(0, args.from_dumps, rec)
+        return 0
+    source = args.batch or args.material
+    if not source:
+        raise InputError("MATERIAL", "give a material file, --batch FILE or --from-dumps DIR")
+    if args.batch and args.material:
+        raise InputError("--batch", "give either MATERIAL or --batch FILE, not both")
+    materials, _ = load_materials(source)
+    model = model_from_args(args)
+    # Every material is checked before the first simulation, so bad input costs nothing.
+    plan = []
+    for m in materials:
+        w = args.omega or m.omega or model.omega
+        validate(model, m.lattice, [w])
+        plan.append((m, w))
+    engine = None
+    if args.engine == "linear":
+        from ..linear_engine import LinearEngine
+        engine = LinearEngine()
+    status = 0
+    for i, (m, w) in enumerate(plan):
+        ev = evaluate(m, model, [w], engine=engine)
+        rec = evaluation_record(ev, w, model.rounding)
+        if args.json:
+            print(json.dumps(rec), flush=True)
+        else:
+            _print_human(i, m.name, rec)
+        if not ev.ok:
+            status = 1
+    return status
