@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import gains as gains_mod
 from . import render
 from .material import Material
 from .model import Model
@@ -189,6 +190,18 @@ class LammpsEngine:
         for part in _split(m, model, scene):
             self.drive(m, model, run, part, tracked)
         return run
+
+    def gains(self, m: Material, model: Model, omegas: list[float],
+              tracked: list[int] | None = None) -> tuple[dict[float, np.ndarray], np.ndarray]:
+        """Gains ``{omega: [4, k]}`` of the k tracked particles (default: the output, k = 1) and the
+        relaxed positions ``[n, 2]``."""
+        tracked = [m.output_index] if tracked is None else list(tracked)
+        run = self.run_material(m, model, omegas, tracked)
+        out = {}
+        for w in omegas:
+            signals = {c: run.cases[(w, c)].x for (ww, c) in run.cases if ww == w}
+            out[w] = gains_mod.case_gains(m, model, run.relaxed, run.dt, w, signals)
+        return out, run.relaxed
 
 
 def _split(m: Material, model: Model, scene: Scene) -> list[Scene]:

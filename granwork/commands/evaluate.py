@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..evaluate import Evaluation, evaluate, evaluation_record, gains_from_signals
+from ..evaluate import Evaluation, evaluate, evaluation_record, make_engine
+from ..gains import gains_from_signals
 from ..material import from_dict, load_materials, read_json
 from ..model import Model, validate
 from ..score import CASES
@@ -97,10 +98,7 @@ def run(args) -> int:
         w = args.omega or m.omega or model.omega
         validate(model, m.lattice, [w])
         plan.append((m, w))
-    engine = None
-    if args.engine == "linear":
-        from ..linear_engine import LinearEngine
-        engine = LinearEngine()
+    engine = make_engine(args.engine)
     status = 0
     for i, (m, w) in enumerate(plan):
         ev = evaluate(m, model, [w], engine=engine)

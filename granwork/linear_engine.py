@@ -1,0 +1,36 @@
+"""``--engine linear``: gains from the frequency-domain steady state on the relaxed packing.
+
+(K - omega^2 M + i omega B) u_free = -K_fp u_ports with K the analytic Hessian (granwork.linear).
+Exact for the linearised model: no time step, no transient, no spectral estimator; valid while
+no contact opens (about A < 1.4e-3 for the published materials at omega 10 and 20).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import linear
+from .material import Material
+from .model import Model
+
+
+class LinearEngine:
+    name = "linear"
+
+    def relax(self, m: Material, model: Model) -> np.ndarray:
+        lat = m.lattice
+        return linear.relax(lat.positions(), m.k, lat.diameter, lat.lx, lat.ly, model.mixing, model.contact)
+
+    def gains(self, m: Material, model: Model, omegas: list[float],
+              tracked: list[int] | None = None) -> tuple[dict[float, np.ndarray], np.ndarray]:
+        """Same contract as ``LammpsEngine.gains``: ``{omega: [4, k]}`` and relaxed ``[n, 2]``."""
+        lat = m.lattice
+        pos = self.relax(m, model)
+        if not np.all(np.isfinite(pos)):
+            from .engine import SimulationFailed
+            raise SimulationFailed("linear relaxation gave non-finite positions")
+        phase = m.phase if m.phase is not None else model.phase
+        maps = linear.linear_gain_maps(pos, m.k, lat.diameter, lat.lx, lat.ly, m.source_index, m.input1,
+                                       m.input2, np.asarray(omegas, dtype=float), model.amplitude, phase,
+                                       model.damping, model.mass, model.mixing, model.contact)
+        tracked = [m.output_index] if tracked is None else list(tracked)
+        return {w: maps[j][:, tracked] for j, w in enumerate(omegas)}, pos
