@@ -1,0 +1,35 @@
+"""A rendered input runs unchanged with the lmp executable and gives the in-process numbers."""
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from granwork.commands.evaluate import gains_from_dumps
+from granwork.evaluate import evaluate
+from granwork.material import from_dict
+from granwork.model import model_for
+
+LMP = shutil.which("lmp") or str(Path(sys.executable).parent / "lmp")
+
+
+@pytest.mark.lmp
+def test_rendered_inputs_with_lmp_equal_in_process(tmp_path, best_seed1):
+    mfile = tmp_path / "m.json"
+    mfile.write_text(json.dumps(best_seed1))
+    out = tmp_path / "inputs"
+    subprocess.run([sys.executable, "-m", "granwork.cli", "render", str(mfile), "--out", str(out),
+                    "--omegas", "10", "20"], check=True, capture_output=True)
+    cases = sorted(out.glob("case_*.lmp"))
+    assert len(cases) == 8 and (out / "relax.lmp").exists()
+    for f in cases + [out / "relax.lmp"]:
+        r = subprocess.run([LMP, "-in", f.name, "-log", "none", "-screen", "none"], cwd=out, capture_output=True)
+        assert r.returncode == 0, r.stdout.decode()[-2000:]
+    assert (out / "relaxed.dump").exists()
+    gains, model, omegas, _ = gains_from_dumps(out)
+    ev = evaluate(from_dict(best_seed1), model_for("published"), [10.0, 20.0])
+    for w in (10.0, 20.0):
+        assert np.max(np.abs(gains[w] / ev.gains[w] - 1)) <= 1e-9

@@ -1,0 +1,39 @@
+"""Spectral estimators and fitness, LAMMPS-free."""
+import numpy as np
+import pytest
+
+from granwork import spectral
+from granwork.score import GATES, WORST, gate_fitness, nandness
+
+
+def test_fft_amplitude_matches_a_direct_published_computation():
+    dt, n, w = 0.002638, 5000, 10.0
+    t = dt * np.arange(n)
+    x = 0.3 + 2e-4 * np.sin(w * t + 0.4)
+    mag = np.abs(np.fft.rfft(x)) / n
+    freq = 2 * np.pi * np.linspace(0, 1 / (2 * dt), n // 2 + 1)
+    mag, freq = mag[1:], freq[1:]
+    i = np.where(freq > w)[0][0]
+    expected = mag[i - 1] + (mag[i] - mag[i - 1]) * (w - freq[i - 1]) / (freq[i] - freq[i - 1])
+    assert spectral.fft_amplitude(x, dt, w) == pytest.approx(expected, rel=1e-14)
+    batch = spectral.fft_amplitude(np.vstack([x, 2 * x]), dt, w)
+    assert batch.shape == (2,) and batch[1] == pytest.approx(2 * expected, rel=1e-13)
+
+
+def test_projection_is_exact_for_a_sinusoid_with_offset():
+    dt, w = 0.0013, 20.0
+    t = 7.0 + dt * np.arange(4000)
+    x = 0.25 + 3e-4 * np.sin(w * t - 1.1)
+    assert spectral.projection_amplitude(x, dt, w, t0=7.0) == pytest.approx(3e-4, rel=1e-9)
+    z = spectral.projection_phasor(x, dt, w, t0=7.0)
+    assert np.angle(z) == pytest.approx(-1.1 - np.pi / 2, abs=1e-8)
+
+
+def test_published_fitness_rounds_gains_first():
+    g = np.array([1.0355, 1.1536, 0.8584, 0.1533])  # REFERENCE.md: F = 0.15
+    assert gate_fitness(g, "nand") == 0.15
+    assert gate_fitness(g, "nand", decimals=None) == pytest.approx(0.1536)
+    assert nandness(g) == pytest.approx(1.04 * 1.15 * 0.86 / 0.15)
+    assert gate_fitness(np.array([0.0, 1.0, 1.0, 0.0]), "xor") == 0.0
+    assert gate_fitness(np.array([np.nan, 1, 1, 0]), "nand") == WORST
+    assert set(GATES) == {"nand", "and", "or", "nor", "xor", "xnor"}
