@@ -1,0 +1,275 @@
+"""Age-fitness Pareto optimisation (Schmidt and Lipson, GECCO 2010): genome, operators, selection.
+
+Pure functions over plain values; the only randomness is the ``numpy.random.Generator`` passed in.
+
+Genome (REFERENCE.md): one stiffness per disk on a 0.1 grid in [1, 10] and the two input
+indices (distinct, never the source or the output). Optional genes (the paper's Fig. 3): the
+drive frequency ``omega`` (0.1 grid in ``omega_range``), the phase of input 2 against input 1
+(0.01 rad grid in [0, 2 pi)) and the output position.
+
+Mutation: with probability ``p_stiffness`` (0.75) one random disk's stiffness gets Gaussian noise
+(sigma 0.1), is rounded to the grid and clipped to [1, 10], redrawn until it changes; otherwise one
+of the other genes, chosen uniformly (input1, input2 and whichever of output, omega, phase are
+evolved), changes: a port moves to a random allowed index other than its own, omega and phase get
+Gaussian noise on their grid, redrawn until they change. Without extras this is the published
+operator (inputs 50/50). A mutated genome always differs from its parent.
+
+Selection (one generation, ``select``): every candidate has the minimised vector
+(age, objective_1, ..., objective_k). ``a`` dominates ``b`` when a <= b in every component and
+a < b in one, or when the vectors are equal and ``a`` has the lower id (so of identical twins,
+e.g. a duplicated genome of the same age, the one created first wins; every tie is broken).
+Candidates are sorted into fronts by this relation (front 0 non-dominated, front 1 non-dominated
+once front 0 is removed, ...). Whole fronts are kept in order while they fit in the population;
+the first front that does not fit is cut by crowding distance (NSGA-II, on the vector normalised
+by the front's range, the extremes infinite), larger distances kept first, ties by lower id.
+So the most dominated individuals are removed first and the population comes back to its size.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .geometry import Lattice
+from .material import K_MAX, K_MIN, Material
+
+K_DECIMALS = 1
+OMEGA_DECIMALS = 1
+PHASE_DECIMALS = 2
+TWO_PI = 2 * math.pi
+
+
+@dataclass(frozen=True)
+class GenomeSpace:
+    """What evolves and where: the lattice, fixed ports and the optional genes."""
+    rows: int = 5
+    cols: int = 6
+    source: int | None = None  # None: the lattice default
+    output: int | None = None  # the fixed output (None: lattice default); the start when evolved
+    evolve_output: bool = False
+    evolve_omega: bool = False
+    omega_range: tuple[float, float] = (1.0, 54.0)
+    omega_sigma: float = 1.0
+    evolve_phase: bool = False
+    phase_sigma: float = math.pi / 8
+    k_sigma: float = 0.1
+    p_stiffness: float = 0.75
+
+    @property
+    def lattice(self) -> Lattice:
+        return Lattice(self.rows, self.cols)
+
+    @property
+    def source_index(self) -> int:
+        return self.lattice.default_source if self.source is None else self.source
+
+    @property
+    def fixed_output(self) -> int:
+        return self.lattice.default_output if self.output is None else self.output
+
+    def other_genes(self) -> list[str]:
+        genes = ["input1", "input2"]
+        if self.evolve_output:
+            genes.append("output")
+        if self.evolve_omega:
+            genes.append("omega")
+        if self.evolve_phase:
+            genes.append("phase")
+        return genes
+
+
+def _grid(v: float, decimals: int) -> float:
+    return float(round(float(v), decimals))
+
+
+def _make(space: GenomeSpace, k, in1: int, in2: int, output: int | None, omega, phase) -> Material:
+    return Material(tuple(float(v) for v in k), int(in1), int(in2), space.rows, space.cols,
+                    space.source, output if space.evolve_output else space.output,
+                    omega if space.evolve_omega else None, phase if space.evolve_phase else None)
+
+
+def random_genome(space: GenomeSpace, rng: np.random.Generator) -> Material:
+    """Stiffnesses uniform in [1, 10] rounded to 0.1; ports uniform among the allowed indices."""
+    n = space.lattice.n
+    k = [_grid(v, K_DECIMALS) for v in rng.uniform(K_MIN, K_MAX, n)]
+    src = space.source_index
+    if space.evolve_output:
+        out = int(rng.choice([i for i in range(n) if i != src]))
+    else:
+        out = space.fixed_output
+    allowed = [i for i in range(n) if i not in (src, out)]
+    in1, in2 = (int(v) for v in rng.choice(allowed, size=2, replace=False))
+    omega = phase = None
+    if space.evolve_omega:
+        lo, hi = space.omega_range
+        omega = _grid(rng.uniform(lo, hi), OMEGA_DECIMALS)
+    if space.evolve_phase:
+        phase = _grid(rng.uniform(0.0, TWO_PI), PHASE_DECIMALS) % _grid(TWO_PI, PHASE_DECIMALS)
+    return _make(space, k, in1, in2, out, omega, phase)
+
+
+def _mutate_stiffness(k: list[float], space: GenomeSpace, rng: np.random.Generator) -> None:
+    i = int(rng.integers(len(k)))
+    while True:
+        v = min(K_MAX, max(K_MIN, _grid(k[i] + rng.normal(0.0, space.k_sigma), K_DECIMALS)))
+        if v != k[i]:
+            k[i] = v
+            return
+
+
+def mutate(m: Material, space: GenomeSpace, rng: np.random.Generator) -> Material:
+    """A copy of ``m`` with one gene changed (see the module docstring); never equal to ``m``."""
+    k = list(m.stiffness)
+    in1, in2, out, omega, phase = m.input1, m.input2, m.output_index, m.omega, m.phase
+    n = len(k)
+    src = space.source_index
+    if rng.random() < space.p_stiffness:
+        _mutate_stiffness(k, space, rng)
+    else:
+        genes = space.other_genes()
+        gene = genes[int(rng.integers(len(genes)))]
+        if gene in ("input1", "input2", "output"):
+            current = {"input1": in1, "input2": in2, "output": out}[gene]
+            taken = {src, in1, in2, out}
+            allowed = [i for i in range(n) if i not in taken]
+            if not allowed:  # a lattice too small to move the port: change a stiffness instead
+                _mutate_stiffness(k, space, rng)
+            else:
+                new = int(rng.choice(allowed))
+                assert new != current
+                if gene == "input1":
+                    in1 = new
+                elif gene == "input2":
+                    in2 = new
+                else:
+                    out = new
+        elif gene == "omega":
+            lo, hi = space.omega_range
+            while True:
+                w = min(hi, max(lo, _grid(omega + rng.normal(0.0, space.omega_sigma), OMEGA_DECIMALS)))
+                if w != omega:
+                    omega = w
+                    break
+        else:  # phase, wrapped onto [0, 2 pi)
+            top = _grid(TWO_PI, PHASE_DECIMALS)
+            while True:
+                p = _grid((phase + rng.normal(0.0, space.phase_sigma)) % TWO_PI, PHASE_DECIMALS) % top
+                p = _grid(p, PHASE_DECIMALS)
+                if p != phase:
+                    phase = p
+                    break
+    child = _make(space, k, in1, in2, out, omega, phase)
+    assert child != m, "a mutation must change the genome"
+    return child
+
+
+def genome_key(m: Material) -> str:
+    """Canonical text of a genome: the cache key (equal genomes, equal keys)."""
+    import json
+    return json.dumps(m.to_dict() | {"rows": m.rows, "cols": m.cols}, sort_keys=True, separators=(",", ":"))
+
+
+# --- selection -------------------------------------------------------------------------------
+
+def dominates(a: np.ndarray, b: np.ndarray, id_a: int, id_b: int) -> bool:
+    """The selection's dominance on minimised vectors, every tie broken by the lower id."""
+    if np.all(a <= b) and np.any(a < b):
+        return True
+    return bool(np.array_equal(a, b) and id_a < id_b)
+
+
+def fronts(vectors: np.ndarray, ids: np.ndarray) -> list[list[int]]:
+    """Non-dominated sorting: lists of row indices, front 0 first, each sorted by id.
+
+    vectors ``[p, d]`` minimised; ids ``[p]`` distinct.
+    """
+    p = len(vectors)
+    dominated_by = [0] * p
+    dominating: list[list[int]] = [[] for _ in range(p)]
+    for i in range(p):
+        for j in range(i + 1, p):
+            if dominates(vectors[i], vectors[j], ids[i], ids[j]):
+                dominating[i].append(j)
+                dominated_by[j] += 1
+            elif dominates(vectors[j], vectors[i], ids[j], ids[i]):
+                dominating[j].append(i)
+                dominated_by[i] += 1
+    out = []
+    current = [i for i in range(p) if dominated_by[i] == 0]
+    while current:
+        out.append(sorted(current, key=lambda i: ids[i]))
+        nxt = []
+        for i in current:
+            for j in dominating[i]:
+                dominated_by[j] -= 1
+                if dominated_by[j] == 0:
+                    nxt.append(j)
+        current = nxt
+    return out
+
+
+def crowding(vectors: np.ndarray) -> np.ndarray:
+    """NSGA-II crowding distance of each row of ``[p, d]`` within its front (extremes inf)."""
+    p, d = vectors.shape
+    dist = np.zeros(p)
+    if p <= 2:
+        return np.full(p, np.inf)
+    for c in range(d):
+        order = np.argsort(vectors[:, c], kind="stable")
+        lo, hi = vectors[order[0], c], vectors[order[-1], c]
+        dist[order[0]] = dist[order[-1]] = np.inf
+        if hi == lo:
+            continue
+        gaps = (vectors[order[2:], c] - vectors[order[:-2], c]) / (hi - lo)
+        dist[order[1:-1]] += gaps
+    return dist
+
+
+@dataclass
+class Selection:
+    keep: list[int]  # row indices of the survivors, sorted by id
+    rank: np.ndarray  # [p] front index of every candidate (0: non-dominated on age + objectives)
+
+
+def select(ages: np.ndarray, objectives: np.ndarray, ids: np.ndarray, size: int) -> Selection:
+    """Bring ``p`` candidates back to ``size`` by the rule in the module docstring.
+
+    ages ``[p]``, objectives ``[p, k]`` (minimised), ids ``[p]`` distinct.
+    """
+    ages = np.asarray(ages, dtype=float)
+    vectors = np.column_stack([ages, np.asarray(objectives, dtype=float)])
+    ids = np.asarray(ids)
+    if len(set(ids.tolist())) != len(ids):
+        raise ValueError("ids must be distinct")
+    fs = fronts(vectors, ids)
+    rank = np.empty(len(ids), dtype=int)
+    for r, f in enumerate(fs):
+        rank[f] = r
+    keep: list[int] = []
+    for f in fs:
+        if len(keep) + len(f) <= size:
+            keep.extend(f)
+            continue
+        room = size - len(keep)
+        if room > 0:
+            cd = crowding(vectors[f])
+            order = sorted(range(len(f)), key=lambda j: (-cd[j], ids[f[j]]))
+            keep.extend(f[j] for j in order[:room])
+        break
+    return Selection(sorted(keep, key=lambda i: ids[i]), rank)
+
+
+def pareto_front(objectives: np.ndarray, ids: np.ndarray) -> list[int]:
+    """Row indices non-dominated on the objectives alone (no age), ties to the lower id."""
+    return fronts(np.asarray(objectives, dtype=float), np.asarray(ids))[0]
+
+
+def knee(objectives: np.ndarray) -> int:
+    """Index of the knee of a front ``[q, k]``: each objective scaled to [0, 1] over the front
+    (its ideal and nadir), the point nearest the utopia point (all zeros); ties to the first row."""
+    f = np.asarray(objectives, dtype=float)
+    lo, hi = f.min(axis=0), f.max(axis=0)
+    span = np.where(hi > lo, hi - lo, 1.0)
+    d = np.sqrt((((f - lo) / span) ** 2).sum(axis=1))
+    return int(np.argmin(d))

@@ -1,0 +1,241 @@
+"""granwork evolve: AFPO for a NAND gate or for polycomputation; laptop or cluster; resumable."""
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import shutil
+import signal
+import socket
+import sys
+from pathlib import Path
+
+from ..errors import InputError
+from ..experiment import DEFAULT_EXPERIMENT, ENGINES, builtin, load, with_overrides
+from ..experiment import from_dict as experiment_from_dict
+from ..model import CONTACTS, DAMPING_SCHEMES, FIDELITIES, MIXINGS, SPECTRAL
+from ..runstore import CHECKPOINT, FORMAT, JOURNAL, LOG, RESULTS, RunFolder
+from .common import finite_float, positive_float, positive_int
+
+EXAMPLES = """examples:
+  granwork evolve                                   # experiments/single_nand.toml: runs/single_nand-seed1
+  granwork evolve experiments/polycomputation.toml --seed 3 --workers 2
+  granwork evolve --objectives nand@10,xor@20 --population 30 --generations 100 --engine linear
+  granwork evolve --evolve omega,phase --objectives nand --engine linear --out runs/free-drive
+  mpiexec -n 8 granwork evolve experiments/polycomputation.toml   # rank 0 master, 7 workers
+  granwork evolve --resume runs/single_nand-seed1                   # after a kill or Ctrl-C
+  granwork evolve --resume runs/single_nand-seed1 --generations 1000 # extend a finished run
+
+Ctrl-C (or SIGTERM) keeps the last completed generation and exits with status 130 (143)."""
+
+# CLI option -> (table, key) of the experiment
+_TOP = {"name": "name", "seed": "seed", "population": "population", "generations": "generations",
+        "objectives": "objectives", "engine": "engine", "fidelity": "fidelity", "workers": "workers"}
+_LATTICE = ("rows", "cols", "source", "output")
+_MODEL = ("omega", "amplitude", "phase", "contact", "mixing", "damping_scheme", "spectral", "dt", "steps",
+          "damping")
+_RESUMABLE = ("generations", "workers")
+
+
+def add_parser(sub):
+    p = sub.add_parser("evolve", help="evolve materials with AFPO (resumable, parallel)",
+                       description=__doc__, epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("experiment", nargs="?", help=f"experiment TOML (default experiments/{DEFAULT_EXPERIMENT}.toml)")
+    p.add_argument("--resume", metavar="RUN", help="continue the run in folder RUN from its last checkpoint")
+    p.add_argument("--out", metavar="DIR", help="run folder (default runs/<name>-seed<seed>)")
+    p.add_argument("--name", help="experiment name (names the default run folder)")
+    p.add_argument("--seed", type=positive_int("--seed", 0), help="random seed")
+    p.add_argument("--population", type=positive_int("--population", 2), help="population size")
+    p.add_argument("--generations", type=positive_int("--generations", 1),
+                   help="AFPO generations after the random initial population")
+    p.add_argument("--objectives", metavar="LIST", help="GATE@OMEGA,... e.g. nand@10,nand@20 (gates: "
+                   "nand and or nor xor xnor; a GATE alone is scored at the evolved omega)")
+    p.add_argument("--workers", type=positive_int("--workers", 1),
+                   help="local worker processes (under mpiexec the MPI ranks are the workers)")
+    p.add_argument("--quiet", action="store_true", help="no progress line (the log still gets one)")
+    g = p.add_argument_group("genome")
+    g.add_argument("--rows", type=positive_int("--rows", 2), help="lattice rows (default 5)")
+    g.add_argument("--cols", type=positive_int("--cols", 2), help="lattice columns (default 6)")
+    g.add_argument("--source", type=positive_int("--source", 0), help="source particle (default the lattice's)")
+    g.add_argument("--output", type=positive_int("--output", 0), help="output particle (default the lattice's)")
+    g.add_argument("--evolve", metavar="GENES", help="extra evolved genes, comma-separated: omega, phase, output")
+    g.add_argument("--omega-range", metavar="LO,HI", help="range of an evolved omega (default 1,54)")
+    m = p.add_argument_group("model")
+    m.add_argument("--engine", choices=ENGINES, help="lammps (MD, default), linear (frequency domain) or "
+                   "auto (linear screens, MD confirms each generation's best and the final front)")
+    m.add_argument("--fidelity", choices=list(FIDELITIES), help="preset of numerical settings (default published)")
+    m.add_argument("--omega", type=positive_float("--omega"), help="drive frequency of a GATE without @OMEGA")
+    m.add_argument("--amplitude", type=positive_float("--amplitude"), help="drive amplitude (default 1e-3)")
+    m.add_argument("--phase", type=finite_float("--phase"), help="phase of input 2 against input 1, radians")
+    m.add_argument("--contact", choices=CONTACTS)
+    m.add_argument("--mixing", choices=MIXINGS)
+    m.add_argument("--damping-scheme", choices=DAMPING_SCHEMES)
+    m.add_argument("--spectral", choices=SPECTRAL)
+    m.add_argument("--dt", type=positive_float("--dt"))
+    m.add_argument("--steps", type=positive_int("--steps", 100))
+    m.add_argument("--damping", type=positive_float("--damping"))
+    return p
+
+
+def _evolve_genes(args) -> dict:
+    out = {}
+    if args.evolve is not None:
+        genes = [g.strip() for g in args.evolve.split(",") if g.strip()]
+        for gname in genes:
+            if gname not in ("omega", "phase", "output"):
+                raise InputError("--evolve", f"{gname!r}: genes are omega, phase, output")
+        for gname in ("omega", "phase", "output"):
+            out[gname] = gname in genes
+    if args.omega_range is not None:
+        try:
+            lo, hi = (float(v) for v in args.omega_range.replace(":", ",").split(","))
+        except ValueError:
+            raise InputError("--omega-range", f"must be LO,HI, got {args.omega_range!r}") from None
+        out["omega_range"] = [lo, hi]
+    return out
+
+
+def _given(args) -> list[str]:
+    names = list(_TOP) + list(_LATTICE) + list(_MODEL) + ["evolve", "omega_range"]
+    return [n for n in names if getattr(args, n, None) is not None]
+
+
+def _experiment(args):
+    if args.experiment:
+        exp = load(args.experiment)
+    else:
+        exp = load(builtin(DEFAULT_EXPERIMENT))
+    top = {key: getattr(args, opt) for opt, key in _TOP.items()}
+    if args.objectives is not None:
+        top["objectives"] = args.objectives
+    lattice = {k: getattr(args, k) for k in _LATTICE}
+    model = {k: getattr(args, k) for k in _MODEL}
+    try:
+        return with_overrides(exp, top, lattice, _evolve_genes(args), model)
+    except InputError as err:  # name the option rather than the key where one was given
+        key = err.field.split(".")[-1]
+        if getattr(args, key, None) is not None and not key.startswith("--"):
+            raise InputError(f"--{key.replace('_', '-')}", str(err).split(": ", 1)[1]) from None
+        raise
+
+
+_OWN_FILES = {CHECKPOINT, JOURNAL, RESULTS, LOG, CHECKPOINT + ".tmp", RESULTS + ".tmp", ".write-test"}
+
+
+def _fresh_folder(path: Path) -> RunFolder:
+    folder = RunFolder(path)
+    if path.exists() and path.is_dir() and not folder.exists():
+        # a start killed before its first checkpoint left only granwork's files: start again
+        if {p.name for p in path.iterdir()} <= _OWN_FILES:
+            for p in path.iterdir():
+                p.unlink()
+    problem = folder.writable_problem()
+    if problem:
+        raise InputError("--out", f"{path}: {problem}")
+    return folder
+
+
+def _resume_experiment(args):
+    folder = RunFolder(args.resume)
+    if not folder.exists():
+        raise InputError("--resume", f"{args.resume}: no {CHECKPOINT} here (not a granwork evolve run)")
+    if args.experiment:
+        raise InputError("--resume", "give either an experiment file or --resume RUN, not both")
+    try:
+        st = folder.read_checkpoint()
+    except ValueError:
+        raise InputError("--resume", f"{folder.checkpoint_path} is not valid JSON") from None
+    if st.get("format") != FORMAT:
+        raise InputError("--resume", f"{folder.checkpoint_path} is not a granwork evolve checkpoint")
+    fixed = [n for n in _given(args) if n not in _RESUMABLE]
+    if args.out is not None:
+        fixed.insert(0, "out")
+    if fixed:
+        raise InputError(f"--{fixed[0].replace('_', '-')}", "cannot change when resuming (only --generations "
+                         "and --workers can; the rest comes from the checkpoint)")
+    d = dict(st["experiment"])
+    if args.generations is not None:
+        if args.generations < st["generation"]:
+            raise InputError("--generations", f"the run already has {st['generation']} generations")
+        d["generations"] = args.generations
+    if args.workers is not None:
+        d["workers"] = args.workers
+    return experiment_from_dict(d), folder
+
+
+def _check_engine(engine: str) -> None:
+    if engine in ("lammps", "auto") and importlib.util.find_spec("lammps") is None:
+        raise InputError("--engine", f"{engine} needs the lammps Python package (pip install lammps mpich), "
+                         "or use --engine linear")
+
+
+def _master(args, mpi_runner=None) -> int:
+    from ..evolution import Evolution, Interrupts
+    from ..parallel import PoolRunner, SerialRunner
+    if args.resume:
+        exp, folder = _resume_experiment(args)
+    else:
+        exp = _experiment(args)
+        folder = _fresh_folder(Path(args.out) if args.out else Path("runs") / exp.run_name())
+    _check_engine(exp.engine)
+    out = None if args.quiet else sys.stderr
+    notes = []
+    if mpi_runner is not None:
+        runner = mpi_runner
+        if exp.workers > 1:
+            notes.append(f"workers = {exp.workers} ignored: the {runner.workers} MPI worker ranks evaluate")
+    elif exp.workers > 1:
+        runner = PoolRunner(exp.workers)
+    else:
+        runner = SerialRunner()
+    execution = {"runner": runner.kind, "workers": runner.workers, "folder": str(folder.path),
+                 "host": socket.gethostname()}
+    interrupts = Interrupts().install()
+    started = folder.exists()
+    evo = Evolution(exp, folder, runner, stream=out, interrupts=interrupts, execution=execution)
+    try:
+        if args.resume:
+            evo.resume()
+            if evo.generation >= exp.generations:
+                print(f"{folder.path}: already complete ({evo.generation} generations)", file=sys.stderr)
+                return 0
+        else:
+            folder.create()
+            for note in notes:
+                folder.log(note)
+            evo.start()
+        for note in notes:
+            print(f"granwork: {note}", file=sys.stderr)
+        evo.run()
+    except KeyboardInterrupt:
+        evo.end_line()
+        runner.close(cancel=True)
+        code = 143 if interrupts.signum == signal.SIGTERM else 130
+        if folder.exists():
+            folder.log(f"interrupted; checkpoint at generation {evo.generation if evo.generation >= 0 else 0}")
+            print(f"granwork: interrupted; generation {max(evo.generation, 0)} is checkpointed: continue with "
+                  f"granwork evolve --resume {folder.path}", file=sys.stderr)
+        else:
+            if not started and folder.path.exists():
+                shutil.rmtree(folder.path, ignore_errors=True)  # nothing resumable was made
+            print("granwork: interrupted before the first generation was complete", file=sys.stderr)
+        return code
+    finally:
+        interrupts.restore()
+    runner.close()
+    folder.log(f"done: {evo.generation} generations, {evo.counters['evaluations']} evaluations, "
+               f"{evo.counters['failures']} failed, {evo.counters['cache_hits']} cache hits")
+    print(f"{folder.path}: {evo.generation} generations done ({folder.results_path})", file=sys.stderr)
+    return 0
+
+
+def run(args) -> int:
+    from ..parallel import ExecutorRunner, mpi_world_size
+    size = mpi_world_size()
+    if size == 1:
+        return _master(args)
+    from mpi4py import MPI
+    from mpi4py.futures import MPICommExecutor
+    with MPICommExecutor(MPI.COMM_WORLD, root=0) as executor:
+        if executor is None:  # a worker rank: served evaluations until the master finished
+            return 0
+        return _master(args, ExecutorRunner(executor, size - 1))

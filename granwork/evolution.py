@@ -1,0 +1,405 @@
+"""The AFPO loop: ask (mutate, add a newcomer), evaluate new genomes once, select, record, checkpoint.
+
+One ``numpy.random.Generator`` in the master draws everything, in a fixed order per generation:
+for each of the ``population - 1`` offspring its parent (uniform over the population sorted by
+id) then its mutation, then the newcomer's genome. Evaluations are deterministic and come back in
+submission order, so a run is the same serially, with ``--workers N`` or under mpiexec, and the
+same after any number of kills and resumes (the RNG's ``bit_generator.state`` is checkpointed).
+
+Ages (textbook AFPO): at the start of a generation every member's age grows by 1; an offspring
+inherits its parent's age; the newcomer has age 0; generation 0's random individuals age 0.
+Lineage: every individual has an id (creation order), its parent's id (-1 for a random one) and
+its clade (the id of the random individual its lineage started from).
+
+Engines: ``lammps`` or ``linear`` score everything; ``auto`` screens with ``linear`` and confirms
+with ``lammps`` each generation's best individual of every objective and, in the last generation,
+the whole Pareto front (a confirmed individual's objectives are its MD values from then on).
+Every result is cached by genome and engine; an unchanged genome is never simulated twice.
+"""
+from __future__ import annotations
+
+import contextlib
+import math
+import signal
+import sys
+import time
+from dataclasses import dataclass, field
+from importlib import metadata
+
+import numpy as np
+
+from . import __version__, afpo
+from . import objectives as objmod
+from .experiment import Experiment
+from .material import Material, from_dict
+from .parallel import Task
+from .runstore import RunFolder, append_results, dumps, hook, init_results, rebuild_results
+
+CONFIRM_ENGINE = "lammps"
+SCREEN_ENGINE = "linear"
+
+
+@dataclass
+class Individual:
+    id: int
+    parent: int
+    clade: int
+    age: int
+    material: Material
+    result: dict | None = None  # {"status", "reason", "gains": {omega: [4]} | None, "engine"}
+    objectives: np.ndarray | None = None  # [k]
+    gains: np.ndarray | None = None  # [k, 4]
+    evaluated: bool = False  # simulated in the current generation
+    seconds: float = 0.0
+    rank: int = 0
+    selected: bool = False
+    pareto: bool = False
+
+    def record(self) -> dict:
+        g = [[None if math.isnan(v) else float(v) for v in row] for row in self.gains]
+        return {"id": self.id, "parent": self.parent, "clade": self.clade, "age": self.age,
+                "material": self.material.to_dict(), "output": self.material.output_index,
+                "selected": self.selected, "rank": self.rank, "pareto": self.pareto,
+                "evaluated": self.evaluated, "status": self.result["status"],
+                "reason": self.result["reason"], "engine": self.result["engine"],
+                "objectives": [float(v) for v in self.objectives], "gains": g,
+                "seconds": round(self.seconds, 6)}
+
+    def state(self) -> dict:
+        """What the checkpoint keeps of a population member."""
+        return {"id": self.id, "parent": self.parent, "clade": self.clade, "age": self.age,
+                "material": self.material.to_dict() | {"rows": self.material.rows, "cols": self.material.cols},
+                "result": result_to_json(self.result)}
+
+
+def result_to_json(r: dict) -> dict:
+    out = dict(r)
+    out["gains"] = None if r["gains"] is None else [[w, list(g)] for w, g in r["gains"].items()]
+    out.pop("seconds", None)
+    return out
+
+
+def result_from_json(r: dict) -> dict:
+    out = dict(r)
+    out["gains"] = None if r["gains"] is None else {float(w): list(g) for w, g in r["gains"]}
+    return out
+
+
+def versions() -> dict:
+    try:
+        lmp = metadata.version("lammps")
+    except metadata.PackageNotFoundError:
+        lmp = "not installed"
+    return {"granwork_version": __version__, "lammps_version": lmp}
+
+
+class Interrupts:
+    """SIGINT and SIGTERM raise KeyboardInterrupt, except inside ``critical()`` where they wait."""
+
+    def __init__(self):
+        self.signum = None
+        self._critical = 0
+        self._pending = False
+        self._old = {}
+
+    def install(self):
+        for s in (signal.SIGINT, signal.SIGTERM):
+            self._old[s] = signal.signal(s, self._handle)
+        return self
+
+    def restore(self):
+        for s, h in self._old.items():
+            signal.signal(s, h)
+        self._old = {}
+
+    def _handle(self, signum, frame):
+        self.signum = signum
+        if self._critical:
+            self._pending = True
+        else:
+            raise KeyboardInterrupt
+
+    @contextlib.contextmanager
+    def critical(self):
+        self._critical += 1
+        try:
+            yield
+        finally:
+            self._critical -= 1
+            if not self._critical and self._pending:
+                self._pending = False
+                raise KeyboardInterrupt
+
+
+def _fmt_seconds(s: float) -> str:
+    if not math.isfinite(s):
+        return "?"
+    s = int(round(s))
+    if s >= 3600:
+        return f"{s // 3600}h{s % 3600 // 60:02d}m"
+    if s >= 60:
+        return f"{s // 60}m{s % 60:02d}s"
+    return f"{s}s"
+
+
+class Evolution:
+    """One run: ``start()`` (generation 0) or ``resume()``, then ``run()`` to the last generation."""
+
+    def __init__(self, exp: Experiment, folder: RunFolder, runner, stream=sys.stderr, interrupts=None,
+                 execution: dict | None = None):
+        self.exp = exp
+        self.folder = folder
+        self.runner = runner
+        self.stream = stream
+        self.interrupts = interrupts or Interrupts()
+        self.model = exp.model_settings()
+        self.space = exp.genome_space()
+        self.objectives = exp.objective_list()
+        self.labels = [o.label for o in self.objectives]
+        self.k = len(self.objectives)
+        self.n = self.space.lattice.n
+        self.execution = execution or {}
+        self.rng = np.random.default_rng(exp.seed)
+        self.generation = -1
+        self.next_id = 0
+        self.population: list[Individual] = []
+        self.cache: dict[str, dict[str, dict]] = {}  # genome key -> engine -> result
+        self.counters = {"evaluations": 0, "failures": 0, "cache_hits": 0}
+        self.journal_bytes = 0
+        self._session_evals = 0
+        self._session_start = time.perf_counter()
+        self._session_gens = 0
+        self._live = False
+
+    # --- setup -------------------------------------------------------------------------------
+    def header(self) -> dict:
+        return {"experiment": self.exp.science(), "execution": self.execution,
+                "model": self.model.to_dict(), "objectives": self.labels, "seed": self.exp.seed,
+                **versions()}
+
+    def _new(self, parent: Individual | None, material: Material, age: int) -> Individual:
+        i = self.next_id
+        self.next_id += 1
+        if parent is None:
+            return Individual(i, -1, i, age, material)
+        return Individual(i, parent.id, parent.clade, age, material)
+
+    def start(self) -> None:
+        """Generation 0: ``population`` random individuals, evaluated, recorded, checkpointed."""
+        self.folder.log(f"start {self.exp.run_name()}: {dumps(self.exp.science())}")
+        init_results(self.folder.results_path, self.header())
+        self.folder.journal_path.write_bytes(b"")
+        t0 = time.perf_counter()
+        self.generation = 0
+        pool = [self._new(None, afpo.random_genome(self.space, self.rng), 0) for _ in range(self.exp.population)]
+        self._evaluate(pool)
+        self._finish_generation(pool, t0)
+
+    def resume(self) -> None:
+        """State from the checkpoint; journal truncated to it and run.h5 rebuilt from it."""
+        st = self.folder.read_checkpoint()
+        self.generation = st["generation"]
+        self.next_id = st["next_id"]
+        self.rng.bit_generator.state = st["rng"]
+        self.counters = dict(st["counters"])
+        self.journal_bytes = st["journal_bytes"]
+        gens = self.folder.read_journal(self.journal_bytes)
+        if not gens or gens[-1]["generation"] != self.generation:
+            raise RuntimeError("the journal does not match the checkpoint")
+        for gen in gens:
+            for r in gen["pool"]:
+                if r["evaluated"]:
+                    self._cache_put(self._key_of(r["material"]), self._result_of_record(r))
+        self.population = []
+        for p in st["population"]:
+            m = from_dict(p["material"])
+            ind = Individual(p["id"], p["parent"], p["clade"], p["age"], m, result_from_json(p["result"]))
+            self._score(ind)
+            self.population.append(ind)
+        rebuild_results(self.folder.results_path, self.header(), gens, self.k, self.n)
+        self.folder.log(f"resumed at generation {self.generation} ({self.runner.kind}, {self.runner.workers} workers)")
+
+    def _key_of(self, material: dict) -> str:
+        return afpo.genome_key(from_dict(material | {"rows": self.space.rows, "cols": self.space.cols}))
+
+    def _result_of_record(self, r: dict) -> dict:
+        if r["status"] != "ok":
+            return {"status": r["status"], "reason": r["reason"], "gains": None, "engine": r["engine"]}
+        w_m = r["material"].get("omega")
+        gains = {}
+        for o, g in zip(self.objectives, r["gains"]):
+            gains[o.drive(w_m, self.model.omega)] = [float(v) for v in g]
+        return {"status": "ok", "reason": None, "gains": gains, "engine": r["engine"]}
+
+    # --- evaluation --------------------------------------------------------------------------
+    def _cache_put(self, key: str, result: dict) -> None:
+        self.cache.setdefault(key, {})[result["engine"]] = {k: v for k, v in result.items() if k != "seconds"}
+
+    def _cached(self, key: str, engines: tuple[str, ...]) -> dict | None:
+        entry = self.cache.get(key, {})
+        for e in engines:
+            if e in entry:
+                return entry[e]
+        return None
+
+    def _engines(self) -> tuple[str, ...]:
+        """Engines whose results an individual may use, preferred first; the last one screens."""
+        if self.exp.engine == "auto":
+            return (CONFIRM_ENGINE, SCREEN_ENGINE)
+        return (self.exp.engine,)
+
+    def _score(self, ind: Individual) -> None:
+        r = ind.result
+        ind.objectives, ind.gains = objmod.score(
+            self.objectives, None if r["status"] != "ok" else {w: np.asarray(g) for w, g in r["gains"].items()},
+            ind.material.omega, self.model.omega, self.model.rounding)
+
+    def _run_tasks(self, inds: list[Individual], engine: str, use_cache: tuple[str, ...]) -> None:
+        """Results for ``inds`` from the cache or from one batch of evaluations on ``engine``."""
+        todo: dict[str, Task] = {}
+        keys = []
+        for ind in inds:
+            key = afpo.genome_key(ind.material)
+            keys.append(key)
+            if self._cached(key, use_cache) is None and key not in todo:
+                omegas = objmod.drive_frequencies(self.objectives, ind.material.omega, self.model.omega)
+                mdict = ind.material.to_dict() | {"rows": ind.material.rows, "cols": ind.material.cols}
+                todo[key] = Task(mdict, self.model.to_dict(), tuple(omegas), engine)
+        fresh = {}
+        if todo:
+            hook("evaluating", self.generation)
+            results = self.runner.map(list(todo.values()))
+            for key, res in zip(todo, results):
+                fresh[key] = res
+                self._cache_put(key, res)
+                self.counters["evaluations"] += 1
+                self._session_evals += 1
+                if res["status"] != "ok":
+                    self.counters["failures"] += 1
+        seen = set()
+        for ind, key in zip(inds, keys):
+            if key in fresh and key not in seen:
+                seen.add(key)
+                ind.result = dict(fresh[key])
+                ind.seconds = float(fresh[key]["seconds"])
+                ind.evaluated = True
+            else:
+                ind.result = dict(self._cached(key, use_cache))
+                ind.evaluated = False
+                ind.seconds = 0.0
+                self.counters["cache_hits"] += 1
+            self._score(ind)
+
+    def _evaluate(self, inds: list[Individual]) -> None:
+        engines = self._engines()
+        self._run_tasks(inds, engines[-1], engines)
+
+    def _confirm(self, inds: list[Individual]) -> None:
+        """``auto``: MD for those of ``inds`` not yet scored by it (their objectives replaced)."""
+        todo = [i for i in inds if i.result["engine"] != CONFIRM_ENGINE]
+        if not todo:
+            return
+        before = {i.id: i.evaluated for i in todo}
+        self._run_tasks(todo, CONFIRM_ENGINE, (CONFIRM_ENGINE,))
+        for i in todo:
+            i.evaluated = i.evaluated or before[i.id]
+
+    # --- one generation ----------------------------------------------------------------------
+    def step(self) -> None:
+        t0 = time.perf_counter()
+        self.generation += 1
+        for ind in self.population:
+            ind.age += 1
+            ind.evaluated = False
+            ind.seconds = 0.0
+        size = self.exp.population
+        offspring = []
+        for _ in range(size - 1):
+            parent = self.population[int(self.rng.integers(size))]
+            child = afpo.mutate(parent.material, self.space, self.rng)
+            offspring.append(self._new(parent, child, parent.age))
+        newcomer = self._new(None, afpo.random_genome(self.space, self.rng), 0)
+        new = offspring + [newcomer]
+        self._evaluate(new)
+        self._finish_generation(self.population + new, t0)
+
+    def _best_rows(self, inds: list[Individual]) -> list[Individual]:
+        out = []
+        for j in range(self.k):
+            best = min(inds, key=lambda i: (i.objectives[j], i.id))
+            if best not in out:
+                out.append(best)
+        return out
+
+    def _finish_generation(self, pool: list[Individual], t0: float) -> None:
+        ids = np.array([i.id for i in pool])
+        sel = afpo.select(np.array([i.age for i in pool]), np.array([i.objectives for i in pool]),
+                          ids, self.exp.population)
+        for i, ind in enumerate(pool):
+            ind.rank = int(sel.rank[i])
+            ind.selected = False
+            ind.pareto = False
+        survivors = [pool[i] for i in sel.keep]
+        for ind in survivors:
+            ind.selected = True
+        if self.exp.engine == "auto":
+            self._confirm(self._best_rows(survivors))
+            if self.generation == self.exp.generations:
+                front = afpo.pareto_front(np.array([i.objectives for i in survivors]),
+                                          np.array([i.id for i in survivors]))
+                self._confirm([survivors[i] for i in front])
+        front = afpo.pareto_front(np.array([i.objectives for i in survivors]), np.array([i.id for i in survivors]))
+        for i in front:
+            survivors[i].pareto = True
+        self.population = survivors
+        record = {"generation": self.generation, "pool": [ind.record() for ind in pool],
+                  "seconds": round(time.perf_counter() - t0, 6), **self.counters}
+        with self.interrupts.critical():
+            self.journal_bytes = self.folder.append_journal(record)
+            append_results(self.folder.results_path, record, self.k, self.n)
+            self.folder.write_checkpoint(self.state())
+        self._session_gens += 1
+        self._progress(record)
+
+    def state(self) -> dict:
+        from .runstore import FORMAT, FORMAT_VERSION
+        return {"format": FORMAT, "version": FORMAT_VERSION, "experiment": self.exp.to_dict(),
+                "generation": self.generation, "next_id": self.next_id,
+                "rng": self.rng.bit_generator.state, "counters": self.counters,
+                "journal_bytes": self.journal_bytes,
+                "complete": self.generation >= self.exp.generations,
+                "population": [i.state() for i in self.population], **versions()}
+
+    # --- progress ----------------------------------------------------------------------------
+    def _progress(self, record: dict) -> None:
+        best = [min(i.objectives[j] for i in self.population) for j in range(self.k)]
+        elapsed = time.perf_counter() - self._session_start
+        rate = self._session_evals / elapsed if elapsed > 0 else float("nan")
+        left = self.exp.generations - self.generation
+        eta = elapsed / self._session_gens * left if self._session_gens else float("nan")
+        bests = "  ".join(f"{lab}={v:.2f}" for lab, v in zip(self.labels, best))
+        line = (f"gen {self.generation}/{self.exp.generations}  best {bests}  "
+                f"evals {self.counters['evaluations']} ({rate:.1f}/s)  cached {self.counters['cache_hits']}  "
+                f"failed {self.counters['failures']}  left {_fmt_seconds(eta)}")
+        self.folder.log(line)
+        if self.stream is None:
+            return
+        if getattr(self.stream, "isatty", lambda: False)():
+            self.stream.write("\r\033[K" + line)
+            self._live = True
+            if left == 0:
+                self.stream.write("\n")
+                self._live = False
+        else:
+            self.stream.write(line + "\n")
+        self.stream.flush()
+
+    def end_line(self) -> None:
+        if self._live and self.stream is not None:
+            self.stream.write("\n")
+            self._live = False
+
+    def run(self) -> None:
+        while self.generation < self.exp.generations:
+            self.step()
+        self.end_line()

@@ -1,0 +1,404 @@
+"""A run's folder on disk: crash-safe checkpoint and journal, the run.h5 results file, the log.
+
+``runs/NAME/``::
+
+    run.h5           results (layout below), appended after every generation
+    checkpoint.json  the state to continue from: population, RNG state, counters, journal length
+    journal.jsonl    one JSON line per generation with every candidate (the source of run.h5 and
+                     of the evaluation cache); only its first ``journal_bytes`` bytes are valid
+    evolve.log       human-readable log, one line per generation
+
+Crash safety. Per generation the master (1) appends the generation's line to the journal and
+fsyncs it, (2) appends the generation to run.h5, (3) replaces checkpoint.json atomically
+(temporary file, fsync, ``os.replace``, fsync of the folder). A kill at any moment leaves a
+checkpoint that is complete and names a journal prefix that is complete; ``--resume`` truncates
+the journal to that prefix and rebuilds run.h5 from it (into a temporary file, renamed), so a
+half-written journal line or a half-appended run.h5 never survives. Nothing is pickled.
+
+run.h5 layout (H5MD-like: a creator header, parameters, per-step observables with ``step``)::
+
+    /h5md                       attrs version = [1, 1]; /h5md/creator attrs name, version
+    /parameters                 attrs: experiment (JSON: the settings that determine the run),
+                                execution (JSON: workers, runner, folder), model (JSON),
+                                objectives (labels, e.g. ["nand@10", "nand@20"]), seed,
+                                granwork_version, lammps_version
+    /individuals/               one row per candidate per generation (the population before
+                                selection: survivors, offspring and the newcomer), generation-major
+        generation [M] int32    id [M] int64    parent [M] int64 (-1: random)   clade [M] int64
+        age [M] int32           selected [M] u1 (survived selection)   rank [M] int32 (front on
+        age + objectives)       pareto [M] u1 (selected and non-dominated on the objectives)
+        evaluated [M] u1 (simulated in this generation; 0: carried over or found in the cache)
+        failed [M] u1           engine [M] str (what scored it: lammps | linear)
+        stiffness [M, n] f8     input1, input2, output [M] int32    omega, phase [M] f8 (NaN:
+        not evolved)            objectives [M, k] f8 (1e9 for a failure)
+        gains [M, k, 4] f8      (the gains objective j was computed from, case order 00 01 10 11)
+    /generations/               step [G] int32, offset [G] int64, count [G] int64: the rows of
+                                generation step[i] are individuals[offset[i]:offset[i]+count[i]]
+    /observables/<name>/        step [G], value: best_objectives [G, k] and mean_objectives
+                                [G, k] over the selected population (mean over non-failed),
+                                evaluations, failures, cache_hits [G] (cumulative counts)
+    /timing/                    generation_seconds [G], seconds [M] (wall clock, not reproducible)
+
+Generation 0 is the random initial population; G = generations done + 1.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+
+CHECKPOINT = "checkpoint.json"
+JOURNAL = "journal.jsonl"
+RESULTS = "run.h5"
+LOG = "evolve.log"
+FORMAT = "granwork.evolve.checkpoint"
+FORMAT_VERSION = 1
+HOOK_ENV = "GRANWORK_EVOLVE_HOOK"
+
+
+# --- fault injection for the crash tests ------------------------------------------------------
+
+def hook(point: str, generation: int) -> None:
+    """``GRANWORK_EVOLVE_HOOK="point@generation[:sleep=S]"[,...]``: SIGKILL (or sleep) here.
+
+    Points: ``evaluating`` (between two evaluations), ``journal`` (half a journal line written),
+    ``h5`` (inside the run.h5 append), ``checkpoint`` (temporary checkpoint written, not renamed).
+    Only the crash tests set it.
+    """
+    spec = os.environ.get(HOOK_ENV)
+    if not spec:
+        return
+    for item in spec.split(","):
+        where, _, action = item.partition(":")
+        p, _, g = where.partition("@")
+        if p == point and g.isdigit() and int(g) == generation:
+            if action.startswith("sleep="):
+                time.sleep(float(action[6:]))
+            else:
+                os.kill(os.getpid(), signal.SIGKILL)
+
+
+# --- atomic files -----------------------------------------------------------------------------
+
+def fsync_dir(folder: Path) -> None:
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def write_atomic(path: Path, data: bytes, generation: int = -1) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    hook("checkpoint", generation)
+    os.replace(tmp, path)
+    fsync_dir(path.parent)
+
+
+def _json_default(v):
+    if isinstance(v, np.integer):
+        return int(v)
+    if isinstance(v, np.floating):
+        return float(v)
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    raise TypeError(f"not JSON-able: {type(v).__name__}")
+
+
+def dumps(obj) -> str:
+    return json.dumps(obj, default=_json_default, allow_nan=False, separators=(",", ":"))
+
+
+# --- the folder -------------------------------------------------------------------------------
+
+class RunFolder:
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+
+    @property
+    def checkpoint_path(self) -> Path:
+        return self.path / CHECKPOINT
+
+    @property
+    def journal_path(self) -> Path:
+        return self.path / JOURNAL
+
+    @property
+    def results_path(self) -> Path:
+        return self.path / RESULTS
+
+    @property
+    def log_path(self) -> Path:
+        return self.path / LOG
+
+    def exists(self) -> bool:
+        return self.checkpoint_path.exists()
+
+    def writable_problem(self) -> str | None:
+        """Why the run cannot be written here (None: it can). Creates nothing."""
+        p = self.path.resolve()
+        probe = p
+        while not probe.exists():
+            probe = probe.parent
+        if not probe.is_dir():
+            return f"{probe} is not a folder"
+        if not os.access(probe, os.W_OK | os.X_OK):
+            return f"{probe} is not writable"
+        if p.exists() and any(p.iterdir()):
+            return "exists and is not empty (use --resume to continue a run, or another --out)"
+        return None
+
+    def create(self) -> None:
+        self.path.mkdir(parents=True, exist_ok=True)
+        probe = self.path / ".write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+
+    # checkpoint
+    def read_checkpoint(self) -> dict:
+        return json.loads(self.checkpoint_path.read_text())
+
+    def write_checkpoint(self, state: dict) -> None:
+        write_atomic(self.checkpoint_path, dumps(state).encode(), state.get("generation", -1))
+
+    # journal
+    def append_journal(self, record: dict) -> int:
+        """Append one generation's line, fsynced; returns the journal's new length in bytes."""
+        line = (dumps(record) + "\n").encode()
+        with open(self.journal_path, "ab") as f:
+            half = len(line) // 2
+            f.write(line[:half])
+            f.flush()
+            hook("journal", record["generation"])
+            f.write(line[half:])
+            f.flush()
+            os.fsync(f.fileno())
+            return f.tell()
+
+    def read_journal(self, nbytes: int) -> list[dict]:
+        """The valid journal prefix; the file is truncated to it (dropping any torn tail)."""
+        with open(self.journal_path, "r+b") as f:
+            f.truncate(nbytes)
+            f.seek(0)
+            data = f.read()
+            os.fsync(f.fileno())
+        return [json.loads(line) for line in data.splitlines() if line.strip()]
+
+    def log(self, text: str) -> None:
+        with open(self.log_path, "a") as f:
+            f.write(time.strftime("%Y-%m-%d %H:%M:%S ") + text + "\n")
+
+
+# --- run.h5 -----------------------------------------------------------------------------------
+
+def _nan(v):
+    return float("nan") if v is None else float(v)
+
+
+def _columns(gen: dict, k: int, n: int) -> dict[str, np.ndarray]:
+    pool = gen["pool"]
+    m = len(pool)
+    cols = {
+        "generation": np.full(m, gen["generation"], dtype=np.int32),
+        "id": np.array([r["id"] for r in pool], dtype=np.int64),
+        "parent": np.array([r["parent"] for r in pool], dtype=np.int64),
+        "clade": np.array([r["clade"] for r in pool], dtype=np.int64),
+        "age": np.array([r["age"] for r in pool], dtype=np.int32),
+        "selected": np.array([r["selected"] for r in pool], dtype=np.uint8),
+        "rank": np.array([r["rank"] for r in pool], dtype=np.int32),
+        "pareto": np.array([r["pareto"] for r in pool], dtype=np.uint8),
+        "evaluated": np.array([r["evaluated"] for r in pool], dtype=np.uint8),
+        "failed": np.array([r["status"] != "ok" for r in pool], dtype=np.uint8),
+        "engine": np.array([r["engine"] for r in pool], dtype=object),
+        "stiffness": np.array([r["material"]["stiffness"] for r in pool], dtype=float).reshape(m, n),
+        "input1": np.array([r["material"]["input1"] for r in pool], dtype=np.int32),
+        "input2": np.array([r["material"]["input2"] for r in pool], dtype=np.int32),
+        "output": np.array([r["output"] for r in pool], dtype=np.int32),
+        "omega": np.array([_nan(r["material"].get("omega")) for r in pool]),
+        "phase": np.array([_nan(r["material"].get("phase")) for r in pool]),
+        "objectives": np.array([r["objectives"] for r in pool], dtype=float).reshape(m, k),
+        "gains": np.array([[[_nan(v) for v in g] for g in r["gains"]] for r in pool]).reshape(m, k, 4),
+    }
+    return cols
+
+
+def _append(group, name: str, values: np.ndarray) -> int:
+    import h5py
+    if name not in group:
+        kwargs = {}
+        if values.dtype == object:
+            kwargs["dtype"] = h5py.string_dtype()
+        chunk = (max(256, len(values)),) + values.shape[1:]
+        group.create_dataset(name, data=values, maxshape=(None,) + values.shape[1:], chunks=chunk,
+                             compression="gzip" if values.ndim > 1 else None, shuffle=values.ndim > 1,
+                             **kwargs)
+        return 0
+    ds = group[name]
+    start = ds.shape[0]
+    ds.resize(start + len(values), axis=0)
+    ds[start:] = values
+    return start
+
+
+def generation_stats(gen: dict, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Best and mean of every objective over the selected population (mean over non-failed)."""
+    sel = [r for r in gen["pool"] if r["selected"]]
+    objs = np.array([r["objectives"] for r in sel], dtype=float).reshape(len(sel), k)
+    ok = np.array([r["status"] == "ok" for r in sel])
+    best = objs.min(axis=0)
+    mean = objs[ok].mean(axis=0) if ok.any() else np.full(k, np.nan)
+    return best, mean
+
+
+def init_results(path: Path, header: dict) -> None:
+    """A new run.h5 with its header (``header``: attrs for /parameters, JSON-able)."""
+    import h5py
+    with h5py.File(path, "w") as f:
+        h = f.create_group("h5md")
+        h.attrs["version"] = np.array([1, 1], dtype=np.int32)
+        c = h.create_group("creator")
+        c.attrs["name"] = "granwork"
+        c.attrs["version"] = header["granwork_version"]
+        p = f.create_group("parameters")
+        for key, value in header.items():
+            if isinstance(value, (dict, list)) and key != "objectives":
+                p.attrs[key] = dumps(value)
+            elif value is None:
+                p.attrs[key] = ""
+            else:
+                p.attrs[key] = value
+
+
+def append_results(path: Path, gen: dict, k: int, n: int) -> None:
+    """Append one generation (a journal record) to run.h5."""
+    import h5py
+    cols = _columns(gen, k, n)
+    best, mean = generation_stats(gen, k)
+    g = gen["generation"]
+    with h5py.File(path, "a") as f:
+        ind = f.require_group("individuals")
+        offset = None
+        for name, values in cols.items():
+            start = _append(ind, name, values)
+            offset = start if offset is None else offset
+            if name == "id":
+                hook("h5", g)
+        gens = f.require_group("generations")
+        _append(gens, "step", np.array([g], dtype=np.int32))
+        _append(gens, "offset", np.array([offset], dtype=np.int64))
+        _append(gens, "count", np.array([len(gen["pool"])], dtype=np.int64))
+        obs = f.require_group("observables")
+        for name, value in (("best_objectives", best[None, :]), ("mean_objectives", mean[None, :]),
+                            ("evaluations", np.array([gen["evaluations"]], dtype=np.int64)),
+                            ("failures", np.array([gen["failures"]], dtype=np.int64)),
+                            ("cache_hits", np.array([gen["cache_hits"]], dtype=np.int64))):
+            grp = obs.require_group(name)
+            _append(grp, "step", np.array([g], dtype=np.int32))
+            _append(grp, "value", value)
+        t = f.require_group("timing")
+        _append(t, "generation_seconds", np.array([gen["seconds"]]))
+        _append(t, "seconds", np.array([r["seconds"] for r in gen["pool"]], dtype=float))
+
+
+def rebuild_results(path: Path, header: dict, generations: list[dict], k: int, n: int) -> None:
+    """run.h5 made again from journal records, into a temporary file that replaces it."""
+    tmp = path.with_name(path.name + ".tmp")
+    init_results(tmp, header)
+    for gen in generations:
+        append_results(tmp, gen, k, n)
+    with open(tmp, "rb") as f:
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    fsync_dir(path.parent)
+
+
+# --- reading a run ----------------------------------------------------------------------------
+
+class Run:
+    """run.h5 read into memory (a finished or running run), for summaries and figures."""
+
+    def __init__(self, folder: str | Path):
+        import h5py
+        self.folder = Path(folder)
+        path = self.folder / RESULTS if self.folder.is_dir() else self.folder
+        self.path = path
+        last_err = None
+        for _ in range(20):  # the writer holds the file for a moment each generation
+            try:
+                with h5py.File(path, "r", locking=False) as f:
+                    self._read(f)
+                return
+            except (OSError, KeyError) as err:
+                last_err = err
+                time.sleep(0.1)
+        raise last_err
+
+    def _read(self, f) -> None:
+        p = f["parameters"].attrs
+        self.experiment = json.loads(p["experiment"])
+        self.execution = json.loads(p["execution"])
+        self.model = json.loads(p["model"])
+        self.objectives = [str(s) for s in p["objectives"]]
+        self.granwork_version = str(p["granwork_version"])
+        self.lammps_version = str(p["lammps_version"])
+        self.name = self.folder.name if self.folder.is_dir() else self.folder.stem
+        ind = f["individuals"]
+        self.ind = {name: ind[name][...] for name in ind}
+        self.ind["engine"] = np.array([s.decode() if isinstance(s, bytes) else str(s) for s in self.ind["engine"]])
+        g = f["generations"]
+        self.steps = g["step"][...]
+        self.offset = g["offset"][...]
+        self.count = g["count"][...]
+        obs = f["observables"]
+        self.best = obs["best_objectives/value"][...]
+        self.mean = obs["mean_objectives/value"][...]
+        self.evaluations = obs["evaluations/value"][...]
+        self.failures = obs["failures/value"][...]
+        self.cache_hits = obs["cache_hits/value"][...]
+        self.generation_seconds = f["timing/generation_seconds"][...]
+
+    @property
+    def generations_done(self) -> int:
+        return int(self.steps[-1]) if len(self.steps) else -1
+
+    def rows(self, generation: int, selected_only: bool = True) -> np.ndarray:
+        i = int(np.searchsorted(self.steps, generation))
+        if i >= len(self.steps) or self.steps[i] != generation:
+            raise KeyError(f"generation {generation} is not in the run")
+        r = np.arange(self.offset[i], self.offset[i] + self.count[i])
+        if selected_only:
+            r = r[self.ind["selected"][r] == 1]
+        return r
+
+    def material(self, row: int) -> dict:
+        """The material file dict of one row (what ``granwork evaluate`` reads)."""
+        exp = self.experiment
+        d = {"stiffness": [float(v) for v in self.ind["stiffness"][row]],
+             "input1": int(self.ind["input1"][row]), "input2": int(self.ind["input2"][row])}
+        lat = exp.get("lattice", {})
+        rows, cols = lat.get("rows", 5), lat.get("cols", 6)
+        if (rows, cols) != (5, 6):
+            d["rows"], d["cols"] = rows, cols
+        if lat.get("source") is not None:
+            d["source"] = lat["source"]
+        if exp.get("evolve", {}).get("output") or lat.get("output") is not None:
+            d["output"] = int(self.ind["output"][row])
+        for key in ("omega", "phase"):
+            v = float(self.ind[key][row])
+            if not math.isnan(v):
+                d[key] = v
+        return d
