@@ -98,24 +98,108 @@ class Layout:
         return cls(type_k, tuple(index[k] for k in m.stiffness), classes)
 
 
+class Drive(tuple):
+    """One copy of a scene with extras to its drive; unpacks as ``(case, omega)`` like a plain item.
+
+    ``extra_omegas``: further angular frequencies added to the drive of the source and of the
+    inputs carrying a 1, each with the same amplitude: x = x_relaxed + a*sum_j sin(w_j*t + phase)
+    (the simultaneous two-frequency drive of polycomputation).
+    ``noise``: {particle index: array [steps]} added to that port's prescribed x at every step
+    (step n gets ``noise[n]``; step 0 is the relaxed place, as for the sine). Only the source and
+    inputs carrying a 1 take noise; a held input stays held.
+    Plain ``(case, omega)`` items render exactly as before.
+    """
+
+    def __new__(cls, case: str, omega: float, extra_omegas=(), noise=None):
+        self = super().__new__(cls, (case, float(omega)))
+        self.extra_omegas = tuple(float(w) for w in extra_omegas)
+        self.noise = {int(p): np.asarray(v, dtype=float) for p, v in (noise or {}).items()}
+        return self
+
+
+def _extras(item) -> tuple[tuple[float, ...], dict]:
+    return getattr(item, "extra_omegas", ()), getattr(item, "noise", None) or {}
+
+
 def _drive_groups(m: Material, model: Model, scene: Scene) -> tuple[list[tuple[str, list[int]]], list[int]]:
-    """[(group name, atom ids)] of moving ports per omega (and phase-shifted input 2), and held ids."""
+    """[(group name, atom ids)] of moving ports per omega (and phase-shifted input 2), and held ids.
+
+    Copies with several frequencies move in groups ``sum<k>``/``sumphase<k>``; a port with its own
+    noise moves alone in group ``noise_<atom id>``.
+    """
     phase = m.phase if m.phase is not None else model.phase
     groups: dict[str, list[int]] = {}
     held: list[int] = []
     omegas = sorted({w for _, w in scene})
-    for r, (c, w) in enumerate(scene):
-        j = omegas.index(w) + 1
-        groups.setdefault(f"drive_w{j}", []).append(atom_id(m, r, m.source_index))
+    combos = sorted({(item[1],) + _extras(item)[0] for item in scene if _extras(item)[0]})
+    for r, item in enumerate(scene):
+        c, w = item
+        extra, noise = _extras(item)
+        if extra:
+            k = combos.index((w,) + extra) + 1
+            main, shifted = f"sum{k}", f"sumphase{k}"
+        else:
+            j = omegas.index(w) + 1
+            main, shifted = f"drive_w{j}", f"phase_w{j}"
+        src = atom_id(m, r, m.source_index)
+        if m.source_index in noise:
+            groups[f"noise_{src}"] = [src]
+        else:
+            groups.setdefault(main, []).append(src)
         for bit, port in zip(c, (m.input1, m.input2)):
             aid = atom_id(m, r, port)
             if bit == "0":
                 held.append(aid)
+            elif port in noise:
+                groups[f"noise_{aid}"] = [aid]
             elif port == m.input2 and phase != 0.0:
-                groups.setdefault(f"phase_w{j}", []).append(aid)
+                groups.setdefault(shifted, []).append(aid)
             else:
-                groups[f"drive_w{j}"].append(aid)
+                groups.setdefault(main, []).append(aid)
     return list(groups.items()), held
+
+
+def _group_signals(m: Material, model: Model, scene: Scene) -> dict[str, tuple[tuple[tuple[float, float], ...], np.ndarray | None]]:
+    """For the groups of copies with extras: name -> (((omega, phase), ...) sine terms, noise or None)."""
+    phase = m.phase if m.phase is not None else model.phase
+    out = {}
+    combos = sorted({(item[1],) + _extras(item)[0] for item in scene if _extras(item)[0]})
+    for r, item in enumerate(scene):
+        c, w = item
+        extra, noise = _extras(item)
+        ws = (w,) + extra
+        if extra:
+            k = combos.index(ws) + 1
+            out[f"sum{k}"] = (tuple((v, 0.0) for v in ws), None)
+            out[f"sumphase{k}"] = (tuple((v, phase) for v in ws), None)
+        for port, bit in ((m.source_index, "1"), (m.input1, c[0]), (m.input2, c[1])):
+            if port in noise and bit == "1":
+                ph = phase if port == m.input2 and port != m.source_index else 0.0
+                out[f"noise_{atom_id(m, r, port)}"] = (tuple((v, ph) for v in ws), noise[port])
+    return out
+
+
+def _signal_lines(name: str, terms, noise: np.ndarray | None, model: Model, dt: float) -> list[str]:
+    """fix move variable for a group whose x is a sum of sines (t from this run's start) plus noise."""
+    a = _num(model.amplitude)
+    wts = [f"{_num(w)}*elapsed*{_num(dt)}+{_num(ph)}" for w, ph in terms]
+    x = "+".join(f"{a}*sin({wt})" for wt in wts)
+    v = "+".join(f"{a}*{_num(w)}*cos({wt})" for (w, _), wt in zip(terms, wts))
+    lines = []
+    if noise is not None:
+        if noise.shape != (model.steps,):
+            raise ValueError(f"noise of {name} has shape {noise.shape}, expected ({model.steps},)")
+        # step n of the run reads element n+1 (LAMMPS vectors count from 1)
+        lines += [f"variable        {name}_n vector [" + ",".join(_num(z) for z in noise) + "]",
+                  "variable        granwork_n1 equal elapsed+1"]
+        x += f"+v_{name}_n[v_granwork_n1]"
+    # y displacement and velocity are given as 0 so y is held (a NULL y would be integrated freely)
+    lines += [f"variable        {name}_x equal {x}",
+              f"variable        {name}_v equal {v}",
+              "variable        granwork_zero equal 0.0",
+              f"fix             {name} {name} move variable v_{name}_x v_granwork_zero NULL "
+              f"v_{name}_v v_granwork_zero NULL"]
+    return lines
 
 
 def group_count(m: Material, model: Model, scene: Scene) -> int:
@@ -228,7 +312,11 @@ def case(m: Material, model: Model, scene: Scene, tracked: list[int], dump_file:
     omegas = sorted({w for _, w in scene})
     drives, _ = _drive_groups(m, model, scene)
     lines = []
+    signals = _group_signals(m, model, scene)
     for name, _ in drives:
+        if name in signals:  # several frequencies or noise (Drive items)
+            lines += _signal_lines(name, *signals[name], model, dt)
+            continue
         w = omegas[int(name.rsplit("w", 1)[1]) - 1]
         a = _num(model.amplitude)
         if name.startswith("drive"):
