@@ -97,3 +97,45 @@ def format_speed(rows: list[dict]) -> str:
                      f"{r['speedup_vs_published']:11.0f} {err:>33s}")
     lines.append(f"published simulator: {PUBLISHED_SECONDS} s per material and omega (shared/STACK.md)")
     return "\n".join(lines)
+
+
+SCALE_SIDES = ((5, 6), (10, 10), (20, 20), (40, 40))
+
+
+def scale(model: Model, omegas: list[float], seed: int = 0, sides=SCALE_SIDES, repeats: int = 3) -> list[dict]:
+    """Time per material against the number of disks N, both engines, with the fitted exponent."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for engine_name in ("lammps", "linear"):
+        engine = make_engine(engine_name)
+        ns, ts = [], []
+        for rows_, cols in sides:
+            mats = random_materials(repeats + 1, rng, rows_, cols)
+            times = []
+            for i, m in enumerate(mats):
+                t0 = time.perf_counter()
+                ev = evaluate(m, model, omegas, engine)
+                if i > 0:
+                    times.append(time.perf_counter() - t0)
+            n = rows_ * cols
+            ns.append(n)
+            ts.append(float(np.median(times)))
+            rows.append({"engine": engine_name, "rows": rows_, "cols": cols, "n": n, "median_s": ts[-1],
+                         "status": ev.status, "reason": ev.reason})
+        slope = float(np.polyfit(np.log(ns), np.log(ts), 1)[0])
+        for r in rows:
+            if r["engine"] == engine_name:
+                r["exponent"] = slope
+    return rows
+
+
+def format_scale(rows: list[dict]) -> str:
+    head = f"{'engine':8s} {'lattice':>8s} {'N':>6s} {'median s':>10s}  status"
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        lines.append(f"{r['engine']:8s} {r['rows']:>3d} x {r['cols']:<3d} {r['n']:6d} {r['median_s']:10.4f}  "
+                     f"{r['status']}{'' if r['reason'] is None else ' (' + r['reason'] + ')'}")
+    for e in dict.fromkeys(r["engine"] for r in rows):
+        exp = next(r["exponent"] for r in rows if r["engine"] == e)
+        lines.append(f"{e}: time ~ N^{exp:.2f} (least-squares fit of log time on log N)")
+    return "\n".join(lines)

@@ -147,8 +147,12 @@ class LammpsEngine:
     def drive(self, m: Material, model: Model, run: MaterialRun, scene: Scene, tracked: list[int]) -> None:
         """All of ``scene`` in one run from the relaxed state of ``run``; fills ``run.cases``."""
         t0 = time.perf_counter()
-        self._commands("clear\n" + render.system(m, model, scene, self._relaxed_lammps)
-                       + f"\nreset_timestep {self._clock}\n" + render.case(m, model, scene, tracked))
+        warm = ""
+        if model.warm_start:
+            from . import warmstart
+            warm = warmstart.commands(m, model, self._relaxed_lammps, scene) + "\n"
+        self._commands("clear\n" + render.system(m, model, scene, self._relaxed_lammps) + "\n" + warm
+                       + f"reset_timestep {self._clock}\n" + render.case(m, model, scene, tracked))
         cols = render.record_columns(m, scene, tracked)
         try:
             data = []

@@ -15,9 +15,10 @@ from .geometry import Lattice
 CONTACTS = ("harmonic", "lj")
 MIXINGS = ("published", "series")
 # How the viscous force -B v enters velocity Verlet:
-#   published  : v of the previous full step (the published code; first order in dt)
-#   half-step  : v at the half step, LAMMPS's own fix viscous (first order)
-#   second-order: v^{n-1/2} + dt/2 a^{n-1}, an O(dt^2) estimate of v^n
+#   published   : v of the previous full step (the published code; first order in dt)
+#   half-step   : v at the half step, LAMMPS's own fix viscous (first order)
+#   second-order: fix viscous with the mass raised by B dt/2, which cancels the first-order
+#                 term exactly (render.effective_mass); O(dt^2) at no extra cost
 DAMPING_SCHEMES = ("published", "half-step", "second-order")
 SPECTRAL = ("fft", "projection")
 
@@ -39,6 +40,7 @@ class Model:
     discard: float = 0.5  # leading fraction of the samples dropped as transient
     rounding: int | None = 2  # decimals the gains are rounded to before scoring (None: none)
     fire_ftol: float = 1e-11  # relaxation stops when sum |F components| < fire_ftol (published)
+    warm_start: bool = False  # start the driven run on the linear steady state (granwork.warmstart)
 
     def timestep(self, lattice: Lattice) -> float:
         return self.dt if self.dt is not None else lattice.diameter / self.dt_ratio

@@ -267,7 +267,7 @@ def system(m: Material, model: Model, scene: Scene, positions: np.ndarray | None
     ports.append("group           mobile subtract all " + " ".join([n for n, _ in drives] + (["held"] if held else [])))
     return _fill("system.lmp", rows=lat.rows, cols=lat.cols, n=m.n, diameter=_num(d), lx=_num(lat.lx),
                  ly=_num(lat.ly), nrep=len(scene), pitch=_num(h), box_ly=_num((len(scene) - 1) * h + lat.ly),
-                 ntypes=len(layout.type_k), create_atoms=atoms, mass=_num(model.mass), contact_comment=comment,
+                 ntypes=len(layout.type_k), create_atoms=atoms, mass=_num(effective_mass(model, m)), contact_comment=comment,
                  pair_style=pair_style, pair_modify=pair_modify, pair_coeffs="\n".join(coeffs),
                  skin=_num(0.1 * d), wall_comment=wall_comment, slabs=slabs, walls=walls,
                  port_groups="\n".join(ports))
@@ -286,19 +286,29 @@ def relax(m: Material, model: Model) -> str:
                  fire_dt=_num(0.01 * d * math.sqrt(10 / 11)), maxiter=max(100_000, 400 * m.n))
 
 
+def effective_mass(model: Model, m: Material) -> float:
+    """The mass LAMMPS integrates with.
+
+    ``second-order``: fix viscous applies -B v^{n-1/2}; in Stormer form that is
+    m (x^{n+1} - 2x^n + x^{n-1})/dt^2 + B (x^n - x^{n-1})/dt = F, whose backward difference makes
+    the scheme solve (m - B dt/2) a = F - B v to O(dt^2). Integrating with m + B dt/2 cancels that
+    first-order term exactly, for free. The drive is kinematic and the relaxation ends at the
+    energy minimum, so the mass enters nowhere else.
+    """
+    if model.damping_scheme == "second-order":
+        return model.mass + model.damping * model.timestep(m.lattice) / 2
+    return model.mass
+
+
 def _damping_fixes(model: Model) -> str:
     b = model.damping
-    prev = ["fix             vprev mobile store/state 1 vx vy",
-            "variable        dampx atom {c}*f_vprev[1]",
-            "variable        dampy atom {c}*f_vprev[2]",
-            "fix             damping_prev mobile addforce v_dampx v_dampy 0.0"]
-    if model.damping_scheme == "half-step":
+    if model.damping_scheme in ("half-step", "second-order"):
         return f"fix             damping mobile viscous {_num(b)}"
-    if model.damping_scheme == "published":
-        # -B v^{n-1}: the velocity at the end of the previous step, stored by fix store/state.
-        return "\n".join(prev).replace("{c}", _num(-b))
-    # -B (2 v^{n-1/2} - v^{n-1}) = -B (v^{n-1/2} + dt/2 a^{n-1}): an O(dt^2) estimate of v^n.
-    return "\n".join([f"fix             damping mobile viscous {_num(2 * b)}"] + prev).replace("{c}", _num(b))
+    # published: -B v^{n-1}, the velocity at the end of the previous step, kept by fix store/state.
+    return "\n".join(["fix             vprev mobile store/state 1 vx vy",
+                      f"variable        dampx atom {_num(-b)}*f_vprev[1]",
+                      f"variable        dampy atom {_num(-b)}*f_vprev[2]",
+                      "fix             damping_prev mobile addforce v_dampx v_dampy 0.0"])
 
 
 def record_columns(m: Material, scene: Scene, tracked: list[int]) -> list[tuple[int, int]]:
@@ -346,9 +356,7 @@ def case_cleanup(m: Material, model: Model, scene: Scene) -> list[str]:
     """Commands that undo ``case``."""
     drives, _ = _drive_groups(m, model, scene)
     cmds = ["unfix record", "unfix integrate"] + [f"unfix {name}" for name, _ in drives]
-    cmds += {"half-step": ["unfix damping"],
-             "published": ["unfix damping_prev", "unfix vprev"],
-             "second-order": ["unfix damping", "unfix damping_prev", "unfix vprev"]}[model.damping_scheme]
+    cmds += ["unfix damping_prev", "unfix vprev"] if model.damping_scheme == "published" else ["unfix damping"]
     return cmds
 
 
@@ -379,8 +387,15 @@ def files(m: Material, model: Model, omegas: list[float]) -> dict[str, str]:
     for w in omegas:
         for c in CASES:
             scene: Scene = ((c, float(w)),)
+            warm = ""
+            if model.warm_start:
+                from . import linear, warmstart
+                lat = m.lattice
+                relaxed = linear.relax(lat.positions(), m.k, lat.diameter, lat.lx, lat.ly, model.mixing,
+                                       model.contact)
+                warm = warmstart.commands(m, model, relaxed, scene) + "\n"
             out[case_file_name(c, w)] = (
                 _header(m, model, f"granwork: input case {c} at omega {w:g} (relaxation, then the driven run)")
-                + system(m, model, scene) + "\n" + relax(m, model) + "\n"
+                + system(m, model, scene) + "\n" + relax(m, model) + "\n" + warm
                 + case(m, model, scene, tracked, dump_file_name(c, w)))
     return out

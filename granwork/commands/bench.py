@@ -8,7 +8,9 @@ from .. import bench
 from .common import add_model_options, model_from_args, positive_int, positive_float
 
 EXAMPLES = """examples:
-  granwork bench speed                       # 50 materials, published fidelity, both engines
+  granwork bench speed                       # 50 materials, default fidelity, both engines
+  granwork bench accuracy                    # run time against error, 10 materials (about 10 min)
+  granwork bench accuracy --materials 3 --omegas 10
   granwork bench speed --materials 100 --omegas 10 20
   granwork bench speed --engine lammps --json"""
 
@@ -16,10 +18,11 @@ EXAMPLES = """examples:
 def add_parser(sub):
     p = sub.add_parser("bench", help="benchmarks: speed (time per material) and accuracy",
                        description=__doc__, epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("what", choices=["speed"], help="which benchmark")
-    p.add_argument("--materials", type=positive_int("--materials", 2), default=50,
-                   help="materials timed (published ones first, then random; default 50)")
-    p.add_argument("--omegas", type=positive_float("--omegas"), nargs="+", default=[10.0])
+    p.add_argument("what", choices=["speed", "accuracy", "scale"], help="which benchmark")
+    p.add_argument("--materials", type=positive_int("--materials", 2), default=None,
+                   help="materials (published ones first, then random; default 50 for speed, 10 for accuracy)")
+    p.add_argument("--omegas", type=positive_float("--omegas"), nargs="+", default=None,
+                   help="drive frequencies (default 10; accuracy: 10 20)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
     add_model_options(p, omega=False)
@@ -27,7 +30,38 @@ def add_parser(sub):
     return p
 
 
+def run_accuracy(args) -> int:
+    import sys
+    import numpy as np
+    from .. import accuracy
+    ref = [m for m, _ in bench.reference_materials()]
+    shared = ref[:: max(1, len(ref) // max(1, args.materials // 2))][: (args.materials + 1) // 2]
+    mats = shared + bench.random_materials(args.materials - len(shared), np.random.default_rng(args.seed))
+    rows = accuracy.study(mats, args.omegas, progress=lambda s: print(f"  {s}", file=sys.stderr, flush=True))
+    if args.json:
+        for r in rows:
+            print(json.dumps(r))
+        return 0
+    print(f"worst gain error against truth (second-order, D/640, 40 time units, projection) over "
+          f"{len(mats)} materials ({len(shared)} published, {len(mats) - len(shared)} random), omegas "
+          f"{', '.join(f'{w:g}' for w in args.omegas)}; error = |G - G_truth| / max(G_truth, 0.1)")
+    print("time: relaxation + the configuration's steps at the per-step cost measured on its trajectory\n")
+    print("Pareto front (no faster configuration is as accurate):")
+    print(accuracy.format_rows(rows, only_front=True))
+    print("\nall configurations:")
+    print(accuracy.format_rows(rows))
+    return 0
+
+
 def run(args) -> int:
+    if args.materials is None:
+        args.materials = 10 if args.what == "accuracy" else 50
+    if args.omegas is None:
+        args.omegas = [10.0, 20.0] if args.what == "accuracy" else [10.0]
+    if args.what == "accuracy":
+        return run_accuracy(args)
+    if args.what == "scale":
+        return run_scale(args)
     model = model_from_args(args)
     engines = [args.engine] if args.engine else ["lammps", "linear"]
     rows = [bench.speed(model, e, args.materials, args.omegas, args.seed) for e in engines]
@@ -37,4 +71,14 @@ def run(args) -> int:
     else:
         print(f"time per material evaluation (relaxation + 4 cases per omega), fidelity {args.fidelity}")
         print(bench.format_speed(rows))
+    return 0
+
+
+def run_scale(args) -> int:
+    rows = bench.scale(model_from_args(args), args.omegas, args.seed)
+    if args.json:
+        for r in rows:
+            print(json.dumps(r))
+        return 0
+    print(bench.format_scale(rows))
     return 0

@@ -1,0 +1,126 @@
+"""Run time against error: the accuracy study behind the fidelity presets (``granwork bench accuracy``).
+
+Truth is the converged model: the second-order scheme at dt = D/640, 40 time units from rest with
+the first 28 discarded (the transient has decayed by exp(-14)), amplitude by exact projection on
+whole periods. Every other configuration -- damping scheme, time step, cold or warm start, run
+length and settle time, spectral estimator -- is scored by its worst gain error against truth,
+e = |G - G_truth| / max(G_truth, 0.1) over materials, omegas and cases (so e <= 1e-3 means 0.1%
+of truth, or 1e-4 absolute for gains under 0.1). Runs of different lengths are prefixes of one
+long run per (scheme, dt, start), so the study measures each trajectory once; the time of a
+configuration is the relaxation plus its steps at the per-step cost measured on that long run.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from . import gains as gains_mod
+from .engine import LammpsEngine
+from .material import Material
+from .model import Model, model_for
+from .score import CASES
+
+TRUTH_DT_RATIO = 640.0
+TRUTH_TIME, TRUTH_SETTLE = 40.0, 28.0
+# (run length, settle) in time units; the first is the published 10,000 samples at D/40, half kept
+WINDOWS = ((26.38, 13.19), (20.0, 16.0), (12.0, 9.0), (8.0, 6.0), (6.0, 4.0), (4.5, 3.0))
+SCHEMES = ("published", "half-step", "second-order")
+DT_RATIOS = (40.0, 60.0, 80.0, 160.0, 320.0)
+
+
+def truth_model() -> Model:
+    return model_for("published", damping_scheme="second-order", dt_ratio=TRUTH_DT_RATIO, spectral="projection")
+
+
+def _samples(m: Material, dt_ratio: float, t: float) -> int:
+    return int(round(t / (m.lattice.diameter / dt_ratio))) + 1
+
+
+def truth(m: Material, omegas: list[float], engine: LammpsEngine) -> dict[float, np.ndarray]:
+    n = _samples(m, TRUTH_DT_RATIO, TRUTH_TIME)
+    model = replace(truth_model(), steps=n, discard=(_samples(m, TRUTH_DT_RATIO, TRUTH_SETTLE) - 1) / n)
+    g, _ = engine.gains(m, model, omegas)
+    return {w: v[:, 0] for w, v in g.items()}
+
+
+@dataclass
+class Config:
+    scheme: str
+    dt_ratio: float
+    warm: bool
+    run_time: float
+    settle: float
+    spectral: str
+
+    def label(self) -> str:
+        return (f"{self.scheme:12s} D/{self.dt_ratio:<4g} {'warm' if self.warm else 'rest':4s} "
+                f"T={self.run_time:<5g} settle={self.settle:<5g} {self.spectral}")
+
+    def model(self, m: Material) -> Model:
+        n = _samples(m, self.dt_ratio, self.run_time)
+        start = _samples(m, self.dt_ratio, self.settle) - 1
+        return model_for("published", damping_scheme=self.scheme, dt_ratio=self.dt_ratio, spectral=self.spectral,
+                         warm_start=self.warm, steps=n, discard=start / n)
+
+
+def error(g: np.ndarray, t: np.ndarray) -> float:
+    return float(np.max(np.abs(g - t) / np.maximum(t, 0.1)))
+
+
+def study(materials: list[Material], omegas: list[float], schemes=SCHEMES, dt_ratios=DT_RATIOS,
+          windows=WINDOWS, progress=None) -> list[dict]:
+    """Every configuration's worst error and estimated time per material; rows sorted by time."""
+    engine = LammpsEngine()
+    truths = []
+    for i, m in enumerate(materials):
+        truths.append(truth(m, omegas, engine))
+        if progress:
+            progress(f"truth {i + 1}/{len(materials)}")
+    errors: dict[tuple, float] = {}
+    seconds: dict[tuple, list[float]] = {}
+    longest = max(t for t, _ in windows)
+    for scheme in schemes:
+        for r in dt_ratios:
+            for warm in (False, True):
+                for m, tr in zip(materials, truths):
+                    n_all = _samples(m, r, longest)
+                    base = model_for("published", damping_scheme=scheme, dt_ratio=r, warm_start=warm, steps=n_all)
+                    run = engine.run_material(m, base, omegas)
+                    per_step = run.run_seconds / (n_all * len(omegas))  # one omega's four cases
+                    for t_run, settle in windows:
+                        for spectral in ("fft", "projection"):
+                            cfg = Config(scheme, r, warm, t_run, settle, spectral)
+                            model = cfg.model(m)
+                            key = (scheme, r, warm, t_run, settle, spectral)
+                            for w in omegas:
+                                sig = {c: run.cases[(w, c)].x[:, :model.steps] for c in CASES}
+                                g = gains_mod.case_gains(m, model, run.relaxed, run.dt, w, sig)[:, 0]
+                                errors[key] = max(errors.get(key, 0.0), error(g, tr[w]))
+                            seconds.setdefault(key, []).append(run.relax_seconds + per_step * model.steps)
+                if progress:
+                    progress(f"{scheme} D/{r:g} {'warm' if warm else 'rest'} done")
+    rows = []
+    for key, e in errors.items():
+        scheme, r, warm, t_run, settle, spectral = key
+        rows.append({"scheme": scheme, "dt_ratio": r, "warm_start": warm, "run_time": t_run, "settle": settle,
+                     "spectral": spectral, "worst_error": e, "seconds": float(np.median(seconds[key]))})
+    rows.sort(key=lambda row: row["seconds"])
+    best = np.inf
+    for row in rows:
+        row["pareto"] = row["worst_error"] < best
+        best = min(best, row["worst_error"])
+    return rows
+
+
+def format_rows(rows: list[dict], only_front: bool = False) -> str:
+    head = f"{'scheme':12s} {'dt':>6s} {'start':5s} {'T':>6s} {'settle':>6s} {'spectral':10s} {'ms/material':>11s} {'worst error':>11s}  front"
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        if only_front and not r["pareto"]:
+            continue
+        lines.append(f"{r['scheme']:12s} D/{r['dt_ratio']:<4g} {'warm' if r['warm_start'] else 'rest':5s} "
+                     f"{r['run_time']:6g} {r['settle']:6g} {r['spectral']:10s} {1e3 * r['seconds']:11.1f} "
+                     f"{r['worst_error']:11.2e}  {'*' if r['pareto'] else ''}")
+    return "\n".join(lines)

@@ -1,0 +1,49 @@
+"""Start a driven run on the linear steady state instead of at rest.
+
+From rest the transient decays as exp(-B t / 2m): about 20 time units to fall below 1e-4 of the
+signal. Starting every free disk on the frequency-domain solution (``granwork.linear``) leaves
+only the nonlinear part of the transient, about 1e-3 of the signal at A = 1e-3, so a few time
+units of discard suffice.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import linear, render
+from .material import Material
+from .model import Model
+from .render import Scene, _fill, _num
+
+
+def initial_states(m: Material, model: Model, positions: np.ndarray, scene: Scene) -> np.ndarray:
+    """Per copy of ``scene``: displacement and velocity ``[len(scene), n, 4]`` (dx, dy, vx, vy)."""
+    lat = m.lattice
+    pos = np.asarray(positions, dtype=float)
+    H = linear.hessian(pos, m.k, lat.diameter, lat.lx, lat.ly, model.mixing, model.contact)
+    phase = m.phase if m.phase is not None else model.phase
+    omegas = sorted({w for _, w in scene})
+    u = linear.steady_state_cases(H, model.mass, model.damping, omegas, m.source_index, m.input1,
+                                  m.input2, model.amplitude, phase)  # [n_omega, 4, n, 2], x = Im(u e^{iwt})
+    out = np.empty((len(scene), m.n, 4))
+    for c, (case, w) in enumerate(scene):
+        uc = u[omegas.index(w), ("00", "01", "10", "11").index(case)]
+        out[c, :, :2] = uc.imag
+        out[c, :, 2:] = w * uc.real
+    return out
+
+
+def commands(m: Material, model: Model, positions: np.ndarray, scene: Scene) -> str:
+    """``set atom`` lines putting every free disk of every copy on its steady state at t = 0."""
+    states = initial_states(m, model, positions, scene)
+    ports = {m.source_index, m.input1, m.input2}
+    h = render.pitch(m)
+    lines = []
+    for c in range(len(scene)):
+        for i in range(m.n):
+            if i in ports:
+                continue  # the drive owns them
+            dx, dy, vx, vy = states[c, i]
+            x, y = positions[i, 0] + dx, positions[i, 1] + c * h + dy
+            lines.append(f"set             atom {render.atom_id(m, c, i)} x {_num(x)} y {_num(y)} "
+                         f"vx {_num(vx)} vy {_num(vy)}")
+    return _fill("warm_start.lmp", set_lines="\n".join(lines))
