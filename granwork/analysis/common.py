@@ -123,3 +123,25 @@ def jsonable(v):
 
 def json_line(rec: dict) -> str:
     return json.dumps(jsonable(rec))
+
+
+def add_output_options(p) -> None:
+    """--out DIR, --json and --format, shared by the analysis commands."""
+    g = p.add_argument_group("output")
+    g.add_argument("--out", required=True, metavar="DIR", help="folder for the data and the figure (created if missing)")
+    g.add_argument("--json", action="store_true", help="print the data rows as JSON lines on stdout")
+    g.add_argument("--format", default="png", choices=["png", "pdf", "svg"], help="figure format (default png)")
+    g.add_argument("--no-figure", action="store_true", help="write the data only")
+
+
+def drive_omega(args, m, model) -> float:
+    """--omega, else the material's own, else the model's (10)."""
+    return float(getattr(args, "omega", None) or m.omega or model.omega)
+
+
+def material_label(m: Material, path: str) -> Material:
+    """The material with a display name (its file's stem) when it has none."""
+    if m.name:
+        return m
+    from dataclasses import replace
+    return replace(m, name=Path(path).stem)

@@ -32,10 +32,17 @@ def sweep(m: Material, model: Model, omegas, engine) -> Sweep:
                  np.array([nandness(x, dec) for x in g]), relaxed)
 
 
-def peaks(values: np.ndarray, min_prominence: float = 0.0) -> np.ndarray:
+def peaks(values: np.ndarray, min_prominence: float = 0.0, log: bool = False) -> np.ndarray:
     """Indices of the local maxima of ``values`` ``[k]`` (plateaus give their middle; an infinite
-    value counts as larger than every finite one; the ends count when above their one neighbour)."""
+    value counts as larger than every finite one; the ends count when above their one neighbour).
+
+    ``min_prominence``: how far a peak must stand above the higher of its two surrounding minima
+    (in decades when ``log``; non-positive values are then ignored)."""
     v = np.asarray(values, float)
+    if log:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            v = np.where(v > 0, np.log10(np.where(v > 0, v, 1.0)), np.nan)
+            v = np.where(np.isposinf(np.asarray(values, float)), np.inf, v)
     if v.size < 2:
         return np.arange(v.size)
     finite = v[np.isfinite(v)]
