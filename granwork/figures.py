@@ -405,11 +405,17 @@ def plot_robustness(rob, m):
             if np.isfinite(m0) and m0 > 0:
                 ax_m.axhline(m0, color="0.4", ls="--", lw=0.8, label=f"without noise (M={m0:.2f})")
         failed = np.array([r["failed"] for r in rows])
+        pad = (s.max() - s.min()) * 0.04 if s.size > 1 else 1.0
+        for ax in (ax_g, ax_m):
+            ax.set_xlim(s.min() - pad, s.max() + pad)
+            for x, f in zip(s, failed):
+                if f:
+                    ax.axvline(x, color="#c44e52", lw=0.8, ls=":")
         for x, f in zip(s, failed):
             if f:
-                ax_m.annotate(f"{f} failed", (x, 1), xycoords=("data", "axes fraction"), xytext=(0, -2),
-                              textcoords="offset points", ha="center", va="top", fontsize=7, color="#c44e52",
-                              rotation=90)
+                ax_m.text(x, 0.5, f"{f}/{rob.gains.shape[1]} trials failed (packing blew up)", rotation=90,
+                          transform=ax_m.get_xaxis_transform(), ha="right", va="center", fontsize=7.5,
+                          color="#c44e52")
         ax_m.axhline(1, color="0.6", lw=0.6)
         snr_def = ("SNR = 10 log$_{10}$(P$_{signal}$/$\\sigma^2$), P$_{signal}$ = A$^2$/2"
                    if rob.definition == "standard" else

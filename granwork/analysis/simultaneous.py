@@ -10,8 +10,11 @@ Engines:
 * ``lammps``: the four cases as four stacked copies in one LAMMPS run (``render.Drive`` with
   ``extra_omegas``). Differences from the separate runs come from the contact nonlinearity (the
   ports move up to 2A, contacts can open) and from spectral leakage of one drive into the other's
-  bins (the published FFT estimator: a few 1e-3 for w = 10 and 20; the ``projection``
-  estimator over whole periods of both is leakage-free when the frequencies are commensurate).
+  bins. The published FFT estimator leaks little between w = 10 and 20 (for the published best
+  material simultaneous and separate gains differ by at most 2e-3 at w = 10 and 4e-3 at 20). The
+  ``projection`` estimator fits whole periods of the frequency it reads only: reading w = 10 is
+  clean of the w = 20 drive, but reading w = 20 over a window that is not whole periods of
+  w = 10 is not (2e-2 for that material), so prefer ``fft`` here.
 * ``linear``: by superposition the steady state of a sum of drives is the sum of the steady
   states, and the component at w_j of the output is exactly the response to the w_j drive, so
   the simultaneous gains equal the separate ones (the engine's own gains are returned).

@@ -22,8 +22,9 @@ from ..score import CASES
 from .common import add_model_options, model_from_args
 
 EXAMPLES = """examples:
-  granwork robustness best.json --snr -20:50:10 --trials 10 --out figs/
-  granwork robustness best.json --snr -100:50:10 --trials 20 --published-snr --seed 7 --out figs/
+  granwork robustness best.json --snr=-20:50:10 --trials 10 --out figs/
+  granwork robustness best.json --snr=-100:50:10 --trials 20 --published-snr --seed 7 --out figs/
+  (a range starting with a minus sign needs the --snr=START:STOP:STEP form)
   granwork robustness best.json --snr 0:40:5 --trials 5 --engine linear --json --out figs/
 
 writes: robustness.csv (snr, sigma, trial, G00..G11, fitness, nandness, failure), robustness.json
