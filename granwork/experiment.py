@@ -242,9 +242,7 @@ def check(exp: Experiment, where: str = "") -> None:
         raise InputError(f"{where}lattice.output", f"must differ from the source ({src})")
     if lat.n < 4:
         raise InputError(f"{where}lattice.rows", "the lattice needs at least 4 particles")
-    objectives = exp.objective_list()
-    if any(o.omega is None for o in objectives) and not space.evolve_omega:
-        raise InputError(f"{where}objectives", "a GATE without @OMEGA needs evolve.omega = true")
+    objectives = exp.objective_list()  # a GATE without @OMEGA: the evolved or the model's omega
     model = exp.model_settings()
     omegas = [o.omega for o in objectives if o.omega is not None]
     if space.evolve_omega:

@@ -47,6 +47,7 @@ import json
 import math
 import os
 import signal
+import tempfile
 import time
 from pathlib import Path
 
@@ -156,8 +157,12 @@ class RunFolder:
             probe = probe.parent
         if not probe.is_dir():
             return f"{probe} is not a folder"
-        if not os.access(probe, os.W_OK | os.X_OK):
-            return f"{probe} is not writable"
+        try:  # os.access says yes to root on read-only file systems: try it
+            fd, name = tempfile.mkstemp(prefix=".granwork-probe-", dir=probe)
+            os.close(fd)
+            os.unlink(name)
+        except OSError as err:
+            return f"{probe} is not writable ({err.strerror})"
         if p.exists() and any(p.iterdir()):
             return "exists and is not empty (use --resume to continue a run, or another --out)"
         return None
