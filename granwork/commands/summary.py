@@ -129,7 +129,8 @@ def summarise(run: Run, checkpoint: dict | None = None) -> dict:
     return out
 
 
-def _human(s: dict, out=sys.stdout) -> None:
+def _human(s: dict, out=None) -> None:
+    out = out or sys.stdout
     print(f"{s['run']}: {s['experiment']} seed {s['seed']}, population {s['population']}, engine {s['engine']}", file=out)
     state = "complete" if s["complete"] else "in progress or interrupted"
     print(f"  generations {s['generations_done']}/{s['generations_planned']} ({state})", file=out)
