@@ -5,7 +5,11 @@ the first 28 discarded (the transient has decayed by exp(-14)), amplitude by exa
 whole periods. Every other configuration -- damping scheme, time step, cold or warm start, run
 length and settle time, spectral estimator -- is scored by its worst gain error against truth,
 e = |G - G_truth| / max(G_truth, 0.1) over materials, omegas and cases (so e <= 1e-3 means 0.1%
-of truth, or 1e-4 absolute for gains under 0.1). Runs of different lengths are prefixes of one
+of truth, or 1e-4 absolute for gains under 0.1). The worst error is reported over all materials
+and over those in the linear regime (linear engine within 1% of truth): where contacts open and
+close during a period the force has a kink at contact and every scheme converges slowly, so those
+materials are listed apart, with the truth's own uncertainty (D/320 against D/640).
+Runs of different lengths are prefixes of one
 long run per (scheme, dt, start), so the study measures each trajectory once; the time of a
 configuration is the relaxation plus its steps at the per-step cost measured on that long run.
 """
@@ -27,7 +31,8 @@ TRUTH_TIME, TRUTH_SETTLE = 40.0, 28.0
 # (run length, settle) in time units; the first is the published 10,000 samples at D/40, half kept
 WINDOWS = ((26.38, 13.19), (20.0, 16.0), (12.0, 9.0), (8.0, 6.0), (6.0, 4.0), (4.5, 3.0))
 SCHEMES = ("published", "half-step", "second-order")
-DT_RATIOS = (40.0, 60.0, 80.0, 160.0, 320.0)
+DT_RATIOS = (40.0, 60.0, 80.0, 160.0)
+LINEAR_REGIME = 1e-2  # a material whose linear gains are within 1% of truth: no contact opens
 
 
 def truth_model() -> Model:
@@ -70,15 +75,25 @@ def error(g: np.ndarray, t: np.ndarray) -> float:
 
 
 def study(materials: list[Material], omegas: list[float], schemes=SCHEMES, dt_ratios=DT_RATIOS,
-          windows=WINDOWS, progress=None) -> list[dict]:
-    """Every configuration's worst error and estimated time per material; rows sorted by time."""
-    engine = LammpsEngine()
-    truths = []
+          windows=WINDOWS, progress=None) -> tuple[list[dict], list[dict]]:
+    """(configuration rows sorted by time, per-material truth rows).
+
+    Configuration rows: worst error over all materials and over the linear-regime ones, the
+    estimated time per material (one omega's four cases), and whether it is on the Pareto front
+    of (time, linear-regime error).
+    """
+    from .linear_engine import LinearEngine
+    engine, lin = LammpsEngine(), LinearEngine()
+    truths, info = [], []
     for i, m in enumerate(materials):
-        truths.append(truth(m, omegas, engine))
+        tr = truth(m, omegas, engine)
+        truths.append(tr)
+        gl, _ = lin.gains(m, model_for("published"), omegas)
+        lin_err = max(error(gl[w][:, 0], tr[w]) for w in omegas)
+        info.append({"material": i, "linear_vs_truth": lin_err, "linear_regime": lin_err < LINEAR_REGIME})
         if progress:
-            progress(f"truth {i + 1}/{len(materials)}")
-    errors: dict[tuple, float] = {}
+            progress(f"truth {i + 1}/{len(materials)} (linear engine off by {lin_err:.1e})")
+    errors: dict[tuple, list[float]] = {}
     seconds: dict[tuple, list[float]] = {}
     longest = max(t for t, _ in windows)
     for scheme in schemes:
@@ -91,36 +106,44 @@ def study(materials: list[Material], omegas: list[float], schemes=SCHEMES, dt_ra
                     per_step = run.run_seconds / (n_all * len(omegas))  # one omega's four cases
                     for t_run, settle in windows:
                         for spectral in ("fft", "projection"):
-                            cfg = Config(scheme, r, warm, t_run, settle, spectral)
-                            model = cfg.model(m)
+                            model = Config(scheme, r, warm, t_run, settle, spectral).model(m)
                             key = (scheme, r, warm, t_run, settle, spectral)
+                            e = 0.0
                             for w in omegas:
                                 sig = {c: run.cases[(w, c)].x[:, :model.steps] for c in CASES}
                                 g = gains_mod.case_gains(m, model, run.relaxed, run.dt, w, sig)[:, 0]
-                                errors[key] = max(errors.get(key, 0.0), error(g, tr[w]))
+                                e = max(e, error(g, tr[w]))
+                            errors.setdefault(key, []).append(e)
                             seconds.setdefault(key, []).append(run.relax_seconds + per_step * model.steps)
                 if progress:
                     progress(f"{scheme} D/{r:g} {'warm' if warm else 'rest'} done")
+    linear_ok = np.array([x["linear_regime"] for x in info])
     rows = []
-    for key, e in errors.items():
+    for key, es in errors.items():
         scheme, r, warm, t_run, settle, spectral = key
+        es = np.array(es)
         rows.append({"scheme": scheme, "dt_ratio": r, "warm_start": warm, "run_time": t_run, "settle": settle,
-                     "spectral": spectral, "worst_error": e, "seconds": float(np.median(seconds[key]))})
+                     "spectral": spectral, "worst_error": float(es.max()),
+                     "worst_error_linear_regime": float(es[linear_ok].max()) if linear_ok.any() else None,
+                     "seconds": float(np.median(seconds[key]))})
     rows.sort(key=lambda row: row["seconds"])
     best = np.inf
     for row in rows:
-        row["pareto"] = row["worst_error"] < best
-        best = min(best, row["worst_error"])
-    return rows
+        e = row["worst_error_linear_regime"] if row["worst_error_linear_regime"] is not None else row["worst_error"]
+        row["pareto"] = e < best
+        best = min(best, e)
+    return rows, info
 
 
 def format_rows(rows: list[dict], only_front: bool = False) -> str:
-    head = f"{'scheme':12s} {'dt':>6s} {'start':5s} {'T':>6s} {'settle':>6s} {'spectral':10s} {'ms/material':>11s} {'worst error':>11s}  front"
+    head = (f"{'scheme':12s} {'dt':>6s} {'start':5s} {'T':>6s} {'settle':>6s} {'spectral':10s} {'ms/material':>11s} "
+            f"{'worst (linear regime)':>21s} {'worst (all)':>11s}  front")
     lines = [head, "-" * len(head)]
     for r in rows:
         if only_front and not r["pareto"]:
             continue
+        lin = "n/a" if r["worst_error_linear_regime"] is None else f"{r['worst_error_linear_regime']:.2e}"
         lines.append(f"{r['scheme']:12s} D/{r['dt_ratio']:<4g} {'warm' if r['warm_start'] else 'rest':5s} "
                      f"{r['run_time']:6g} {r['settle']:6g} {r['spectral']:10s} {1e3 * r['seconds']:11.1f} "
-                     f"{r['worst_error']:11.2e}  {'*' if r['pareto'] else ''}")
+                     f"{lin:>21s} {r['worst_error']:11.2e}  {'*' if r['pareto'] else ''}")
     return "\n".join(lines)

@@ -122,7 +122,7 @@ class LammpsEngine:
         f = self._atoms("f", n)
         if not np.all(np.isfinite(x)):
             raise SimulationFailed("relaxation gave non-finite positions")
-        tol = render.fire_component_tolerance(model)
+        tol = render.fire_component_tolerance(model, m)
         if not np.max(np.abs(f)) < tol * (1 + 1e-9):
             raise SimulationFailed(f"relaxation did not converge (max |F| component {np.max(np.abs(f)):.3g} > {tol:.3g})")
         self._check_walls(m, x, 0)

@@ -202,9 +202,19 @@ def _signal_lines(name: str, terms, noise: np.ndarray | None, model: Model, dt: 
     return lines
 
 
-def group_count(m: Material, model: Model, scene: Scene) -> int:
+def _other_groups(m: Material, model: Model, scene: Scene) -> int:
     drives, held = _drive_groups(m, model, scene)
-    return 3 + len(drives) + bool(held) + len(Layout.of(m).wall_classes)  # all, mobile, tracked
+    return 3 + len(drives) + bool(held)  # all, mobile, tracked (dumps), ports
+
+
+def grouped_walls(m: Material, model: Model, scene: Scene) -> bool:
+    """One fix wall per stiffness class if the classes fit LAMMPS's 32 groups, else per-atom walls."""
+    return _other_groups(m, model, scene) + len(Layout.of(m).wall_classes) <= MAX_GROUPS
+
+
+def group_count(m: Material, model: Model, scene: Scene) -> int:
+    walls = len(Layout.of(m).wall_classes) if grouped_walls(m, model, scene) else 1
+    return _other_groups(m, model, scene) + walls
 
 
 def _walls(m: Material, model: Model, scene: Scene, layout: Layout) -> tuple[str, str]:
@@ -217,6 +227,8 @@ def _walls(m: Material, model: Model, scene: Scene, layout: Layout) -> tuple[str
         slabs.append(f"region          slabs union {len(scene)} " + " ".join(f"slab{c + 1}" for c in range(len(scene))))
     region = "slabs" if len(scene) > 1 else "slab1"
     lines = []
+    if not grouped_walls(m, model, scene):
+        return "\n".join(slabs), _per_atom_walls(m, model, scene, layout)
     for j, (k, members) in enumerate(layout.wall_classes, start=1):
         ids = [atom_id(m, c, i) for c in range(len(scene)) for i in members]
         lines.append(f"group           wall{j} id {_ids(ids)}")
@@ -227,6 +239,37 @@ def _walls(m: Material, model: Model, scene: Scene, layout: Layout) -> tuple[str
         lines.append(f"fix             wall{j} wall{j} wall/region {region} {args}")
         lines.append(f"fix_modify      wall{j} energy yes")
     return "\n".join(slabs), "\n".join(lines)
+
+
+def _per_atom_walls(m: Material, model: Model, scene: Scene, layout: Layout) -> str:
+    """Walls as one fix addforce whose per-atom expression carries each disk's stiffness and its
+    copy's slab: slower than fix wall (an expression per atom and step), used when the stiffness
+    classes of the wall rows outnumber the groups LAMMPS allows."""
+    lat = m.lattice
+    h = pitch(m)
+    R, ly = _num(lat.diameter / 2), _num(lat.ly)
+    members = [int(i) for i in lat.wall_rows()]
+    lines = ["fix             wallprop all property/atom d_stiff d_ylo"]
+    for c in range(len(scene)):
+        for i in members:
+            lines.append(f"set             atom {atom_id(m, c, i)} d_stiff {_num(m.stiffness[i])} d_ylo {_num(c * h)}")
+    lines.append(f"group           wallrows id {_ids(atom_id(m, c, i) for c in range(len(scene)) for i in members)}")
+    lines.append("variable        wb atom y-d_ylo")
+    lines.append(f"variable        wt atom {ly}-(y-d_ylo)")
+    if model.contact == "harmonic":
+        # E = 1/2 k (1 - d/R)^2 for d < R, d the distance to the bottom (wb) or top (wt) wall
+        lines.append(f"variable        wallfy atom d_stiff/{R}*((v_wb<{R})*(1-v_wb/{R})-(v_wt<{R})*(1-v_wt/{R}))")
+        lines.append(f"variable        wallpe atom 0.5*d_stiff*((v_wb<{R})*(1-v_wb/{R})^2+(v_wt<{R})*(1-v_wt/{R})^2)")
+    else:
+        # WCA with epsilon = k/72, sigma = R/2^(1/6): F = 24 eps/d (2 (s/d)^12 - (s/d)^6), shifted E
+        sg = _num(lat.diameter / 2 / LJ_MIN)
+        f = lambda d: f"(d_stiff/72)*24/{d}*(2*({sg}/{d})^12-({sg}/{d})^6)"
+        e = lambda d: f"(d_stiff/72)*(4*(({sg}/{d})^12-({sg}/{d})^6)+1)"
+        lines.append(f"variable        wallfy atom (v_wb<{R})*{f('v_wb')}-(v_wt<{R})*{f('v_wt')}")
+        lines.append(f"variable        wallpe atom (v_wb<{R})*{e('v_wb')}+(v_wt<{R})*{e('v_wt')}")
+    lines.append("fix             walls wallrows addforce 0.0 v_wallfy 0.0 energy v_wallpe")
+    lines.append("fix_modify      walls energy yes")
+    return "\n".join(lines)
 
 
 def system(m: Material, model: Model, scene: Scene, positions: np.ndarray | None = None) -> str:
@@ -273,16 +316,20 @@ def system(m: Material, model: Model, scene: Scene, positions: np.ndarray | None
                  port_groups="\n".join(ports))
 
 
-def fire_component_tolerance(model: Model) -> float:
-    """LAMMPS has no one-norm: a max-component tolerance of fire_ftol/60 bounds the published
-    sum |F| < fire_ftol for the 30-disk lattice; it is kept per component for larger ones,
-    whose one-norm would otherwise fall below round-off."""
-    return model.fire_ftol / 60
+def fire_component_tolerance(model: Model, m: Material) -> float:
+    """Largest force component at which FIRE stops.
+
+    LAMMPS has no one-norm. For the published 30 disks, max |F_c| < fire_ftol/60 bounds the
+    published sum |F_c| < fire_ftol. Larger lattices keep the published criterion per disk,
+    sum |F_c| < fire_ftol * N/30, i.e. the same bound scaled by N/30: a fixed per-component
+    bound would sit below the round-off of a large packing and never be met.
+    """
+    return model.fire_ftol / 60 * max(1.0, m.n / 30)
 
 
 def relax(m: Material, model: Model) -> str:
     d = m.lattice.diameter
-    return _fill("relax.lmp", ftol=_num(fire_component_tolerance(model)), fire_ftol=_num(model.fire_ftol),
+    return _fill("relax.lmp", ftol=_num(fire_component_tolerance(model, m)), fire_ftol=_num(model.fire_ftol),
                  fire_dt=_num(0.01 * d * math.sqrt(10 / 11)), maxiter=max(100_000, 400 * m.n))
 
 
@@ -336,7 +383,10 @@ def case(m: Material, model: Model, scene: Scene, tracked: list[int], dump_file:
             wt = f"{_num(w)}*elapsed*{_num(dt)}+{_num(phase)}"
             lines += [f"variable        {name}_x equal {a}*sin({wt})",
                       f"variable        {name}_v equal {a}*{_num(w)}*cos({wt})",
-                      f"fix             {name} {name} move variable v_{name}_x NULL NULL v_{name}_v NULL NULL"]
+                      # y is given (zero) explicitly: fix move integrates a NULL component freely
+                      "variable        granwork_zero equal 0.0",
+                      f"fix             {name} {name} move variable v_{name}_x v_granwork_zero NULL "
+                      f"v_{name}_v v_granwork_zero NULL"]
     cols = record_columns(m, scene, tracked)
     record = [f"variable        x{atom_id(m, c, i)} equal x[{atom_id(m, c, i)}]" for c, i in cols]
     record.append("fix             record all vector 1 " + " ".join(f"v_x{atom_id(m, c, i)}" for c, i in cols))

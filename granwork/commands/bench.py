@@ -37,15 +37,19 @@ def run_accuracy(args) -> int:
     ref = [m for m, _ in bench.reference_materials()]
     shared = ref[:: max(1, len(ref) // max(1, args.materials // 2))][: (args.materials + 1) // 2]
     mats = shared + bench.random_materials(args.materials - len(shared), np.random.default_rng(args.seed))
-    rows = accuracy.study(mats, args.omegas, progress=lambda s: print(f"  {s}", file=sys.stderr, flush=True))
+    rows, info = accuracy.study(mats, args.omegas, progress=lambda s: print(f"  {s}", file=sys.stderr, flush=True))
     if args.json:
-        for r in rows:
+        for r in info + rows:
             print(json.dumps(r))
         return 0
     print(f"worst gain error against truth (second-order, D/640, 40 time units, projection) over "
           f"{len(mats)} materials ({len(shared)} published, {len(mats) - len(shared)} random), omegas "
           f"{', '.join(f'{w:g}' for w in args.omegas)}; error = |G - G_truth| / max(G_truth, 0.1)")
-    print("time: relaxation + the configuration's steps at the per-step cost measured on its trajectory\n")
+    print("time: relaxation + the configuration's steps at the per-step cost measured on its trajectory")
+    nl = [i["material"] for i in info if not i["linear_regime"]]
+    print(f"linear regime (linear engine within 1% of truth): {len(info) - len(nl)} materials; "
+          f"contacts opening (apart): {nl or 'none'} "
+          f"(linear off by {', '.join(f'{i['linear_vs_truth']:.1e}' for i in info if not i['linear_regime'])})\n")
     print("Pareto front (no faster configuration is as accurate):")
     print(accuracy.format_rows(rows, only_front=True))
     print("\nall configurations:")

@@ -1,0 +1,20 @@
+"""A phase offset between the inputs: input 2 follows a*sin(omega t + phase) in x and stays put in y."""
+import numpy as np
+
+from granwork.engine import LammpsEngine
+from granwork.material import from_dict
+from granwork.model import model_for
+
+
+def test_phase_shifted_input_is_held_in_y_and_follows_the_sine(best_seed1):
+    m = from_dict(dict(best_seed1, phase=0.7))
+    model = model_for("published", steps=2000)
+    e = LammpsEngine()
+    run = e.run_material(m, model, [10.0], tracked=[m.input2], scene=(("11", 10.0),))
+    x = run.cases[(10.0, "11")].x[0]
+    t = run.dt * np.arange(model.steps)
+    expected = run.relaxed[m.input2, 0] + model.amplitude * np.sin(10.0 * t + 0.7)
+    assert np.max(np.abs(x[1:] - expected[1:])) < 1e-12  # step 0 is the relaxed place
+    final = e._atoms("x", m.n)
+    assert abs(final[m.input2, 1] - run.relaxed[m.input2, 1]) < 1e-15
+    e.close()
