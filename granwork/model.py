@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, replace
+from functools import lru_cache
 
 from .errors import InputError
 from .geometry import Lattice
@@ -67,6 +68,23 @@ def model_for(fidelity: str = DEFAULT_FIDELITY, **overrides) -> Model:
     return replace(Model(), **settings)
 
 
+@lru_cache(maxsize=64)
+def stability_limit(lattice: Lattice, mixing: str, contact: str, mass: float) -> float:
+    """2/omega_max of the all-10 material on ``lattice``: no material of the model has a stiffer
+    contact, so a time step below this is stable for every one (the ports held, as when driven)."""
+    import numpy as np
+    import scipy.sparse.linalg
+    from . import linear
+    pos = lattice.positions()
+    k = np.full(lattice.n, 10.0)
+    H = linear.hessian_sparse(pos, k, lattice.diameter, lattice.lx, lattice.ly, mixing, contact)
+    if H.shape[0] <= 400:
+        lam = float(np.linalg.eigvalsh(H.toarray())[-1])
+    else:
+        lam = float(scipy.sparse.linalg.eigsh(H, k=1, which="LA", return_eigenvectors=False, tol=1e-6)[0])
+    return 2.0 / math.sqrt(lam / mass)
+
+
 def validate(model: Model, lattice: Lattice, omegas: list[float] | None = None) -> None:
     """Refuse settings the simulation cannot honour, naming the option and the allowed range."""
     if model.contact not in CONTACTS:
@@ -92,6 +110,10 @@ def validate(model: Model, lattice: Lattice, omegas: list[float] | None = None) 
     if not 0 <= model.discard < 1 or model.steps - model.record_start() < 16:
         raise InputError("--discard", "must be in [0, 1) and leave at least 16 recorded samples")
     dt = model.timestep(lattice)
+    limit = stability_limit(lattice, model.mixing, model.contact, model.mass)
+    if dt >= limit:
+        raise InputError("--dt", f"must be below the velocity-Verlet stability limit {limit:.6g} (2/omega_max of "
+                                 f"the stiffest material, all k = 10, on this lattice), got {dt!r}")
     nyquist = math.pi / dt
     for w in [model.omega] + list(omegas or []):
         if not math.isfinite(w) or w <= 0 or w >= nyquist:

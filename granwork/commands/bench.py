@@ -49,7 +49,7 @@ def run_accuracy(args) -> int:
     nl = [i["material"] for i in info if not i["linear_regime"]]
     print(f"linear regime (linear engine within 1% of truth): {len(info) - len(nl)} materials; "
           f"contacts opening (apart): {nl or 'none'} "
-          f"(linear off by {', '.join(f'{i['linear_vs_truth']:.1e}' for i in info if not i['linear_regime'])})\n")
+          f"(linear off by {', '.join(format(i['linear_vs_truth'], '.1e') for i in info if not i['linear_regime'])})\n")
     print("Pareto front (no faster configuration is as accurate):")
     print(accuracy.format_rows(rows, only_front=True))
     print("\nall configurations:")
