@@ -22,7 +22,8 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="granwork", description=__doc__.splitlines()[0],
+    parser = _Parser(prog="granwork", description="Design granular metamaterials that compute: evaluate, "
+                     "render, evolve and analyse 2D disk packings simulated with LAMMPS.",
                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--version", action="version", version=f"granwork {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)

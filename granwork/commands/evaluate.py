@@ -14,7 +14,7 @@ from ..gains import gains_from_signals
 from ..material import from_dict, load_materials, read_json
 from ..model import Model, validate
 from ..score import CASES
-from .common import add_model_options, model_from_args
+from .common import add_model_options, model_from_args, positive_float
 
 EXAMPLES = """examples:
   granwork evaluate ../shared/reference/single_nand_seed1.json --json
@@ -31,6 +31,11 @@ def add_parser(sub):
     p.add_argument("--batch", metavar="FILE", help="evaluate every material of FILE in one process")
     p.add_argument("--from-dumps", metavar="DIR", help="gains from the dumps of inputs written by `granwork render`")
     p.add_argument("--json", action="store_true", help="one JSON object per material, one per line")
+    p.add_argument("--omegas", type=positive_float("--omegas"), nargs="+", metavar="W",
+                   help="several drive frequencies (one line per material and omega; one relaxation)")
+    p.add_argument("--simultaneous", action="store_true",
+                   help="with --omegas: drive all frequencies at once (summed drives, one run per case), "
+                        "each gate read at its own frequency")
     add_model_options(p)
     return p
 
@@ -93,20 +98,31 @@ def run(args) -> int:
     materials, _ = load_materials(source)
     model = model_from_args(args)
     # Every material is checked before the first simulation, so bad input costs nothing.
+    if args.omegas and args.omega:
+        raise InputError("--omegas", "give either --omega W or --omegas W1 W2 ..., not both")
+    if args.simultaneous and len(set(args.omegas or [])) < 2:
+        raise InputError("--simultaneous", "needs at least two different frequencies in --omegas")
     plan = []
     for m in materials:
-        w = args.omega or m.omega or model.omega
-        validate(model, m.lattice, [w])
-        plan.append((m, w))
+        ws = list(dict.fromkeys(args.omegas)) if args.omegas else [args.omega or m.omega or model.omega]
+        validate(model, m.lattice, ws)
+        plan.append((m, ws))
     engine = make_engine(args.engine)
     status = 0
-    for i, (m, w) in enumerate(plan):
-        ev = evaluate(m, model, [w], engine=engine)
-        rec = evaluation_record(ev, w, model.rounding)
-        if args.json:
-            print(json.dumps(rec), flush=True)
+    for i, (m, ws) in enumerate(plan):
+        if args.simultaneous:
+            from ..analysis.simultaneous import evaluate_simultaneous
+            ev = evaluate_simultaneous(m, model, ws, engine)
         else:
-            _print_human(i, m.name, rec)
+            ev = evaluate(m, model, ws, engine=engine)
+        for w in ws:
+            rec = evaluation_record(ev, w, model.rounding)
+            if args.simultaneous:
+                rec["simultaneous"] = True
+            if args.json:
+                print(json.dumps(rec), flush=True)
+            else:
+                _print_human(i, m.name, rec)
         if not ev.ok:
             status = 1
     return status
