@@ -139,3 +139,33 @@ def format_scale(rows: list[dict]) -> str:
         exp = next(r["exponent"] for r in rows if r["engine"] == e)
         lines.append(f"{e}: time ~ N^{exp:.2f} (least-squares fit of log time on log N)")
     return "\n".join(lines)
+
+
+def rss_mb() -> float:
+    """Resident memory of this process in MB (Linux /proc)."""
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def peak_rss_mb() -> float:
+    import resource
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def memory(model: Model, engine_name: str, count: int, omegas: list[float], seed: int = 0,
+           checkpoints=(10, 100, 1000)) -> list[dict]:
+    """Resident and peak memory after evaluating 10, 100, 1000, ... materials in one process."""
+    engine = make_engine(engine_name)
+    rng = np.random.default_rng(seed)
+    rows, done, failed = [], 0, 0
+    marks = sorted({c for c in checkpoints if c <= count} | {count})
+    for mark in marks:
+        while done < mark:
+            ev = evaluate(random_materials(1, rng)[0], model, omegas, engine)
+            failed += not ev.ok
+            done += 1
+        rows.append({"materials": done, "rss_mb": rss_mb(), "peak_rss_mb": peak_rss_mb(), "failed": failed})
+    return rows

@@ -11,6 +11,8 @@ EXAMPLES = """examples:
   granwork bench speed                       # 50 materials, default fidelity, both engines
   granwork bench accuracy                    # run time against error, 10 materials (about 10 min)
   granwork bench accuracy --materials 3 --omegas 10
+  granwork bench scale                       # time against N = 30 ... 1600, both engines
+  granwork bench memory --materials 1000     # resident memory of one process over a long batch
   granwork bench speed --materials 100 --omegas 10 20
   granwork bench speed --engine lammps --json"""
 
@@ -18,7 +20,7 @@ EXAMPLES = """examples:
 def add_parser(sub):
     p = sub.add_parser("bench", help="benchmarks: speed (time per material) and accuracy",
                        description=__doc__, epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("what", choices=["speed", "accuracy", "scale"], help="which benchmark")
+    p.add_argument("what", choices=["speed", "accuracy", "scale", "memory"], help="which benchmark")
     p.add_argument("--materials", type=positive_int("--materials", 2), default=None,
                    help="materials (published ones first, then random; default 50 for speed, 10 for accuracy)")
     p.add_argument("--omegas", type=positive_float("--omegas"), nargs="+", default=None,
@@ -66,6 +68,13 @@ def run(args) -> int:
         return run_accuracy(args)
     if args.what == "scale":
         return run_scale(args)
+    if args.what == "memory":
+        rows = bench.memory(model_from_args(args), args.engine or "lammps", args.materials, args.omegas, args.seed)
+        for r in rows:
+            print(json.dumps(r) if args.json else
+                  f"after {r['materials']:5d} materials: resident {r['rss_mb']:7.1f} MB, peak {r['peak_rss_mb']:7.1f} MB"
+                  f" ({r['failed']} failed)")
+        return 0
     model = model_from_args(args)
     engines = [args.engine] if args.engine else ["lammps", "linear"]
     rows = [bench.speed(model, e, args.materials, args.omegas, args.seed) for e in engines]
