@@ -6,6 +6,8 @@ no contact opens (about A < 1.4e-3 for the published materials at omega 10 and 2
 """
 from __future__ import annotations
 
+from collections import OrderedDict
+
 import numpy as np
 
 from . import linear
@@ -16,9 +18,23 @@ from .model import Model
 class LinearEngine:
     name = "linear"
 
+    def __init__(self, cache_size: int = 512):
+        # The relaxed packing depends on the stiffnesses only, not on the ports: a quarter of the
+        # paper's mutations move an input, and their children reuse the parent's relaxation.
+        self._relaxed: OrderedDict[tuple, np.ndarray] = OrderedDict()
+        self._cache_size = cache_size
+
     def relax(self, m: Material, model: Model) -> np.ndarray:
+        key = (m.stiffness, m.rows, m.cols, model.mixing, model.contact)
+        if key in self._relaxed:
+            self._relaxed.move_to_end(key)
+            return self._relaxed[key].copy()
         lat = m.lattice
-        return linear.relax(lat.positions(), m.k, lat.diameter, lat.lx, lat.ly, model.mixing, model.contact)
+        pos = linear.relax(lat.positions(), m.k, lat.diameter, lat.lx, lat.ly, model.mixing, model.contact)
+        self._relaxed[key] = pos
+        if len(self._relaxed) > self._cache_size:
+            self._relaxed.popitem(last=False)
+        return pos.copy()
 
     def gains(self, m: Material, model: Model, omegas: list[float],
               tracked: list[int] | None = None) -> tuple[dict[float, np.ndarray], np.ndarray]:
