@@ -178,6 +178,7 @@ class LammpsEngine:
         xs = near_site(xs, site, lat.lx)  # undo the periodic wrap (steps are far below Lx/2)
         if np.max(np.abs(xs - site)) > lat.diameter:
             raise SimulationFailed("a tracked disk moved more than a diameter (unstable run)")
+        _check_growth(xs[:, model.record_start():])
         for c in range(len(scene)):
             self._check_walls(m, final[c * m.n:(c + 1) * m.n], c)
         k = len(tracked)
@@ -206,6 +207,18 @@ class LammpsEngine:
             signals = {c: run.cases[(w, c)].x for (ww, c) in run.cases if ww == w}
             out[w] = gains_mod.case_gains(m, model, run.relaxed, run.dt, w, signals)
         return out, run.relaxed
+
+
+def _check_growth(x: np.ndarray) -> None:
+    """A driven, damped packing settles to a periodic response; a swing that keeps growing over
+    the recorded window is an unstable integration (energy growth), not a result."""
+    n = x.shape[1]
+    if n < 8:
+        return
+    early = np.ptp(x[:, : n // 2], axis=1)
+    late = np.ptp(x[:, n // 2:], axis=1)
+    if np.any((late > 2.0 * early) & (late > 1e-9)):
+        raise SimulationFailed("energy growth: the response keeps growing over the recorded window")
 
 
 def _split(m: Material, model: Model, scene: Scene) -> list[Scene]:

@@ -52,6 +52,9 @@ def evaluate(m: Material, model: Model, omegas: list[float] | None = None,
                 raise SimulationFailed(f"non-finite gain at omega {w:g}")
     except SimulationFailed as err:
         return Evaluation("failed", str(err), seconds=time.perf_counter() - t0)
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError) as err:
+        # a candidate the estimators cannot score must not stop a batch or an evolution
+        return Evaluation("failed", f"scoring failed: {err}", seconds=time.perf_counter() - t0)
     return Evaluation("ok", None, gains, time.perf_counter() - t0, relaxed)
 
 

@@ -115,6 +115,11 @@ def validate(model: Model, lattice: Lattice, omegas: list[float] | None = None) 
         raise InputError("--dt", f"must be below the velocity-Verlet stability limit {limit:.6g} (2/omega_max of "
                                  f"the stiffest material, all k = 10, on this lattice), got {dt!r}")
     nyquist = math.pi / dt
+    window = (model.steps - model.record_start()) * dt
+    lowest = 2 * math.pi / window  # the first FFT bin; one whole period in the window
     for w in [model.omega] + list(omegas or []):
         if not math.isfinite(w) or w <= 0 or w >= nyquist:
             raise InputError("--omega", f"must be in (0, {nyquist:.6g}) (the Nyquist limit of dt = {dt:.6g}), got {w!r}")
+        if w <= lowest:
+            raise InputError("--omega", f"must be above {lowest:.6g}: the recorded window of {window:.4g} time "
+                                        f"units must hold a whole period (lengthen --steps), got {w!r}")
