@@ -23,6 +23,19 @@ once front 0 is removed, ...). Whole fronts are kept in order while they fit in 
 the first front that does not fit is cut by crowding distance (NSGA-II, on the vector normalised
 by the front's range, the extremes infinite), larger distances kept first, ties by lower id.
 So the most dominated individuals are removed first and the population comes back to its size.
+
+Fill (``select(..., fill=...)``): ``"fronts"`` (default) is the rule above. Every lineage inherits
+its founder's age, so the (age, objectives) fronts hold one member of each age layer apiece and
+the layers share the population about equally, however much better the best lineage is (in a
+published-size single-NAND run, about 10 layers of 5 each). ``"objectives"`` keeps the
+non-dominated front on (age, objectives) whole (AFPO's protection of young lineages, the
+newcomer included) and fills the remaining places by non-dominated sorting on the objectives
+alone (the same tie rules, the last front cut by crowding), so the places go to the fittest.
+
+Tie-breaking values (``select(..., tiebreak=...)``, optional): when two candidates' vectors are equal,
+the one whose tie-breaking vector Pareto-dominates the other's wins before the id decides. The
+evolution passes the unrounded objectives here (experiment ``[selection] fitness = "tiebreak"``), so
+of two materials with the same age and the same published rounded F the one nearer the gate wins.
 """
 from __future__ import annotations
 
@@ -172,27 +185,40 @@ def genome_key(m: Material) -> str:
 
 # --- selection -------------------------------------------------------------------------------
 
-def dominates(a: np.ndarray, b: np.ndarray, id_a: int, id_b: int) -> bool:
-    """The selection's dominance on minimised vectors, every tie broken by the lower id."""
-    if np.all(a <= b) and np.any(a < b):
+def _pareto_less(a: np.ndarray, b: np.ndarray) -> bool:
+    return bool(np.all(a <= b) and np.any(a < b))
+
+
+def dominates(a: np.ndarray, b: np.ndarray, id_a: int, id_b: int, tie_a=None, tie_b=None) -> bool:
+    """The selection's dominance on minimised vectors; equal vectors are decided by the
+    tie-breaking vectors (when given and one Pareto-dominates the other), then by the lower id."""
+    if _pareto_less(a, b):
         return True
-    return bool(np.array_equal(a, b) and id_a < id_b)
+    if not np.array_equal(a, b):
+        return False
+    if tie_a is not None and tie_b is not None:
+        if _pareto_less(tie_a, tie_b):
+            return True
+        if _pareto_less(tie_b, tie_a):
+            return False
+    return bool(id_a < id_b)
 
 
-def fronts(vectors: np.ndarray, ids: np.ndarray) -> list[list[int]]:
+def fronts(vectors: np.ndarray, ids: np.ndarray, tiebreak: np.ndarray | None = None) -> list[list[int]]:
     """Non-dominated sorting: lists of row indices, front 0 first, each sorted by id.
 
-    vectors ``[p, d]`` minimised; ids ``[p]`` distinct.
+    vectors ``[p, d]`` minimised; ids ``[p]`` distinct; tiebreak ``[p, e]`` or None (see ``dominates``).
     """
     p = len(vectors)
+    tb = (lambda i: None) if tiebreak is None else (lambda i: tiebreak[i])
     dominated_by = [0] * p
     dominating: list[list[int]] = [[] for _ in range(p)]
     for i in range(p):
         for j in range(i + 1, p):
-            if dominates(vectors[i], vectors[j], ids[i], ids[j]):
+            if dominates(vectors[i], vectors[j], ids[i], ids[j], tb(i), tb(j)):
                 dominating[i].append(j)
                 dominated_by[j] += 1
-            elif dominates(vectors[j], vectors[i], ids[j], ids[i]):
+            elif dominates(vectors[j], vectors[i], ids[j], ids[i], tb(j), tb(i)):
                 dominating[j].append(i)
                 dominated_by[i] += 1
     out = []
@@ -232,21 +258,11 @@ class Selection:
     rank: np.ndarray  # [p] front index of every candidate (0: non-dominated on age + objectives)
 
 
-def select(ages: np.ndarray, objectives: np.ndarray, ids: np.ndarray, size: int) -> Selection:
-    """Bring ``p`` candidates back to ``size`` by the rule in the module docstring.
+FILLS = ("fronts", "objectives")
 
-    ages ``[p]``, objectives ``[p, k]`` (minimised), ids ``[p]`` distinct.
-    """
-    ages = np.asarray(ages, dtype=float)
-    vectors = np.column_stack([ages, np.asarray(objectives, dtype=float)])
-    ids = np.asarray(ids)
-    if len(set(ids.tolist())) != len(ids):
-        raise ValueError("ids must be distinct")
-    fs = fronts(vectors, ids)
-    rank = np.empty(len(ids), dtype=int)
-    for r, f in enumerate(fs):
-        rank[f] = r
-    keep: list[int] = []
+
+def _fill(fs: list[list[int]], vectors: np.ndarray, ids: np.ndarray, size: int, keep: list[int]) -> None:
+    """Append whole fronts of ``fs`` to ``keep`` while they fit, the first that does not cut by crowding."""
     for f in fs:
         if len(keep) + len(f) <= size:
             keep.extend(f)
@@ -257,6 +273,40 @@ def select(ages: np.ndarray, objectives: np.ndarray, ids: np.ndarray, size: int)
             order = sorted(range(len(f)), key=lambda j: (-cd[j], ids[f[j]]))
             keep.extend(f[j] for j in order[:room])
         break
+
+
+def select(ages: np.ndarray, objectives: np.ndarray, ids: np.ndarray, size: int,
+           tiebreak: np.ndarray | None = None, fill: str = "fronts") -> Selection:
+    """Bring ``p`` candidates back to ``size`` by the rule in the module docstring.
+
+    ages ``[p]``, objectives ``[p, k]`` (minimised), ids ``[p]`` distinct; tiebreak ``[p, e]``
+    (minimised) decides between equal (age, objectives) vectors before the id does.
+    """
+    ages = np.asarray(ages, dtype=float)
+    vectors = np.column_stack([ages, np.asarray(objectives, dtype=float)])
+    ids = np.asarray(ids)
+    if len(set(ids.tolist())) != len(ids):
+        raise ValueError("ids must be distinct")
+    if tiebreak is not None:
+        tiebreak = np.asarray(tiebreak, dtype=float).reshape(len(ids), -1)
+    fs = fronts(vectors, ids, tiebreak)
+    rank = np.empty(len(ids), dtype=int)
+    for r, f in enumerate(fs):
+        rank[f] = r
+    keep: list[int] = []
+    if fill == "fronts":
+        _fill(fs, vectors, ids, size, keep)
+    elif fill == "objectives":
+        _fill(fs[:1], vectors, ids, size, keep)
+        rest = np.array(sorted(set(range(len(ids))) - set(keep)), dtype=int)
+        if len(keep) < size and len(rest):
+            objs = vectors[rest, 1:]
+            sub = fronts(objs, ids[rest], None if tiebreak is None else tiebreak[rest])
+            chosen: list[int] = []
+            _fill(sub, objs, ids[rest], size - len(keep), chosen)
+            keep.extend(int(rest[j]) for j in chosen)
+    else:
+        raise ValueError(f"fill must be one of {', '.join(FILLS)}, got {fill!r}")
     return Selection(sorted(keep, key=lambda i: ids[i]), rank)
 
 

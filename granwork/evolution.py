@@ -49,6 +49,7 @@ class Individual:
     result: dict | None = None  # {"status", "reason", "gains": {omega: [4]} | None, "engine"}
     objectives: np.ndarray | None = None  # [k]
     gains: np.ndarray | None = None  # [k, 4]
+    raw: np.ndarray | None = None  # [k] the objectives on unrounded gains (selection may use them)
     evaluated: bool = False  # simulated in the current generation
     seconds: float = 0.0
     rank: int = 0
@@ -250,9 +251,23 @@ class Evolution:
 
     def _score(self, ind: Individual) -> None:
         r = ind.result
-        ind.objectives, ind.gains = objmod.score(
-            self.objectives, None if r["status"] != "ok" else {w: np.asarray(g) for w, g in r["gains"].items()},
-            ind.material.omega, self.model.omega, self.model.rounding)
+        gains = None if r["status"] != "ok" else {w: np.asarray(g) for w, g in r["gains"].items()}
+        ind.objectives, ind.gains = objmod.score(self.objectives, gains, ind.material.omega,
+                                                 self.model.omega, self.model.rounding)
+        ind.raw, _ = objmod.score(self.objectives, gains, ind.material.omega, self.model.omega, None)
+
+    def _select(self, pool: list[Individual]) -> afpo.Selection:
+        """AFPO selection on (age, objectives) as ``[selection] fitness`` says (experiment.py)."""
+        ages = np.array([i.age for i in pool])
+        ids = np.array([i.id for i in pool])
+        rounded = np.array([i.objectives for i in pool])
+        raw = np.array([i.raw for i in pool])
+        mode, fill = self.exp.selection_fitness(), self.exp.selection_fill()
+        if mode == "unrounded":
+            return afpo.select(ages, raw, ids, self.exp.population, fill=fill)
+        if mode == "tiebreak":
+            return afpo.select(ages, rounded, ids, self.exp.population, tiebreak=raw, fill=fill)
+        return afpo.select(ages, rounded, ids, self.exp.population, fill=fill)
 
     def _run_tasks(self, inds: list[Individual], engine: str, use_cache: tuple[str, ...]) -> None:
         """Results for ``inds`` from the cache or from one batch of evaluations on ``engine``."""
@@ -326,15 +341,16 @@ class Evolution:
     def _best_rows(self, inds: list[Individual]) -> list[Individual]:
         out = []
         for j in range(self.k):
-            best = min(inds, key=lambda i: (i.objectives[j], i.id))
+            if self.exp.selection_fitness() == "rounded":
+                best = min(inds, key=lambda i: (i.objectives[j], i.id))
+            else:
+                best = min(inds, key=lambda i: (i.objectives[j], i.raw[j], i.id))
             if best not in out:
                 out.append(best)
         return out
 
     def _finish_generation(self, pool: list[Individual], t0: float) -> None:
-        ids = np.array([i.id for i in pool])
-        sel = afpo.select(np.array([i.age for i in pool]), np.array([i.objectives for i in pool]),
-                          ids, self.exp.population)
+        sel = self._select(pool)
         for i, ind in enumerate(pool):
             ind.rank = int(sel.rank[i])
             ind.selected = False

@@ -27,6 +27,14 @@
     [model]                       # optional overrides of the model (granwork.model.Model fields)
     # amplitude = 1e-3, steps = 10000, damping = 1.0, ...
 
+    [selection]                   # optional: what AFPO's selection compares (reported F unchanged)
+    fitness = "rounded"           # rounded (default: the published F, gains rounded to 2 decimals,
+                                  #   equal (age, F) decided by the lower id) | tiebreak (the same,
+                                  #   equal (age, F) decided by the unrounded F first) | unrounded
+                                  #   (dominance on the unrounded F = max |t - G| of the raw gains)
+    fill = "fronts"               # fronts (default: whole (age, objectives) fronts in turn) |
+                                  #   objectives (the (age, objectives) front, then the fittest)
+
 Unknown keys, wrong types and out-of-range values are ``InputError``s naming the key.
 """
 from __future__ import annotations
@@ -46,6 +54,9 @@ from .model import CONTACTS, DAMPING_SCHEMES, FIDELITIES, MIXINGS, SPECTRAL, Mod
 from .objectives import DEFAULT_OBJECTIVES, Objective, parse_objectives, resolve
 
 ENGINES = ("lammps", "linear", "auto")
+SELECTION_FITNESS = ("rounded", "tiebreak", "unrounded")
+SELECTION_FILLS = ("fronts", "objectives")
+DEFAULT_SELECTION = {"fitness": "rounded", "fill": "fronts"}
 EXPERIMENTS = Path(__file__).resolve().parent.parent / "experiments"
 DEFAULT_EXPERIMENT = "single_nand"
 
@@ -65,6 +76,7 @@ class Experiment:
     lattice: dict = field(default_factory=dict)
     evolve: dict = field(default_factory=dict)
     model: dict = field(default_factory=dict)
+    selection: dict = field(default_factory=dict)
 
     # --- derived -----------------------------------------------------------------------------
     def model_settings(self) -> Model:
@@ -82,6 +94,14 @@ class Experiment:
     def objective_list(self) -> tuple[Objective, ...]:
         return resolve(parse_objectives(list(self.objectives)), self.evolve.get("omega", False),
                        self.model_settings().omega)
+
+    def selection_fitness(self) -> str:
+        """What selection compares: "rounded" (published), "tiebreak" or "unrounded"."""
+        return self.selection.get("fitness", DEFAULT_SELECTION["fitness"])
+
+    def selection_fill(self) -> str:
+        """How the population is refilled after the age-fitness front: "fronts" or "objectives"."""
+        return self.selection.get("fill", DEFAULT_SELECTION["fill"])
 
     def run_name(self) -> str:
         return f"{self.name}-seed{self.seed}"
@@ -169,8 +189,9 @@ _MODEL_KEYS = {
 }
 _LATTICE_KEYS = ("rows", "cols", "source", "output")
 _EVOLVE_KEYS = ("omega", "omega_range", "omega_sigma", "phase", "phase_sigma", "output")
+_SELECTION_KEYS = ("fitness", "fill")
 _TOP_KEYS = ("name", "description", "seed", "population", "generations", "objectives", "engine",
-             "fidelity", "workers", "out", "lattice", "evolve", "model")
+             "fidelity", "workers", "out", "lattice", "evolve", "model", "selection")
 
 
 def from_dict(d: dict, where: str = "") -> Experiment:
@@ -228,7 +249,14 @@ def from_dict(d: dict, where: str = "") -> Experiment:
     mod = _table(f"{where}model", d.get("model", {}))
     _unknown(f"{where}model.", mod, _MODEL_KEYS)
     model = {k: _MODEL_KEYS[k](f"{where}model.{k}", v) for k, v in mod.items()}
-    exp = Experiment(**kw, lattice=lattice, evolve=evolve, model=model)
+    sel = _table(f"{where}selection", d.get("selection", {}))
+    _unknown(f"{where}selection.", sel, _SELECTION_KEYS)
+    selection = {}
+    if "fitness" in sel:
+        selection["fitness"] = _str(f"{where}selection.fitness", sel["fitness"], SELECTION_FITNESS)
+    if "fill" in sel:
+        selection["fill"] = _str(f"{where}selection.fill", sel["fill"], SELECTION_FILLS)
+    exp = Experiment(**kw, lattice=lattice, evolve=evolve, model=model, selection=selection)
     check(exp, where)
     return exp
 
@@ -274,13 +302,14 @@ def builtin(name: str) -> Path:
 
 
 def with_overrides(exp: Experiment, top: dict | None = None, lattice: dict | None = None,
-                   evolve: dict | None = None, model: dict | None = None) -> Experiment:
+                   evolve: dict | None = None, model: dict | None = None,
+                   selection: dict | None = None) -> Experiment:
     """The experiment with command-line values (None: not given) applied, checked again."""
     d = exp.to_dict()
     for k, v in (top or {}).items():
         if v is not None:
             d[k] = v
-    for table, values in (("lattice", lattice), ("evolve", evolve), ("model", model)):
+    for table, values in (("lattice", lattice), ("evolve", evolve), ("model", model), ("selection", selection)):
         for k, v in (values or {}).items():
             if v is not None:
                 d[table][k] = v

@@ -159,3 +159,59 @@ def test_genome_key_equal_for_equal_genomes():
     b = from_dict({"stiffness": [2.5] * 30, "input1": 0, "input2": 1, "fitness": 0.3})
     c = from_dict({"stiffness": [2.5] * 30, "input1": 1, "input2": 0})
     assert afpo.genome_key(a) == afpo.genome_key(b) != afpo.genome_key(c)
+
+
+# --- tie-breaking values (experiment [selection] fitness = "tiebreak") -------------------------
+
+def test_tiebreak_decides_equal_vectors_before_the_id():
+    v = np.array([3.0, 0.15])
+    # without a tiebreak the lower id wins; with one, the lower tie value wins
+    assert dominates(v, v.copy(), 4, 7) and not dominates(v, v.copy(), 7, 4)
+    assert dominates(v, v.copy(), 7, 4, np.array([0.149]), np.array([0.152]))
+    assert not dominates(v, v.copy(), 4, 7, np.array([0.152]), np.array([0.149]))
+    # equal tie values: back to the id
+    assert dominates(v, v.copy(), 4, 7, np.array([0.15]), np.array([0.15]))
+    # a tiebreak never overrides strict dominance on the vectors
+    assert dominates(np.array([2.0, 0.15]), v, 9, 1, np.array([0.9]), np.array([0.1]))
+    assert not dominates(v, np.array([2.0, 0.15]), 1, 9, np.array([0.1]), np.array([0.9]))
+
+
+def test_select_tiebreak_keeps_the_child_nearer_the_gate():
+    # parent (id 3) and its neutral child (id 9): same age, same rounded F; the child is better unrounded
+    ages = np.array([2, 2, 0])
+    objs = np.array([[0.15], [0.15], [0.9]])
+    raw = np.array([[0.1512], [0.1461], [0.9]])
+    ids = np.array([3, 9, 20])
+    assert select(ages, objs, ids, 2).keep == [0, 2]  # the published rule: the older id
+    assert select(ages, objs, ids, 2, tiebreak=raw).keep == [1, 2]  # the tiebreak: the child
+    assert select(ages, objs, ids, 2, tiebreak=raw[:, 0]).keep == [1, 2]  # [p] accepted too
+
+
+def test_fill_objectives_keeps_the_age_front_then_the_fittest():
+    # three age layers (a lineage keeps its founder's age): 0.10-0.15 at age 9, 0.30-0.33 at age 3,
+    # the newcomer 0.9 at age 0. "fronts" gives every layer a share; "objectives" keeps the
+    # (age, F) front (0.10, 0.30, 0.9) and fills by F.
+    ages = np.array([9, 9, 9, 9, 3, 3, 3, 3, 0])
+    objs = np.array([[0.10], [0.11], [0.12], [0.15], [0.30], [0.31], [0.32], [0.33], [0.9]])
+    ids = np.arange(9)
+    assert select(ages, objs, ids, 6).keep == [0, 1, 2, 4, 5, 8]  # 2 of 4, 2 of 4, the newcomer
+    assert select(ages, objs, ids, 6, fill="objectives").keep == [0, 1, 2, 3, 4, 8]
+    assert select(ages, objs, ids, 6, fill="fronts").keep == select(ages, objs, ids, 6).keep
+    with pytest.raises(ValueError):
+        select(ages, objs, ids, 6, fill="best")
+
+
+def test_fill_objectives_front_larger_than_the_population_cut_by_crowding():
+    ages = np.array([0, 1, 2, 3, 10])
+    objs = np.array([[0.9], [0.8], [0.7], [0.6], [0.1]])
+    assert select(ages, objs, np.arange(5), 3, fill="objectives").keep == [0, 3, 4]
+
+
+def test_fill_objectives_two_objectives_and_tiebreak():
+    # after the age-fitness front, the rest by fronts on the objectives alone, ties by the tiebreak
+    ages = np.array([0, 5, 5, 5, 5])
+    objs = np.array([[0.9, 0.9], [0.1, 0.5], [0.2, 0.6], [0.2, 0.6], [0.5, 0.1]])
+    raw = np.array([[0.9, 0.9], [0.1, 0.5], [0.204, 0.6], [0.196, 0.6], [0.5, 0.1]])
+    ids = np.arange(5)
+    assert select(ages, objs, ids, 4, fill="objectives").keep == [0, 1, 2, 4]
+    assert select(ages, objs, ids, 4, tiebreak=raw, fill="objectives").keep == [0, 1, 3, 4]
