@@ -87,6 +87,14 @@ def _is_real(v: Any) -> bool:
     return (isinstance(v, (int, float)) and not isinstance(v, bool))
 
 
+def _finite(v: Any) -> bool:
+    """A real number that is finite as a float (an int too large for a float is not)."""
+    try:
+        return math.isfinite(float(v))
+    except OverflowError:
+        return False
+
+
 def _int_field(d: dict, key: str, where: str, lo: int, hi: int, default=None) -> int | None:
     if key not in d:
         return default
@@ -120,7 +128,7 @@ def from_dict(d: Any, where: str = "") -> Material:
         raise InputError(f"{where}stiffness",
                          f"must have {n} values for a {rows} x {cols} lattice, got {len(ks)}")
     for i, v in enumerate(ks):
-        if not _is_real(v) or not math.isfinite(v) or not K_MIN <= v <= K_MAX:
+        if not _is_real(v) or not _finite(v) or not K_MIN <= v <= K_MAX:
             raise InputError(f"{where}stiffness[{i}]",
                              f"must be a finite number in [{K_MIN:g}, {K_MAX:g}], got {json.dumps(v)}")
     source = _int_field(d, "source", where, 0, n - 1)
@@ -137,10 +145,10 @@ def from_dict(d: Any, where: str = "") -> Material:
     if in1 == in2:
         raise InputError(f"{where}input2", f"must differ from input1 ({in1})")
     omega = d.get("omega")
-    if omega is not None and (not _is_real(omega) or not math.isfinite(omega) or omega <= 0):
+    if omega is not None and (not _is_real(omega) or not _finite(omega) or omega <= 0):
         raise InputError(f"{where}omega", f"must be a finite number > 0, got {json.dumps(omega)}")
     phase = d.get("phase")
-    if phase is not None and (not _is_real(phase) or not math.isfinite(phase)):
+    if phase is not None and (not _is_real(phase) or not _finite(phase)):
         raise InputError(f"{where}phase", f"must be a finite number (radians), got {json.dumps(phase)}")
     name = d.get("name", "")
     return Material(tuple(float(v) for v in ks), in1, in2, rows, cols, source, output,
@@ -152,9 +160,26 @@ def _reject_constant(token: str):
     raise ValueError(f"{token} is not a number JSON allows")
 
 
+class _DuplicateKey(ValueError):
+    pass
+
+
+def _no_duplicates(pairs):
+    d = {}
+    for key, value in pairs:
+        if key in d:
+            raise _DuplicateKey(key)
+        d[key] = value
+    return d
+
+
 def parse_json_text(text: str, label: str) -> Any:
     try:
-        return json.loads(text, parse_constant=_reject_constant)
+        return json.loads(text, parse_constant=_reject_constant, object_pairs_hook=_no_duplicates)
+    except _DuplicateKey as err:  # a file that says two things: refuse it rather than take the last
+        raise InputError(f"{label}: {err.args[0]}", "duplicate key (each key may appear once)") from None
+    except RecursionError:
+        raise InputError(label, "is nested too deeply") from None
     except (json.JSONDecodeError, ValueError) as err:
         raise InputError(label, f"is not valid JSON ({err})") from None
 

@@ -124,6 +124,10 @@ def dumps(obj) -> str:
     return json.dumps(obj, default=_json_default, allow_nan=False, separators=(",", ":"))
 
 
+class ResumeError(ValueError):
+    """A run folder that cannot be resumed; the message says why."""
+
+
 # --- the folder -------------------------------------------------------------------------------
 
 class RunFolder:
@@ -172,6 +176,66 @@ class RunFolder:
         probe = self.path / ".write-test"
         probe.write_bytes(b"")
         probe.unlink()
+
+    def check_resumable(self) -> dict:
+        """The checkpoint, after checking that it and the journal prefix it names are whole and
+        agree; ``ResumeError`` (why not) otherwise. Reads only: a run that cannot be resumed is
+        left exactly as it was (``read_journal`` truncates, so it must come after this)."""
+        ck = self.checkpoint_path
+        try:
+            raw = ck.read_bytes()
+        except FileNotFoundError:
+            raise ResumeError(f"no {CHECKPOINT} here (not a granwork evolve run)") from None
+        except OSError as err:
+            raise ResumeError(f"{ck} cannot be read ({err.strerror})") from None
+        try:
+            st = json.loads(raw.decode("utf-8"))
+        except (UnicodeDecodeError, ValueError):
+            raise ResumeError(f"{ck} is not valid JSON (a damaged checkpoint)") from None
+        if not isinstance(st, dict) or st.get("format") != FORMAT:
+            raise ResumeError(f"{ck} is not a granwork evolve checkpoint")
+        if st.get("version") != FORMAT_VERSION:
+            raise ResumeError(f"{ck} has format version {st.get('version')!r}, this granwork reads {FORMAT_VERSION}")
+        for key, kind in (("experiment", dict), ("generation", int), ("next_id", int), ("rng", dict),
+                          ("counters", dict), ("journal_bytes", int), ("population", list)):
+            v = st.get(key)
+            if not isinstance(v, kind) or isinstance(v, bool) or (kind is int and v < 0):
+                raise ResumeError(f"{ck}: {key} is missing or damaged")
+        for key in ("evaluations", "failures", "cache_hits"):
+            v = st["counters"].get(key)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 0:
+                raise ResumeError(f"{ck}: counters.{key} is missing or damaged")
+        for i, p in enumerate(st["population"]):
+            if not isinstance(p, dict) or not {"id", "parent", "clade", "age", "material", "result"} <= set(p):
+                raise ResumeError(f"{ck}: population[{i}] is damaged")
+            r = p["result"]
+            if not isinstance(r, dict) or r.get("status") not in ("ok", "failed") or "engine" not in r:
+                raise ResumeError(f"{ck}: population[{i}].result is damaged")
+        # the journal prefix: whole lines, generations 0 .. generation in order
+        jr = self.journal_path
+        try:
+            size = jr.stat().st_size
+        except FileNotFoundError:
+            raise ResumeError(f"{jr} is missing (the run's record of every generation)") from None
+        n = st["journal_bytes"]
+        if size < n:
+            raise ResumeError(f"{jr} is shorter ({size} bytes) than the checkpoint says ({n}): it was damaged")
+        with open(jr, "rb") as f:
+            data = f.read(n)
+        if not data.endswith(b"\n"):
+            raise ResumeError(f"{jr}: its first {n} bytes do not end a line (damaged)")
+        expect = 0
+        for lineno, line in enumerate(data.splitlines(), start=1):
+            try:
+                rec = json.loads(line.decode("utf-8"))
+            except (UnicodeDecodeError, ValueError):
+                raise ResumeError(f"{jr}: line {lineno} is not valid JSON (damaged)") from None
+            if not isinstance(rec, dict) or rec.get("generation") != expect or not isinstance(rec.get("pool"), list):
+                raise ResumeError(f"{jr}: line {lineno} is not generation {expect} (damaged)")
+            expect += 1
+        if expect != st["generation"] + 1:
+            raise ResumeError(f"{jr} holds generations 0-{expect - 1}, the checkpoint is at {st['generation']}")
+        return st
 
     # checkpoint
     def read_checkpoint(self) -> dict:

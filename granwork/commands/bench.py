@@ -64,6 +64,10 @@ def run(args) -> int:
         args.materials = 10 if args.what == "accuracy" else 50
     if args.omegas is None:
         args.omegas = [10.0, 20.0] if args.what == "accuracy" else [10.0]
+    if args.what in ("speed", "memory"):  # random materials on the 5 x 6 lattice: refuse what they cannot run
+        from ..geometry import Lattice
+        from ..model import validate
+        validate(model_from_args(args), Lattice(5, 6), args.omegas)
     if args.what == "accuracy":
         return run_accuracy(args)
     if args.what == "scale":

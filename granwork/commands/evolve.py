@@ -13,7 +13,8 @@ from ..errors import InputError
 from ..experiment import DEFAULT_EXPERIMENT, ENGINES, builtin, load, with_overrides
 from ..experiment import from_dict as experiment_from_dict
 from ..model import CONTACTS, DAMPING_SCHEMES, FIDELITIES, MIXINGS, SPECTRAL
-from ..runstore import CHECKPOINT, FORMAT, JOURNAL, LOG, RESULTS, RunFolder
+from ..material import from_dict as material_from_dict
+from ..runstore import CHECKPOINT, JOURNAL, LOG, RESULTS, ResumeError, RunFolder
 from .common import finite_float, positive_float, positive_int
 
 EXAMPLES = """examples:
@@ -140,12 +141,15 @@ def _resume_experiment(args):
         raise InputError("--resume", f"{args.resume}: no {CHECKPOINT} here (not a granwork evolve run)")
     if args.experiment:
         raise InputError("--resume", "give either an experiment file or --resume RUN, not both")
-    try:
-        st = folder.read_checkpoint()
-    except ValueError:
-        raise InputError("--resume", f"{folder.checkpoint_path} is not valid JSON") from None
-    if st.get("format") != FORMAT:
-        raise InputError("--resume", f"{folder.checkpoint_path} is not a granwork evolve checkpoint")
+    try:  # checkpoint and journal whole and in agreement, checked before anything is touched
+        st = folder.check_resumable()
+    except ResumeError as err:
+        raise InputError("--resume", str(err)) from None
+    for i, p in enumerate(st["population"]):
+        try:
+            material_from_dict(p["material"], f"population[{i}].material.")
+        except InputError as err:
+            raise InputError("--resume", f"{folder.checkpoint_path}: {err}") from None
     fixed = [n for n in _given(args) if n not in _RESUMABLE]
     if args.out is not None:
         fixed.insert(0, "out")
@@ -159,7 +163,12 @@ def _resume_experiment(args):
         d["generations"] = args.generations
     if args.workers is not None:
         d["workers"] = args.workers
-    return experiment_from_dict(d), folder
+    try:
+        return experiment_from_dict(d), folder
+    except InputError as err:
+        if err.field in ("generations", "workers"):
+            raise InputError(f"--{err.field}", str(err).split(": ", 1)[1]) from None
+        raise InputError("--resume", f"{folder.checkpoint_path}: experiment.{err}") from None
 
 
 def _check_engine(engine: str) -> None:

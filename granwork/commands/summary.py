@@ -165,7 +165,10 @@ def run(args) -> int:
             checkpoint = None
     s = summarise(r, checkpoint)
     if args.best:
-        Path(args.best).write_text(json.dumps(s["best_material"], indent=1) + "\n")
+        try:
+            Path(args.best).write_text(json.dumps(s["best_material"], indent=1) + "\n")
+        except OSError as err:
+            raise InputError("--best", f"cannot write {args.best} ({err.strerror or err})") from None
     if args.json:
         print(json.dumps(s))
     else:

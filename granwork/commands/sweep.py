@@ -3,6 +3,7 @@ marked (the paper's Fig. 7). All frequencies share one relaxation."""
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 
 import numpy as np
@@ -30,11 +31,21 @@ def add_parser(sub):
     p.add_argument("material", help="material JSON (one material)")
     p.add_argument("--omegas", default="1:54:1", metavar="START:STOP[:STEP]",
                    help="angular frequencies, both ends included (default 1:54:1, step default 1)")
-    p.add_argument("--peak-prominence", type=float, default=0.3, metavar="DECADES",
+    p.add_argument("--peak-prominence", type=_prominence, default=0.3, metavar="DECADES",
                    help="a NAND-ness peak must stand this many decades above its surroundings (default 0.3)")
     add_output_options(p)
     add_model_options(p, omega=False)
     return p
+
+
+def _prominence(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        v = float("nan")
+    if not math.isfinite(v) or v < 0:
+        raise argparse.ArgumentTypeError(f"--peak-prominence must be a finite number >= 0, got {text!r}")
+    return v
 
 
 def run(args) -> int:
