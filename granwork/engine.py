@@ -190,6 +190,7 @@ class LammpsEngine:
                      tracked: list[int] | None = None, scene: Scene | None = None) -> MaterialRun:
         tracked = [m.output_index] if tracked is None else list(tracked)
         scene = scene or render.full_scene(omegas)
+        model = model.for_omegas(m.lattice, sorted({w for _, w in scene}))
         run = self.relax(m, model, scene)
         # LAMMPS allows 32 groups; a scene that needs more is split into runs that fit.
         for part in _split(m, model, scene):
@@ -201,11 +202,16 @@ class LammpsEngine:
         """Gains ``{omega: [4, k]}`` of the k tracked particles (default: the output, k = 1) and the
         relaxed positions ``[n, 2]``."""
         tracked = [m.output_index] if tracked is None else list(tracked)
+        model = model.for_omegas(m.lattice, omegas)
         run = self.run_material(m, model, omegas, tracked)
         out = {}
         for w in omegas:
             signals = {c: run.cases[(w, c)].x for (ww, c) in run.cases if ww == w}
             out[w] = gains_mod.case_gains(m, model, run.relaxed, run.dt, w, signals)
+        if model.linear_correction:
+            from . import discrete
+            for w, dg in discrete.correction(m, model, run.relaxed, omegas, tracked).items():
+                out[w] = out[w] + dg
         return out, run.relaxed
 
 

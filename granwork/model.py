@@ -42,6 +42,8 @@ class Model:
     rounding: int | None = 2  # decimals the gains are rounded to before scoring (None: none)
     fire_ftol: float = 1e-11  # relaxation stops when sum |F components| < fire_ftol (published)
     warm_start: bool = False  # start the driven run on the linear steady state (granwork.warmstart)
+    linear_correction: bool = False  # add G_linear - G_linear,discrete to MD gains (granwork.discrete)
+    min_periods: float = 0.0  # lengthen the recorded window to this many periods of the lowest omega
 
     def timestep(self, lattice: Lattice) -> float:
         return self.dt if self.dt is not None else lattice.diameter / self.dt_ratio
@@ -49,14 +51,38 @@ class Model:
     def record_start(self) -> int:
         return int(round(self.steps * self.discard))
 
+    def for_omegas(self, lattice: Lattice, omegas) -> "Model":
+        """This model with the run lengthened, if needed, so that the recorded window holds
+        ``min_periods`` periods of the lowest of ``omegas`` (the settle time stays)."""
+        if not self.min_periods or not omegas:
+            return self
+        dt = self.timestep(lattice)
+        start = self.record_start()
+        need = math.ceil(self.min_periods * 2 * math.pi / (min(omegas) * dt))
+        if self.steps - start >= need:
+            return self
+        steps = start + need
+        return replace(self, steps=steps, discard=start / steps)
+
     def to_dict(self) -> dict:
         return asdict(self)
 
 
 FIDELITIES: dict[str, dict] = {
+    # exactly the published simulator's settings (REFERENCE.md); reproduces its numbers to 1e-6
     "published": {},
+    # chosen from `granwork bench accuracy` (README, "Accuracy"): worst gain error <= 8e-4 of the
+    # converged model over the linear-regime materials at omega 10 and 20, at a quarter of the
+    # published steps. Second-order damping at the published dt, a start on the discrete linear
+    # steady state, 4 time units settled, 2 fitted over whole periods, the linear part of the
+    # time-step error removed.
+    "accurate": dict(damping_scheme="second-order", dt_ratio=40.0, warm_start=True, linear_correction=True,
+                     steps=2275, discard=1516 / 2275, spectral="projection", min_periods=2.0),
+    # the definition of truth: second-order at D/640 from rest, 40 time units with 28 settled
+    "converged": dict(damping_scheme="second-order", dt_ratio=640.0, steps=242_601, discard=0.7,
+                      spectral="projection"),
 }
-DEFAULT_FIDELITY = "published"
+DEFAULT_FIDELITY = "accurate"
 
 
 def model_for(fidelity: str = DEFAULT_FIDELITY, **overrides) -> Model:
@@ -105,6 +131,8 @@ def validate(model: Model, lattice: Lattice, omegas: list[float] | None = None) 
         raise InputError("--dt", f"must be a finite number > 0, got {model.dt!r}")
     if not math.isfinite(model.phase):
         raise InputError("--phase", f"must be a finite number, got {model.phase!r}")
+    if model.linear_correction and model.damping_scheme == "published":
+        raise InputError("--damping-scheme", "the linear correction needs half-step or second-order damping")
     if model.steps < 100:
         raise InputError("--steps", f"must be an integer >= 100, got {model.steps!r}")
     if not 0 <= model.discard < 1 or model.steps - model.record_start() < 16:
@@ -115,7 +143,8 @@ def validate(model: Model, lattice: Lattice, omegas: list[float] | None = None) 
         raise InputError("--dt", f"must be below the velocity-Verlet stability limit {limit:.6g} (2/omega_max of "
                                  f"the stiffest material, all k = 10, on this lattice), got {dt!r}")
     nyquist = math.pi / dt
-    window = (model.steps - model.record_start()) * dt
+    ext = model.for_omegas(lattice, [model.omega] + list(omegas or []))
+    window = (ext.steps - ext.record_start()) * dt
     lowest = 2 * math.pi / window  # the first FFT bin; one whole period in the window
     for w in [model.omega] + list(omegas or []):
         if not math.isfinite(w) or w <= 0 or w >= nyquist:

@@ -7,6 +7,8 @@ units of discard suffice.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from . import linear, render
@@ -16,19 +18,34 @@ from .render import Scene, _fill, _num
 
 
 def initial_states(m: Material, model: Model, positions: np.ndarray, scene: Scene) -> np.ndarray:
-    """Per copy of ``scene``: displacement and velocity ``[len(scene), n, 4]`` (dx, dy, vx, vy)."""
+    """Per copy of ``scene``: displacement and velocity ``[len(scene), n, 4]`` (dx, dy, vx, vy).
+
+    For the fix viscous schemes the start is the steady state of the discrete recurrence
+    (granwork.discrete), with v^0 chosen so that LAMMPS's first step lands on x^1 = Im(u z)
+    exactly; then the linearised run is periodic from step 0. For the published scheme it is
+    the continuous steady state (x = Im u, v = omega Re u).
+    """
+    from . import discrete
     lat = m.lattice
     pos = np.asarray(positions, dtype=float)
     H = linear.hessian(pos, m.k, lat.diameter, lat.lx, lat.ly, model.mixing, model.contact)
-    phase = m.phase if m.phase is not None else model.phase
     omegas = sorted({w for _, w in scene})
-    u = linear.steady_state_cases(H, model.mass, model.damping, omegas, m.source_index, m.input1,
-                                  m.input2, model.amplitude, phase)  # [n_omega, 4, n, 2], x = Im(u e^{iwt})
+    exact = model.damping_scheme in discrete.SCHEMES
+    u = discrete.responses(m, model, pos, omegas, exact, H)  # [n_omega, 4, n, 2]
     out = np.empty((len(scene), m.n, 4))
+    dt = model.timestep(lat)
+    mp = render.effective_mass(model, m)
     for c, (case, w) in enumerate(scene):
         uc = u[omegas.index(w), ("00", "01", "10", "11").index(case)]
-        out[c, :, :2] = uc.imag
-        out[c, :, 2:] = w * uc.real
+        x0 = uc.imag
+        out[c, :, :2] = x0
+        if exact:
+            # x^1 = x^0 + dt v^0 + dt^2/(2 m') (F(x^0) - B v^0), F linearised about the relaxed state
+            x1 = (uc * complex(math.cos(w * dt), math.sin(w * dt))).imag
+            f0 = -(H @ x0.ravel()).reshape(m.n, 2)
+            out[c, :, 2:] = (x1 - x0 - dt * dt / (2 * mp) * f0) / (dt * (1 - dt * model.damping / (2 * mp)))
+        else:
+            out[c, :, 2:] = w * uc.real
     return out
 
 

@@ -57,10 +57,11 @@ def _cli_json(args, capsys):
 
 def test_sweep_rows_equal_evaluate_lammps(best_file, tmp_path, capsys):
     rows = _cli_json(["sweep", str(best_file), "--omegas", "9:11", "--out", str(tmp_path / "s"), "--json",
-                      "--no-figure"], capsys)
+                      "--no-figure", "--fidelity", "published"], capsys)
     assert [r["omega"] for r in rows] == [9.0, 10.0, 11.0]
     for w in (9.0, 10.0, 11.0):
-        ev = _cli_json(["evaluate", str(best_file), "--omega", str(w), "--json"], capsys)[0]
+        ev = _cli_json(["evaluate", str(best_file), "--omega", str(w), "--json", "--fidelity", "published"],
+                       capsys)[0]
         row = next(r for r in rows if r["omega"] == w)
         for c in CASES:
             assert row["gains"][c] == pytest.approx(ev["gains"][c], abs=SAME)

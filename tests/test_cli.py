@@ -15,7 +15,7 @@ def granwork(*args, cwd=None):
 def test_evaluate_json_line(tmp_path, best_seed1):
     f = tmp_path / "m.json"
     f.write_text(json.dumps(best_seed1))
-    r = granwork("evaluate", str(f), "--json")
+    r = granwork("evaluate", str(f), "--json", "--fidelity", "published")
     assert r.returncode == 0, r.stderr
     rec = json.loads(r.stdout)
     assert set(rec) == {"status", "reason", "gains", "fitness", "nandness", "omega", "seconds"}

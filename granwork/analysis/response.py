@@ -54,6 +54,7 @@ def spectrum(x: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
 def response(m: Material, model: Model, omega: float, engine) -> Response:
     """Signals of source, inputs and output in the four cases at ``omega``, their spectra and gains."""
     lat = m.lattice
+    model = model.for_omegas(lat, [omega])  # the run the engine makes (recorded window >= min_periods)
     dt = model.timestep(lat)
     steps, start = model.steps, model.record_start()
     t = dt * np.arange(steps)

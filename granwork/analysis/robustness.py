@@ -174,6 +174,7 @@ def robustness(m: Material, model: Model, omega: float, snrs, trials: int, engin
     A trial that the engine cannot finish (the packing rearranges or blows up under strong
     noise) is recorded with nan gains and its reason, never raised.
     """
+    model = model.for_omegas(m.lattice, [omega])  # the run the engine makes
     dt, steps = model.timestep(m.lattice), model.steps
     power = signal_power(definition, model.amplitude, omega, dt, steps)
     sigmas = np.array([noise_sigma(s, power) for s in snrs])

@@ -55,6 +55,7 @@ def simultaneous_gains(m: Material, model: Model, omegas, engine) -> tuple[dict[
     if getattr(engine, "name", "") == "linear":
         maps, relaxed = engine.gains(m, model, ws)
         return {w: maps[w][:, 0] for w in ws}, relaxed
+    model = model.for_omegas(m.lattice, ws)  # the run the engine makes
     scene = tuple(Drive(c, ws[0], extra_omegas=ws[1:]) for c in CASES)
     run = engine.run_material(m, model, ws[:1], [m.output_index], scene=scene)
     start, stop, dt = model.record_start(), model.steps, run.dt
@@ -66,6 +67,11 @@ def simultaneous_gains(m: Material, model: Model, omegas, engine) -> tuple[dict[
             x = run.cases[(ws[0], c)].x[0, start:stop]
             g.append(float(amplitude(x, model, dt, w, start) / amplitude(ports, model, dt, w, start).sum()))
         out[w] = np.array(g)
+    if model.linear_correction:
+        # the correction is linear in the drive, so by superposition the separate one applies
+        from ..discrete import correction
+        for w, dg in correction(m, model, run.relaxed, ws, [m.output_index]).items():
+            out[w] = out[w] + dg[:, 0]
     return out, run.relaxed
 
 

@@ -5,7 +5,7 @@ import argparse
 import math
 
 from ..errors import InputError
-from ..model import CONTACTS, DAMPING_SCHEMES, FIDELITIES, MIXINGS, SPECTRAL, model_for
+from ..model import CONTACTS, DAMPING_SCHEMES, DEFAULT_FIDELITY, FIDELITIES, MIXINGS, SPECTRAL, model_for
 
 ENGINES = ("lammps", "linear")
 
@@ -48,8 +48,9 @@ def positive_int(name: str, minimum: int = 1):
 
 def add_model_options(p: argparse.ArgumentParser, omega: bool = True) -> None:
     g = p.add_argument_group("model")
-    g.add_argument("--fidelity", default="published", choices=list(FIDELITIES),
-                   help="preset of numerical settings (default: published, the published simulator's)")
+    g.add_argument("--fidelity", default=DEFAULT_FIDELITY, choices=list(FIDELITIES),
+                   help=f"preset of numerical settings (default: {DEFAULT_FIDELITY}; published: exactly the "
+                        "published simulator's; converged: the accuracy study's truth)")
     g.add_argument("--engine", default="lammps", choices=list(ENGINES),
                    help="lammps: molecular dynamics (default); linear: frequency-domain steady state")
     if omega:

@@ -80,6 +80,13 @@ def gains_from_dumps(folder: Path) -> tuple[dict, Model, list[float], dict]:
             ports = x[[col[material.source_index], col[material.input1], col[material.input2]]]
             g.append(gains_from_signals(x[col[material.output_index]], ports, model, dt, w, start))
         gains[w] = np.array(g)
+    if model.linear_correction:
+        # the relaxed packing from the same model in numpy: equal to LAMMPS's FIRE to ~1e-14
+        from ..discrete import correction
+        from ..linear_engine import LinearEngine
+        relaxed = LinearEngine().relax(material, model)
+        for w, dg in correction(material, model, relaxed, omegas, [material.output_index]).items():
+            gains[w] = gains[w] + dg[:, 0]
     return gains, model, omegas, meta
 
 

@@ -49,6 +49,7 @@ def run(args) -> int:
     model = model_from_args(args)
     omegas = args.omegas or [args.omega or m.omega or model.omega]
     validate(model, m.lattice, omegas)
+    model = model.for_omegas(m.lattice, omegas)
     if args.engine != "lammps":
         raise InputError("--engine", "render writes LAMMPS inputs; use --engine lammps")
     out = Path(args.out)

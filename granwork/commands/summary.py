@@ -44,8 +44,7 @@ def _clean(v):
 def _evaluate_args(run: Run, engine: str, omega: float | None) -> list[str]:
     exp = run.experiment
     args = ["--engine", engine]
-    if exp.get("fidelity", "published") != "published":
-        args += ["--fidelity", exp["fidelity"]]
+    args += ["--fidelity", exp.get("fidelity", "published")]  # always: the default may differ
     for key, value in sorted(exp.get("model", {}).items()):
         if key in _EVALUATE_FLAGS:
             args += [f"--{key.replace('_', '-')}", format(value, "g") if isinstance(value, float) else str(value)]

@@ -1,0 +1,68 @@
+"""The linear steady state of the *discretised* equations that LAMMPS integrates.
+
+With fix viscous (``half-step`` and ``second-order``), velocity Verlet is, in Stormer form,
+
+    m' (x^{n+1} - 2 x^n + x^{n-1}) / dt^2 + B (x^n - x^{n-1}) / dt = F(x^n)
+
+(m' = m, or m + B dt/2 for ``second-order``: ``render.effective_mass``). For x^n = Im(u z^n),
+z = exp(i omega dt), the linearised recurrence is (K + c) u = -K_fp u_ports with the scalar
+
+    c = m' (2 cos(omega dt) - 2) / dt^2 + B (1 - exp(-i omega dt)) / dt,
+
+which tends to -m omega^2 + i omega B as dt -> 0. Two uses:
+* warm start on the discrete steady state, so the run starts exactly periodic in the linear
+  model and only the nonlinear transient is left to decay;
+* linear correction of the time-step error: G = G_MD + (G_linear - G_linear,discrete) removes the
+  linear part of the discretisation error exactly, leaving the nonlinear-times-dt^2 cross terms.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import linear, render
+from .material import Material
+from .model import Model
+from .score import CASES
+
+SCHEMES = ("half-step", "second-order")
+
+
+def mass_and_damping(model: Model, m: Material, omega: float) -> tuple[float, float]:
+    """(m_eff, B_eff) with -omega^2 m_eff + i omega B_eff = c, the discrete scheme's operator."""
+    if model.damping_scheme not in SCHEMES:
+        raise ValueError(f"no discrete linear model for the {model.damping_scheme!r} damping scheme")
+    dt = model.timestep(m.lattice)
+    mp = render.effective_mass(model, m)
+    th = omega * dt
+    c = mp * (2 * math.cos(th) - 2) / dt**2 + model.damping * (1 - complex(math.cos(th), -math.sin(th))) / dt
+    return -c.real / omega**2, c.imag / omega
+
+
+def responses(m: Material, model: Model, positions: np.ndarray, omegas, discrete: bool,
+              H: np.ndarray | None = None) -> np.ndarray:
+    """Complex responses ``[n_omega, 4, n, 2]`` (x = Im(u e^{i w t})) of the continuous or discrete
+    linear model at ``positions`` [n, 2]."""
+    lat = m.lattice
+    if H is None:
+        H = linear.hessian(positions, m.k, lat.diameter, lat.lx, lat.ly, model.mixing, model.contact)
+    phase = m.phase if m.phase is not None else model.phase
+    out = []
+    for w in omegas:
+        mass, damping = mass_and_damping(model, m, w) if discrete else (model.mass, model.damping)
+        out.append(linear.steady_state_cases(H, mass, damping, [w], m.source_index, m.input1, m.input2,
+                                             model.amplitude, phase)[0])
+    return np.array(out)
+
+
+def correction(m: Material, model: Model, positions: np.ndarray, omegas, tracked: list[int]) -> dict:
+    """{omega: [4, k]} to add to MD gains: linear continuous minus linear discrete gains."""
+    lat = m.lattice
+    H = linear.hessian(positions, m.k, lat.diameter, lat.lx, lat.ly, model.mixing, model.contact)
+    cont = responses(m, model, positions, omegas, False, H)
+    disc = responses(m, model, positions, omegas, True, H)
+    a = model.amplitude
+    denom = np.array([a + a * int(c[0]) + a * int(c[1]) for c in CASES])[:, None]
+    return {w: (np.abs(cont[j][:, tracked, 0]) - np.abs(disc[j][:, tracked, 0])) / denom
+            for j, w in enumerate(omegas)}
