@@ -20,6 +20,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from . import discrete
 from . import gains as gains_mod
 from .engine import LammpsEngine
 from .material import Material
@@ -58,6 +59,7 @@ class Config:
     run_time: float
     settle: float
     spectral: str
+    correction: bool = False
 
     def label(self) -> str:
         return (f"{self.scheme:12s} D/{self.dt_ratio:<4g} {'warm' if self.warm else 'rest':4s} "
@@ -67,7 +69,7 @@ class Config:
         n = _samples(m, self.dt_ratio, self.run_time)
         start = _samples(m, self.dt_ratio, self.settle) - 1
         return model_for("published", damping_scheme=self.scheme, dt_ratio=self.dt_ratio, spectral=self.spectral,
-                         warm_start=self.warm, steps=n, discard=start / n)
+                         warm_start=self.warm, steps=n, discard=start / n, linear_correction=self.correction)
 
 
 def error(g: np.ndarray, t: np.ndarray) -> float:
@@ -75,8 +77,8 @@ def error(g: np.ndarray, t: np.ndarray) -> float:
 
 
 def study(materials: list[Material], omegas: list[float], schemes=SCHEMES, dt_ratios=DT_RATIOS,
-          windows=WINDOWS, progress=None) -> tuple[list[dict], list[dict]]:
-    """(configuration rows sorted by time, per-material truth rows).
+          windows=WINDOWS, progress=None) -> tuple[list[dict], list[dict], list[dict]]:
+    """(configuration rows sorted by time, per-material rows, truth gains per material).
 
     Configuration rows: worst error over all materials and over the linear-regime ones, the
     estimated time per material (one omega's four cases), and whether it is on the Pareto front
@@ -104,26 +106,35 @@ def study(materials: list[Material], omegas: list[float], schemes=SCHEMES, dt_ra
                     base = model_for("published", damping_scheme=scheme, dt_ratio=r, warm_start=warm, steps=n_all)
                     run = engine.run_material(m, base, omegas)
                     per_step = run.run_seconds / (n_all * len(omegas))  # one omega's four cases
+                    # the correction depends on the scheme and dt only, not on the window
+                    t0 = time.perf_counter()
+                    corr = (discrete.correction(m, base, run.relaxed, omegas, [m.output_index])
+                            if scheme in discrete.SCHEMES else None)
+                    corr_seconds = (time.perf_counter() - t0) / len(omegas)
                     for t_run, settle in windows:
                         for spectral in ("fft", "projection"):
-                            model = Config(scheme, r, warm, t_run, settle, spectral).model(m)
-                            key = (scheme, r, warm, t_run, settle, spectral)
-                            e = 0.0
-                            for w in omegas:
-                                sig = {c: run.cases[(w, c)].x[:, :model.steps] for c in CASES}
-                                g = gains_mod.case_gains(m, model, run.relaxed, run.dt, w, sig)[:, 0]
-                                e = max(e, error(g, tr[w]))
-                            errors.setdefault(key, []).append(e)
-                            seconds.setdefault(key, []).append(run.relax_seconds + per_step * model.steps)
+                            for fix in ((False, True) if corr is not None else (False,)):
+                                model = Config(scheme, r, warm, t_run, settle, spectral, fix).model(m)
+                                key = (scheme, r, warm, t_run, settle, spectral, fix)
+                                e = 0.0
+                                for w in omegas:
+                                    sig = {c: run.cases[(w, c)].x[:, :model.steps] for c in CASES}
+                                    g = gains_mod.case_gains(m, model, run.relaxed, run.dt, w, sig)[:, 0]
+                                    if fix:
+                                        g = g + corr[w][:, 0]
+                                    e = max(e, error(g, tr[w]))
+                                errors.setdefault(key, []).append(e)
+                                seconds.setdefault(key, []).append(
+                                    run.relax_seconds + per_step * model.steps + (corr_seconds if fix else 0.0))
                 if progress:
                     progress(f"{scheme} D/{r:g} {'warm' if warm else 'rest'} done")
     linear_ok = np.array([x["linear_regime"] for x in info])
     rows = []
     for key, es in errors.items():
-        scheme, r, warm, t_run, settle, spectral = key
+        scheme, r, warm, t_run, settle, spectral, fix = key
         es = np.array(es)
         rows.append({"scheme": scheme, "dt_ratio": r, "warm_start": warm, "run_time": t_run, "settle": settle,
-                     "spectral": spectral, "worst_error": float(es.max()),
+                     "spectral": spectral, "linear_correction": fix, "worst_error": float(es.max()),
                      "worst_error_linear_regime": float(es[linear_ok].max()) if linear_ok.any() else None,
                      "seconds": float(np.median(seconds[key]))})
     rows.sort(key=lambda row: row["seconds"])
@@ -132,11 +143,11 @@ def study(materials: list[Material], omegas: list[float], schemes=SCHEMES, dt_ra
         e = row["worst_error_linear_regime"] if row["worst_error_linear_regime"] is not None else row["worst_error"]
         row["pareto"] = e < best
         best = min(best, e)
-    return rows, info
+    return rows, info, truths
 
 
 def format_rows(rows: list[dict], only_front: bool = False) -> str:
-    head = (f"{'scheme':12s} {'dt':>6s} {'start':5s} {'T':>6s} {'settle':>6s} {'spectral':10s} {'ms/material':>11s} "
+    head = (f"{'scheme':12s} {'dt':>6s} {'start':5s} {'T':>6s} {'settle':>6s} {'spectral':10s} {'corr':4s} {'ms/material':>11s} "
             f"{'worst (linear regime)':>21s} {'worst (all)':>11s}  front")
     lines = [head, "-" * len(head)]
     for r in rows:
@@ -144,6 +155,45 @@ def format_rows(rows: list[dict], only_front: bool = False) -> str:
             continue
         lin = "n/a" if r["worst_error_linear_regime"] is None else f"{r['worst_error_linear_regime']:.2e}"
         lines.append(f"{r['scheme']:12s} D/{r['dt_ratio']:<4g} {'warm' if r['warm_start'] else 'rest':5s} "
-                     f"{r['run_time']:6g} {r['settle']:6g} {r['spectral']:10s} {1e3 * r['seconds']:11.1f} "
+                     f"{r['run_time']:6g} {r['settle']:6g} {r['spectral']:10s} {'yes' if r['linear_correction'] else 'no':4s} "
+                     f"{1e3 * r['seconds']:11.1f} "
                      f"{lin:>21s} {r['worst_error']:11.2e}  {'*' if r['pareto'] else ''}")
+    return "\n".join(lines)
+
+
+def presets(materials: list[Material], omegas: list[float], truths: list[dict], info: list[dict],
+            names=("published", "accurate", "linear")) -> list[dict]:
+    """Each fidelity preset (and the linear engine) run as users run it: the measured median time
+    per material and omega, and the worst error over the linear-regime and over all materials."""
+    from .linear_engine import LinearEngine
+    engines = {"lammps": LammpsEngine(), "linear": LinearEngine()}
+    linear_ok = [x["linear_regime"] for x in info]
+    rows = []
+    for name in names:
+        model = model_for("published" if name == "linear" else name)
+        engine = engines["linear" if name == "linear" else "lammps"]
+        engine.gains(materials[0], model, omegas[:1])  # warm-up, not timed
+        errs, times = [], []
+        for m, tr in zip(materials, truths):
+            e = 0.0
+            for w in omegas:
+                t0 = time.perf_counter()
+                g, _ = engine.gains(m, model, [w])
+                times.append(time.perf_counter() - t0)
+                e = max(e, error(g[w][:, 0], tr[w]))
+            errs.append(e)
+        errs = np.array(errs)
+        ok = np.array(linear_ok)
+        rows.append({"preset": name, "median_s": float(np.median(times)),
+                     "worst_error_linear_regime": float(errs[ok].max()) if ok.any() else None,
+                     "worst_error": float(errs.max())})
+    return rows
+
+
+def format_presets(rows: list[dict]) -> str:
+    head = f"{'fidelity':10s} {'ms/material/omega':>18s} {'worst (linear regime)':>22s} {'worst (all)':>12s}"
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        lin = "n/a" if r["worst_error_linear_regime"] is None else f"{r['worst_error_linear_regime']:.2e}"
+        lines.append(f"{r['preset']:10s} {1e3 * r['median_s']:18.1f} {lin:>22s} {r['worst_error']:12.2e}")
     return "\n".join(lines)

@@ -39,9 +39,11 @@ def run_accuracy(args) -> int:
     ref = [m for m, _ in bench.reference_materials()]
     shared = ref[:: max(1, len(ref) // max(1, args.materials // 2))][: (args.materials + 1) // 2]
     mats = shared + bench.random_materials(args.materials - len(shared), np.random.default_rng(args.seed))
-    rows, info = accuracy.study(mats, args.omegas, progress=lambda s: print(f"  {s}", file=sys.stderr, flush=True))
+    rows, info, truths = accuracy.study(mats, args.omegas,
+                                        progress=lambda s: print(f"  {s}", file=sys.stderr, flush=True))
+    preset_rows = accuracy.presets(mats, args.omegas, truths, info)
     if args.json:
-        for r in info + rows:
+        for r in info + preset_rows + rows:
             print(json.dumps(r))
         return 0
     print(f"worst gain error against truth (second-order, D/640, 40 time units, projection) over "
@@ -52,7 +54,9 @@ def run_accuracy(args) -> int:
     print(f"linear regime (linear engine within 1% of truth): {len(info) - len(nl)} materials; "
           f"contacts opening (apart): {nl or 'none'} "
           f"(linear off by {', '.join(format(i['linear_vs_truth'], '.1e') for i in info if not i['linear_regime'])})\n")
-    print("Pareto front (no faster configuration is as accurate):")
+    print("the presets as users run them (measured: median time of one material at one omega):")
+    print(accuracy.format_presets(preset_rows))
+    print("\nPareto front of the study (no faster configuration is as accurate in the linear regime):")
     print(accuracy.format_rows(rows, only_front=True))
     print("\nall configurations:")
     print(accuracy.format_rows(rows))
