@@ -89,6 +89,7 @@ class Layout:
     wall_classes: tuple[tuple[float, tuple[int, ...]], ...]  # (k, particle indices) per wall fix
 
     @classmethod
+    @lru_cache(maxsize=256)
     def of(cls, m: Material) -> "Layout":
         type_k = tuple(sorted(set(m.stiffness)))
         index = {k: i + 1 for i, k in enumerate(type_k)}
