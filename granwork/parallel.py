@@ -8,12 +8,30 @@ a run does not depend on where its evaluations ran.
 """
 from __future__ import annotations
 
+import math
 import os
 import signal
+import sys
+import time
 from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 
 _ENGINES: dict = {}
+TIMEOUT_ENV = "GRANWORK_TASK_TIMEOUT"
+
+
+class WorkerLost(RuntimeError):
+    """Evaluations that never came back: a worker died. The last checkpoint is intact."""
+
+
+def task_timeout() -> float:
+    """Seconds one evaluation may take before the master gives up on its worker (default 1 h)."""
+    try:
+        v = float(os.environ.get(TIMEOUT_ENV, "3600"))
+    except ValueError:
+        return 3600.0
+    return v if v > 0 and v == v else 3600.0
 
 
 def _engine(name: str):
@@ -31,21 +49,75 @@ class Task:
     engine: str  # "lammps" | "linear"
 
 
+WORKER_HOOK_ENV = "GRANWORK_WORKER_HOOK"
+_TASKS_DONE = 0
+
+
+def _worker_hook() -> None:
+    """``GRANWORK_WORKER_HOOK="exit@N[:rank=R][:once=FILE]"``: a worker process (an MPI rank other
+    than 0, or a pool process; with ``rank=R`` only MPI rank R) dies with ``os._exit(3)`` as it
+    starts its N-th task; with ``once=FILE`` only the first one to get there (FILE marks it).
+    Only the crash tests set it."""
+    global _TASKS_DONE
+    spec = os.environ.get(WORKER_HOOK_ENV)
+    if not spec:
+        return
+    _TASKS_DONE += 1
+    what, _, opts = spec.partition(":")
+    action, _, n = what.partition("@")
+    if action != "exit" or not n.isdigit() or _TASKS_DONE != int(n):
+        return
+    import multiprocessing
+    rank = None
+    if "mpi4py.MPI" in sys.modules:
+        rank = sys.modules["mpi4py.MPI"].COMM_WORLD.Get_rank()
+    want = once = None
+    for opt in opts.split(":"):
+        if opt.startswith("rank="):
+            want = opt[5:]
+        elif opt.startswith("once="):
+            once = opt[5:]
+    worker = (rank is not None and rank > 0 and (want is None or str(rank) == want)) or \
+             (rank is None and want is None and multiprocessing.parent_process() is not None)
+    if not worker:
+        return
+    if once is not None:  # only the first process to get here dies (its marker file says so)
+        try:
+            os.close(os.open(once, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+        except FileExistsError:
+            return
+    os._exit(3)
+
+
 def evaluate_task(task: Task, engine=None) -> dict:
     """One material at every frequency of the task: a JSON-able result, never an exception.
 
     ``{"status": "ok"|"failed", "reason", "gains": {omega: [4]} or None, "seconds", "engine"}``
+    A simulation failure (``SimulationFailed``) is a failed result with its reason; so is any other
+    error a material provokes (a bug), with the exception's type, so one bad material never stops
+    a run (the run records it; the batch goes on).
     """
     from .evaluate import evaluate
     from .material import from_dict
     from .model import Model
-    eng = engine if engine is not None else _engine(task.engine)
-    m = from_dict(task.material)
-    ev = evaluate(m, Model(**task.model), list(task.omegas), engine=eng)
-    name = getattr(ev, "engine", None) or getattr(eng, "name", task.engine)
-    return {"status": ev.status, "reason": ev.reason,
-            "gains": {w: [float(v) for v in g] for w, g in ev.gains.items()} if ev.ok else None,
-            "seconds": float(ev.seconds), "engine": str(name)}
+    _worker_hook()
+    t0 = time.perf_counter()
+    try:
+        eng = engine if engine is not None else _engine(task.engine)
+        m = from_dict(task.material)
+        ev = evaluate(m, Model(**task.model), list(task.omegas), engine=eng)
+        name = getattr(ev, "engine", None) or getattr(eng, "name", task.engine)
+        gains = {w: [float(v) for v in g] for w, g in ev.gains.items()} if ev.ok else None
+        if gains is not None and not all(math.isfinite(v) for g in gains.values() for v in g):
+            return {"status": "failed", "reason": "non-finite gain", "gains": None,
+                    "seconds": float(ev.seconds), "engine": str(name)}
+        return {"status": ev.status, "reason": ev.reason, "gains": gains,
+                "seconds": float(ev.seconds), "engine": str(name)}
+    except Exception as err:  # noqa: BLE001 - a material must not stop the run
+        _ENGINES.pop(task.engine, None) if engine is None else None  # a fresh engine for the next task
+        msg = " ".join(str(err).split())[:300]
+        return {"status": "failed", "reason": f"internal error ({type(err).__name__}: {msg})", "gains": None,
+                "seconds": time.perf_counter() - t0, "engine": task.engine}
 
 
 def _ignore_sigint() -> None:
@@ -72,14 +144,30 @@ class PoolRunner:
     """``--workers N``: N local processes (spawned, so no MPI or LAMMPS state is inherited)."""
     kind = "processes"
 
+    RETRIES = 2
+
     def __init__(self, workers: int):
-        import multiprocessing as mp
         self.workers = workers
-        self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
-                                         initializer=_ignore_sigint)
+        self.restarts = 0
+        self._pool = self._new_pool()
+
+    def _new_pool(self):
+        import multiprocessing as mp
+        return ProcessPoolExecutor(max_workers=self.workers, mp_context=mp.get_context("spawn"),
+                                   initializer=_ignore_sigint)
 
     def map(self, tasks):
-        return list(self._pool.map(evaluate_task, tasks, chunksize=1))
+        """Results in order. A worker process that dies (killed, out of memory) breaks the pool:
+        the pool is made again and the whole batch run again (evaluations are deterministic, so
+        this changes nothing), at most ``RETRIES`` times per batch; then ``WorkerLost``."""
+        for attempt in range(self.RETRIES + 1):
+            try:
+                return list(self._pool.map(evaluate_task, tasks, chunksize=1))
+            except BrokenProcessPool:
+                self._pool.shutdown(wait=False, cancel_futures=True)
+                self._pool = self._new_pool()
+                self.restarts += 1
+        raise WorkerLost(f"worker processes died {self.RETRIES + 1} times in one batch of evaluations")
 
     def close(self, cancel: bool = False):
         self._pool.shutdown(wait=True, cancel_futures=cancel)
@@ -94,7 +182,16 @@ class ExecutorRunner:
         self.kind = kind
 
     def map(self, tasks):
-        return list(self._ex.map(evaluate_task, tasks))
+        """Results in order, or ``WorkerLost`` when they do not all come within the timeout
+        (a worker rank that died without mpiexec ending the job: the master never waits forever)."""
+        from concurrent.futures import TimeoutError as FuturesTimeout
+        per = task_timeout()
+        timeout = per * -(-len(tasks) // max(1, self.workers)) + min(60.0, per)
+        try:
+            return list(self._ex.map(evaluate_task, tasks, timeout=timeout))
+        except FuturesTimeout:
+            raise WorkerLost(f"no results from the {self.workers} worker ranks within {timeout:.0f} s "
+                             f"({TIMEOUT_ENV} = {task_timeout():g} s per evaluation)") from None
 
     def close(self, cancel: bool = False):
         pass  # the executor's context manager shuts it down

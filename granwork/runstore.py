@@ -43,6 +43,7 @@ Generation 0 is the random initial population; G = generations done + 1.
 """
 from __future__ import annotations
 
+import errno
 import json
 import math
 import os
@@ -68,7 +69,9 @@ def hook(point: str, generation: int) -> None:
     """``GRANWORK_EVOLVE_HOOK="point@generation[:sleep=S]"[,...]``: SIGKILL (or sleep) here.
 
     Points: ``evaluating`` (between two evaluations), ``journal`` (half a journal line written),
-    ``h5`` (inside the run.h5 append), ``checkpoint`` (temporary checkpoint written, not renamed).
+    ``h5`` (inside the run.h5 append), ``checkpoint`` (temporary checkpoint written, not renamed),
+    ``rebuild`` (``--resume`` rebuilding run.h5, after generation g went into the temporary file),
+    ``probe`` (``probe=enospc``: the writability probe fails as on a full disk; generation ignored).
     Only the crash tests set it.
     """
     spec = os.environ.get(HOOK_ENV)
@@ -128,6 +131,35 @@ class ResumeError(ValueError):
     """A run folder that cannot be resumed; the message says why."""
 
 
+PROBE_BYTES = 1 << 20  # a run's first generation needs more than this
+
+
+def probe_write(folder: Path) -> str | None:
+    """Why ``folder`` cannot take a run (None: it can): a probe file of ``PROBE_BYTES`` is written,
+    fsynced and removed, so a read-only or full file system is found before any computing
+    (``os.access`` says yes to root on read-only file systems, and an empty file fits on a full one)."""
+    name = None
+    try:
+        fd, name = tempfile.mkstemp(prefix=".granwork-probe-", dir=folder)
+        with os.fdopen(fd, "wb") as f:
+            if "probe=enospc" in os.environ.get(HOOK_ENV, ""):
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+            f.write(b"\0" * PROBE_BYTES)
+            f.flush()
+            os.fsync(f.fileno())
+    except OSError as err:
+        if err.errno == errno.ENOSPC:
+            return f"{folder} is full (No space left on device: a run needs at least {PROBE_BYTES >> 20} MB free)"
+        return f"{folder} is not writable ({err.strerror})"
+    finally:
+        if name is not None:
+            try:
+                os.unlink(name)
+            except OSError:
+                pass
+    return None
+
+
 # --- the folder -------------------------------------------------------------------------------
 
 class RunFolder:
@@ -161,12 +193,9 @@ class RunFolder:
             probe = probe.parent
         if not probe.is_dir():
             return f"{probe} is not a folder"
-        try:  # os.access says yes to root on read-only file systems: try it
-            fd, name = tempfile.mkstemp(prefix=".granwork-probe-", dir=probe)
-            os.close(fd)
-            os.unlink(name)
-        except OSError as err:
-            return f"{probe} is not writable ({err.strerror})"
+        problem = probe_write(probe)
+        if problem:
+            return problem
         if p.exists() and any(p.iterdir()):
             return "exists and is not empty (use --resume to continue a run, or another --out)"
         return None
@@ -389,6 +418,7 @@ def rebuild_results(path: Path, header: dict, generations: list[dict], k: int, n
     init_results(tmp, header)
     for gen in generations:
         append_results(tmp, gen, k, n)
+        hook("rebuild", gen["generation"])
     with open(tmp, "rb") as f:
         os.fsync(f.fileno())
     os.replace(tmp, path)

@@ -91,3 +91,37 @@ def test_writable_problem(tmp_path):
     assert not (tmp_path / "new").exists()  # checking creates nothing
     (tmp_path / "f").write_text("")
     assert "not a folder" in RunFolder(tmp_path / "f" / "run").writable_problem()
+
+
+def test_check_resumable_reads_only_and_names_the_damage(tmp_path):
+    folder = RunFolder(tmp_path)
+    with pytest.raises(runstore.ResumeError, match="no checkpoint.json"):
+        folder.check_resumable()
+    nbytes = 0
+    for g in range(2):
+        nbytes = folder.append_journal(_gen(g))
+    state = {"format": runstore.FORMAT, "version": runstore.FORMAT_VERSION, "experiment": {}, "generation": 1,
+             "next_id": 6, "rng": {}, "counters": {"evaluations": 3, "failures": 1, "cache_hits": 0},
+             "journal_bytes": nbytes, "population": []}
+    folder.write_checkpoint(state)
+    assert folder.check_resumable()["generation"] == 1
+    with open(folder.journal_path, "ab") as f:
+        f.write(b'{"generation": 2, "po')  # a torn line past the checkpoint is fine (resume drops it)
+    assert folder.check_resumable()["generation"] == 1
+    journal = folder.journal_path.read_bytes()
+    for damage, message in [
+        (lambda: folder.write_checkpoint(state | {"generation": 2}), "holds generations 0-1"),
+        (lambda: folder.write_checkpoint(state | {"journal_bytes": nbytes - 3}), "do not end a line"),
+        (lambda: folder.write_checkpoint(state | {"journal_bytes": 10 ** 6}), "shorter"),
+        (lambda: folder.write_checkpoint(state | {"counters": {}}), "counters.evaluations"),
+        (lambda: folder.write_checkpoint(state | {"version": 99}), "format version"),
+        (lambda: folder.checkpoint_path.write_text("{"), "not valid JSON"),
+        (lambda: folder.journal_path.write_bytes(b"x" * (nbytes - 1) + b"\n"), "line 1 is not valid JSON"),
+    ]:
+        folder.write_checkpoint(state)
+        folder.journal_path.write_bytes(journal)
+        damage()
+        before = (folder.checkpoint_path.read_bytes(), folder.journal_path.read_bytes())
+        with pytest.raises(runstore.ResumeError, match=message):
+            folder.check_resumable()
+        assert (folder.checkpoint_path.read_bytes(), folder.journal_path.read_bytes()) == before

@@ -14,7 +14,7 @@ from ..experiment import DEFAULT_EXPERIMENT, ENGINES, builtin, load, with_overri
 from ..experiment import from_dict as experiment_from_dict
 from ..model import CONTACTS, DAMPING_SCHEMES, FIDELITIES, MIXINGS, SPECTRAL
 from ..material import from_dict as material_from_dict
-from ..runstore import CHECKPOINT, JOURNAL, LOG, RESULTS, ResumeError, RunFolder
+from ..runstore import CHECKPOINT, JOURNAL, LOG, RESULTS, ResumeError, RunFolder, probe_write
 from .common import finite_float, positive_float, positive_int
 
 EXAMPLES = """examples:
@@ -145,6 +145,9 @@ def _resume_experiment(args):
         st = folder.check_resumable()
     except ResumeError as err:
         raise InputError("--resume", str(err)) from None
+    problem = probe_write(folder.path)
+    if problem:
+        raise InputError("--resume", problem)
     for i, p in enumerate(st["population"]):
         try:
             material_from_dict(p["material"], f"population[{i}].material.")
@@ -179,7 +182,7 @@ def _check_engine(engine: str) -> None:
 
 def _master(args, mpi_runner=None) -> int:
     from ..evolution import Evolution, Interrupts
-    from ..parallel import PoolRunner, SerialRunner
+    from ..parallel import PoolRunner, SerialRunner, WorkerLost
     if args.resume:
         exp, folder = _resume_experiment(args)
     else:
@@ -215,6 +218,27 @@ def _master(args, mpi_runner=None) -> int:
         for note in notes:
             print(f"granwork: {note}", file=sys.stderr)
         evo.run()
+    except (WorkerLost, OSError) as err:  # a dead worker, a full or vanished disk: the checkpoint stands
+        evo.end_line()
+        runner.close(cancel=True) if isinstance(err, OSError) else None
+        what = str(err) if isinstance(err, WorkerLost) else f"cannot write the run ({err.strerror or err})"
+        try:
+            done = folder.read_checkpoint()["generation"]
+        except (OSError, ValueError, KeyError, TypeError):
+            done = None
+        if done is not None:
+            folder_note = f"generation {done} is checkpointed: continue with granwork evolve --resume {folder.path}"
+        else:
+            folder_note = "nothing was checkpointed"
+        try:
+            folder.log(f"stopped: {what}")
+        except OSError:
+            pass
+        print(f"granwork: error: {what}; {folder_note}", file=sys.stderr)
+        if mpi_runner is not None:
+            from mpi4py import MPI
+            MPI.COMM_WORLD.Abort(1)  # the worker ranks may be gone: do not wait for them
+        return 1
     except KeyboardInterrupt:
         evo.end_line()
         runner.close(cancel=True)
