@@ -118,3 +118,12 @@ def test_fill_objectives_gives_the_best_lineage_more_places(tmp_path):
         rows = b.rows(g, selected_only=False)
         new = rows[(b.ind["parent"][rows] == -1) & (b.ind["age"][rows] == 0)]
         assert len(new) == 1 and b.ind["selected"][new[0]] == 1
+
+
+def test_paper_experiment_files_keep_the_published_selection():
+    from pathlib import Path
+    from granwork.experiment import load
+    root = Path(__file__).resolve().parent.parent / "experiments"
+    for name in ("single_nand.toml", "polycomputation.toml"):
+        e = load(root / name)
+        assert (e.selection_fitness(), e.selection_fill()) == ("rounded", "fronts")
