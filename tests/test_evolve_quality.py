@@ -127,3 +127,14 @@ def test_paper_experiment_files_keep_the_published_selection():
     for name in ("single_nand.toml", "polycomputation.toml"):
         e = load(root / name)
         assert (e.selection_fitness(), e.selection_fill()) == ("rounded", "fronts")
+
+
+def test_unrounded_experiment_files():
+    from pathlib import Path
+    from granwork.experiment import load
+    root = Path(__file__).resolve().parent.parent / "experiments"
+    s, p = load(root / "single_nand_unrounded.toml"), load(root / "polycomputation_unrounded.toml")
+    assert (s.population, s.generations, s.objectives) == (50, 500, ("nand@10",))
+    assert (p.population, p.generations, p.objectives) == (100, 500, ("nand@10", "nand@20"))
+    for e in (s, p):
+        assert (e.selection_fitness(), e.selection_fill()) == ("unrounded", "objectives")
