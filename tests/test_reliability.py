@@ -4,6 +4,7 @@ disk never cost a generation or leave a run that differs from the uninterrupted 
 import json
 import os
 import random
+import shutil
 import signal
 import subprocess
 import sys
@@ -154,7 +155,7 @@ def test_sigkill_at_random_moments_then_resume_is_identical(reference, tmp_path)
     env = dict(os.environ)
     env.pop("GRANWORK_EVOLVE_HOOK", None)
     final = (reference / "journal.jsonl").stat().st_size
-    for _ in range(12):
+    for _ in range(40):
         args = ["--resume", "run"] if gen >= 0 else SMALL + ["--out", "run"]
         p = subprocess.Popen([sys.executable, "-m", "granwork.cli", "evolve", *args], cwd=tmp_path, env=env,
                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
@@ -162,7 +163,8 @@ def test_sigkill_at_random_moments_then_resume_is_identical(reference, tmp_path)
         # milliseconds later: anywhere in evaluation, journal, run.h5 append or checkpoint
         journal = run / "journal.jsonl"
         now = journal.stat().st_size if gen >= 0 else 0
-        target = now + rng.uniform(0.0, 1.0) * (final - now)
+        # at most 40% of what is left, so that several kills land before the run can finish
+        target = now + rng.uniform(0.0, 0.4) * (final - now)
         while p.poll() is None:
             if journal.exists() and journal.stat().st_size >= target:
                 break
@@ -174,7 +176,12 @@ def test_sigkill_at_random_moments_then_resume_is_identical(reference, tmp_path)
         p.wait()
         p.stderr.close()
         if p.returncode == 0:
-            break
+            if kills >= 3 and len(places) >= 2:
+                break
+            # the run outran the kills (a busy machine): start again; the rng keeps its sequence
+            shutil.rmtree(run)
+            gen = -1
+            continue
         assert p.returncode == -signal.SIGKILL
         gen = _consistent(run, gen)
         places.add(gen)
