@@ -13,7 +13,8 @@ its clade (the id of the random individual its lineage started from).
 
 Engines: ``lammps`` or ``linear`` score everything; ``auto`` screens with ``linear`` and confirms
 with ``lammps`` each generation's best individual of every objective and, in the last generation,
-the whole Pareto front (a confirmed individual's objectives are its MD values from then on).
+the whole Pareto front, again until the front (which MD values can change) is all MD-scored (a
+confirmed individual's objectives are its MD values from then on).
 Every result is cached by genome and engine; an unchanged genome is never simulated twice.
 """
 from __future__ import annotations
@@ -361,9 +362,14 @@ class Evolution:
         if self.exp.engine == "auto":
             self._confirm(self._best_rows(survivors))
             if self.generation == self.exp.generations:
-                front = afpo.pareto_front(np.array([i.objectives for i in survivors]),
-                                          np.array([i.id for i in survivors]))
-                self._confirm([survivors[i] for i in front])
+                # MD values replace linear ones, so the front can change: confirm until it is all MD
+                while True:
+                    front = afpo.pareto_front(np.array([i.objectives for i in survivors]),
+                                              np.array([i.id for i in survivors]))
+                    todo = [survivors[i] for i in front if survivors[i].result["engine"] != CONFIRM_ENGINE]
+                    if not todo:
+                        break
+                    self._confirm(todo)
         front = afpo.pareto_front(np.array([i.objectives for i in survivors]), np.array([i.id for i in survivors]))
         for i in front:
             survivors[i].pareto = True

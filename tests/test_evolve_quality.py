@@ -138,3 +138,17 @@ def test_unrounded_experiment_files():
     assert (p.population, p.generations, p.objectives) == (100, 500, ("nand@10", "nand@20"))
     for e in (s, p):
         assert (e.selection_fitness(), e.selection_fill()) == ("unrounded", "objectives")
+
+
+def test_auto_final_front_all_md_with_unrounded_selection(tmp_path):
+    out = tmp_path / "auto"
+    args = ["evolve", str(_toml(tmp_path, "unrounded", "objectives")), "--engine", "auto", "--population", "5",
+            "--generations", "3", "--seed", "3", "--quiet", "--out", str(out)]
+    assert cli.main(args) == 0
+    run = Run(out)
+    rows = run.rows(run.generations_done)
+    front = rows[run.ind["pareto"][rows] == 1]
+    assert len(front) and all(run.ind["engine"][r] == "lammps" for r in front)
+    # the best of the final population (the material `granwork summary` reports) is MD-scored
+    best = rows[np.lexsort((run.ind["id"][rows], run.ind["objectives"][rows][:, 0]))[0]]
+    assert run.ind["engine"][best] == "lammps"
