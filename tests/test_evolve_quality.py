@@ -152,3 +152,21 @@ def test_auto_final_front_all_md_with_unrounded_selection(tmp_path):
     # the best of the final population (the material `granwork summary` reports) is MD-scored
     best = rows[np.lexsort((run.ind["id"][rows], run.ind["objectives"][rows][:, 0]))[0]]
     assert run.ind["engine"][best] == "lammps"
+
+
+@pytest.mark.slow
+def test_paper_size_unrounded_selection_beats_the_published_rule(tmp_path):
+    """Seed 4, population 50, 500 generations, linear engine (about 2 minutes each): the
+    published rule stops at F = 0.15, unrounded selection with the fittest-first fill reaches
+    0.01 (measured; MD gives 0.01 accurate, 0.02 published for that material)."""
+    from pathlib import Path
+    root = Path(__file__).resolve().parent.parent / "experiments"
+    best = {}
+    for name in ("single_nand", "single_nand_unrounded"):
+        out = tmp_path / name
+        assert cli.main(["evolve", str(root / f"{name}.toml"), "--engine", "linear", "--seed", "4", "--quiet",
+                         "--out", str(out)]) == 0
+        run = Run(out)
+        best[name] = float(run.best[-1, 0])
+    assert best["single_nand"] >= 0.12
+    assert best["single_nand_unrounded"] <= 0.05
