@@ -279,19 +279,10 @@ def check(exp: Experiment, where: str = "") -> None:
 
 
 def load(path: str | Path) -> Experiment:
-    p = Path(path)
+    from .files import read_text
+    text = read_text(path, "experiment TOML")
     try:
-        raw = p.read_bytes()
-    except FileNotFoundError:
-        raise InputError(str(path), "no such experiment file") from None
-    except IsADirectoryError:
-        raise InputError(str(path), "is a folder, expected an experiment TOML file") from None
-    except OSError as err:
-        raise InputError(str(path), f"cannot be read ({err.strerror})") from None
-    try:
-        data = tomllib.loads(raw.decode("utf-8"))
-    except UnicodeDecodeError:
-        raise InputError(str(path), "is not a UTF-8 TOML file") from None
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise InputError(str(path), f"is not valid TOML ({err})") from None
     return from_dict(data)

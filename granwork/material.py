@@ -185,19 +185,8 @@ def parse_json_text(text: str, label: str) -> Any:
 
 
 def read_json(path: str | Path) -> Any:
-    p = Path(path)
-    try:
-        raw = p.read_bytes()
-    except FileNotFoundError:
-        raise InputError(str(path), "no such file") from None
-    except IsADirectoryError:
-        raise InputError(str(path), "is a folder, expected a JSON file") from None
-    except OSError as err:
-        raise InputError(str(path), f"cannot be read ({err.strerror})") from None
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError:
-        raise InputError(str(path), "is not a UTF-8 JSON text file") from None
+    from .files import read_text
+    text = read_text(path, "JSON")
     if not text.strip():
         raise InputError(str(path), "is empty, expected a JSON material or {\"materials\": [...]}")
     return parse_json_text(text, str(path))
