@@ -40,7 +40,7 @@ of two materials with the same age and the same published rounded F the one near
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..analysis.common import (add_output_options, json_line, material_label, one_material, output_dir,
+from ..analysis.common import (material_and_model, add_output_options, json_line, output_dir,
                                write_csv, write_json)
 from ..analysis.particle_map import particle_map
 from ..engine import SimulationFailed
@@ -14,7 +14,7 @@ from ..errors import InputError
 from ..evaluate import make_engine
 from ..model import validate
 from ..score import CASES
-from .common import add_model_options, model_from_args, positive_float
+from .common import add_model_options, positive_float
 
 EXAMPLES = """examples:
   granwork map best.json --out figs/                     # at the material's omega (default 10)
@@ -37,8 +37,7 @@ def add_parser(sub):
 
 
 def run(args) -> int:
-    m = material_label(one_material(args.material), args.material)
-    model = model_from_args(args)
+    m, model = material_and_model(args)
     omegas = [float(w) for w in (args.omegas or [m.omega or model.omega])]
     if len(omegas) > 2:
         raise InputError("--omegas", f"takes one or two frequencies (fill and rim of the map), got {len(omegas)}")

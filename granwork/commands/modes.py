@@ -10,14 +10,12 @@ import sys
 
 import numpy as np
 
-from ..analysis.common import (add_output_options, drive_omega, json_line, material_label, one_material,
-                               output_dir, write_csv, write_json)
+from ..analysis.common import (material_model_omega, add_output_options, drive_omega, json_line, output_dir, write_csv, write_json)
 from ..analysis.modes import modes
 from ..engine import SimulationFailed
 from ..errors import InputError
 from ..evaluate import make_engine
-from ..model import validate
-from .common import add_model_options, model_from_args
+from .common import add_model_options
 
 EXAMPLES = """examples:
   granwork modes best.json --out figs/
@@ -41,9 +39,7 @@ def add_parser(sub):
 
 
 def run(args) -> int:
-    m = material_label(one_material(args.material), args.material)
-    model = model_from_args(args)
-    validate(model, m.lattice, [drive_omega(args, m, model)])
+    m, model, _ = material_model_omega(args)
     sources = ["analytic", "lammps"] if args.source == "both" else [args.source]
     if "lammps" in sources and args.engine != "lammps":
         raise InputError("--source", "lammps needs --engine lammps (the LAMMPS relaxed state)")

@@ -6,14 +6,12 @@ import argparse
 import sys
 
 
-from ..analysis.common import (add_output_options, drive_omega, json_line, material_label, one_material,
-                               output_dir, write_csv, write_json)
+from ..analysis.common import (material_model_omega, add_output_options, json_line, output_dir, write_csv, write_json)
 from ..analysis.response import PORT_NAMES, response
 from ..engine import SimulationFailed
 from ..evaluate import make_engine
-from ..model import validate
 from ..score import CASES
-from .common import add_model_options, model_from_args
+from .common import add_model_options
 
 EXAMPLES = """examples:
   granwork response best.json --out figs/
@@ -35,10 +33,7 @@ def add_parser(sub):
 
 
 def run(args) -> int:
-    m = material_label(one_material(args.material), args.material)
-    model = model_from_args(args)
-    w = drive_omega(args, m, model)
-    validate(model, m.lattice, [w])
+    m, model, w = material_model_omega(args)
     out = output_dir(args.out)
     engine = make_engine(args.engine)
     try:

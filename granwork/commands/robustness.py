@@ -11,15 +11,13 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..analysis.common import (add_output_options, drive_omega, json_line, material_label, one_material,
-                               output_dir, parse_range, write_csv, write_json)
-from ..analysis.robustness import noise_sigma, robustness, signal_power
+from ..analysis.common import (material_model_omega, add_output_options, json_line, output_dir, parse_range, write_csv, write_json)
+from ..analysis.robustness import robustness, signal_power
 from ..engine import SimulationFailed
 from ..errors import InputError
 from ..evaluate import make_engine
-from ..model import validate
 from ..score import CASES
-from .common import add_model_options, model_from_args
+from .common import add_model_options
 
 EXAMPLES = """examples:
   granwork robustness best.json --snr=-20:50:10 --trials 10 --out figs/
@@ -69,10 +67,7 @@ def add_parser(sub):
 
 
 def run(args) -> int:
-    m = material_label(one_material(args.material), args.material)
-    model = model_from_args(args)
-    w = drive_omega(args, m, model)
-    validate(model, m.lattice, [w])
+    m, model, w = material_model_omega(args)
     snrs = parse_range(args.snr, "--snr", step_required=True)
     definition = "published" if args.published_snr else "standard"
     power = signal_power(definition, model.amplitude, w, model.timestep(m.lattice), model.steps)

@@ -8,14 +8,14 @@ import sys
 
 import numpy as np
 
-from ..analysis.common import (add_output_options, json_line, material_label, one_material, output_dir,
+from ..analysis.common import (material_and_model, add_output_options, json_line, output_dir,
                                parse_range, write_csv, write_json)
 from ..analysis.sweep import peaks, sweep
 from ..engine import SimulationFailed
 from ..evaluate import make_engine
 from ..model import validate
 from ..score import CASES
-from .common import add_model_options, model_from_args
+from .common import add_model_options
 
 EXAMPLES = """examples:
   granwork sweep best.json --omegas 1:54 --out figs/            # the paper's omega = 1, 2, ..., 54
@@ -49,8 +49,7 @@ def _prominence(text: str) -> float:
 
 
 def run(args) -> int:
-    m = material_label(one_material(args.material), args.material)
-    model = model_from_args(args)
+    m, model = material_and_model(args)
     omegas = parse_range(args.omegas, "--omegas", positive=True)
     validate(model, m.lattice, omegas)
     out = output_dir(args.out)
