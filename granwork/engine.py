@@ -162,7 +162,6 @@ class LammpsEngine:
                 data.append(self._vector(f"rec{j}"))
             self._clock = int(self.lmp.extract_global("ntimestep")) + 1
             final = self._atoms("x", m.n * len(scene))
-            self.lmp.commands_list(render.case_cleanup(m, model, scene))
         except SimulationFailed:
             raise
         except Exception as err:

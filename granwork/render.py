@@ -403,14 +403,6 @@ def case(m: Material, model: Model, scene: Scene, tracked: list[int], dump_file:
                  nrun=model.steps - 1)
 
 
-def case_cleanup(m: Material, model: Model, scene: Scene) -> list[str]:
-    """Commands that undo ``case``."""
-    drives, _ = _drive_groups(m, model, scene)
-    cmds = ["unfix record", "unfix integrate"] + [f"unfix {name}" for name, _ in drives]
-    cmds += ["unfix damping_prev", "unfix vprev"] if model.damping_scheme == "published" else ["unfix damping"]
-    return cmds
-
-
 def case_file_name(case_name: str, omega: float) -> str:
     return f"case_{case_name}_w{omega:g}.lmp"
 

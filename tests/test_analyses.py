@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from granwork import cli, linear, render
+from granwork import cli, render
 from granwork.analysis import common, modes, particle_map, robustness, simultaneous, sweep
 from granwork.engine import shared_engine
 from granwork.evaluate import evaluate, make_engine

@@ -2,7 +2,6 @@
 moment and Ctrl-C resume to the same run; bad experiments are refused before anything is made."""
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys

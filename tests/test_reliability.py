@@ -15,10 +15,9 @@ import h5py
 import numpy as np
 import pytest
 
-from granwork import parallel
 from granwork.parallel import Task, evaluate_task
 from granwork.runstore import RunFolder
-from test_evolve import SMALL, VENV_BIN, content, evolve, same
+from test_evolve import SMALL, content, evolve, same
 
 SOFT = {"stiffness": [1.0] * 30, "input1": 7, "input2": 20}
 STIFF = {"stiffness": [10.0] * 30, "input1": 7, "input2": 20}

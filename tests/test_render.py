@@ -1,5 +1,4 @@
 """Rendering: deterministic text, numbers only from the material, the expected LAMMPS commands."""
-import json
 import re
 from pathlib import Path
 
@@ -34,7 +33,6 @@ def test_the_script_has_the_agreed_physics(material):
 
 
 def test_series_mixing_and_lj(material):
-    k = 9.1
     d = material.lattice.diameter
     t = render.system(material, model_for("published", mixing="series"), (("00", 10.0),))
     line = [l for l in t.splitlines() if l.startswith("pair_coeff")][-1]

@@ -2,7 +2,6 @@
 
 Short runs (2,000 samples) keep the default set fast; the long sweep is behind -m slow.
 """
-import math
 
 import numpy as np
 import pytest
