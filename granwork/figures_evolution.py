@@ -54,7 +54,10 @@ def fitness(runs, title: str | None = None):
         ax.set_ylim(bottom=0)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    fig.suptitle(title or ("fitness per generation: " + ", ".join(r.name for r in runs)), fontsize=10)
+    names = ", ".join(r.name for r in runs)
+    if len(names) > 50:  # a long list of runs would run off the figure
+        names = f"{len(runs)} runs ({runs[0].name} ... {runs[-1].name})"
+    fig.suptitle(title or f"fitness per generation: {names}", fontsize=10)
     fig.tight_layout()
     return fig
 
