@@ -76,3 +76,21 @@ def model_from_args(args: argparse.Namespace):
 def require(cond: bool, field: str, message: str) -> None:
     if not cond:
         raise InputError(field, message)
+
+
+def open_run(text: str):
+    """The evolution run at ``text`` (a run folder or its run.h5), refused in one line if absent,
+    unreadable or empty."""
+    from pathlib import Path
+    from ..runstore import RESULTS, Run
+    path = Path(text)
+    results = path / RESULTS if path.is_dir() else path
+    if not results.exists():
+        raise InputError("RUN", f"{text}: no {RESULTS} (not a granwork evolve run folder)")
+    try:
+        run = Run(path)
+    except (OSError, KeyError) as err:
+        raise InputError("RUN", f"{results}: cannot be read as a granwork run ({err})") from None
+    if len(run.steps) == 0:
+        raise InputError("RUN", f"{results}: no generation recorded yet")
+    return run

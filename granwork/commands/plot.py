@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 
 from ..errors import InputError
-from ..runstore import RESULTS, Run
+from .common import open_run
 
 EXAMPLES = """examples:
   granwork plot runs/single_nand-seed1 --out figures/
@@ -30,16 +30,7 @@ def run(args) -> int:
     from .. import figures_evolution as fe
     runs = []
     for r in args.runs:
-        path = Path(r)
-        if not (path / RESULTS if path.is_dir() else path).exists():
-            raise InputError("RUN", f"{r}: no {RESULTS} (not a granwork evolve run folder)")
-        try:
-            run_ = Run(path)
-        except (OSError, KeyError) as err:
-            raise InputError("RUN", f"{r}: cannot be read as a granwork run ({err})") from None
-        if len(run_.steps) == 0:
-            raise InputError("RUN", f"{r}: no generation recorded yet")
-        runs.append(run_)
+        runs.append(open_run(r))
     labels = runs[0].objectives
     for r in runs[1:]:
         if r.objectives != labels:

@@ -12,8 +12,9 @@ import numpy as np
 from ..afpo import knee, pareto_front
 from ..errors import InputError
 from ..objectives import parse_objective
-from ..runstore import CHECKPOINT, RESULTS, Run
+from ..runstore import CHECKPOINT, Run
 from ..score import CASES
+from .common import open_run
 
 EXAMPLES = """examples:
   granwork summary runs/single_nand-seed1
@@ -147,15 +148,7 @@ def _human(s: dict, out=None) -> None:
 def run(args) -> int:
     path = Path(args.run)
     folder = path if path.is_dir() else path.parent
-    results = folder / RESULTS if path.is_dir() else path
-    if not results.exists():
-        raise InputError("RUN", f"{args.run}: no {RESULTS} (not a granwork evolve run folder)")
-    try:
-        r = Run(path)
-    except (OSError, KeyError) as err:
-        raise InputError("RUN", f"{results}: cannot be read as a granwork run ({err})") from None
-    if len(r.steps) == 0:
-        raise InputError("RUN", f"{results}: no generation recorded yet")
+    r = open_run(args.run)
     checkpoint = None
     if (folder / CHECKPOINT).exists():
         try:
