@@ -9,8 +9,8 @@ import argparse
 import importlib
 import sys
 
-from . import __version__
-from .errors import InputError
+from granwork import __version__
+from granwork.errors import InputError
 
 COMMANDS = ["evaluate", "render", "evolve", "summary", "bench", "response", "sweep", "map",
             "robustness", "modes", "plot"]

@@ -7,10 +7,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .engine import SimulationFailed, shared_engine
-from .material import Material
-from .model import Model
-from .score import CASES, WORST, gate_fitness, nandness
+from granwork.md.engine import SimulationFailed, shared_engine
+from granwork.system.material import Material
+from granwork.system.model import Model
+from granwork.measure.score import CASES, WORST, gate_fitness, nandness
 
 
 @dataclass
@@ -63,7 +63,7 @@ def make_engine(name: str):
     if name == "lammps":
         return shared_engine()
     if name == "linear":
-        from .linear_engine import LinearEngine
+        from granwork.linear.engine import LinearEngine
         return LinearEngine()
     raise ValueError(f"unknown engine {name!r}")
 

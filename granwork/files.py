@@ -3,13 +3,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .errors import InputError
+from granwork.errors import InputError
 
 
-def read_text(path: str | Path, kind: str) -> str:
-    """The UTF-8 text of ``path``; ``kind`` names what it should be ("JSON", "experiment TOML")."""
+def read_text(path, kind: str) -> str:
+    """The UTF-8 text of ``path`` (a path, or a packaged resource); ``kind`` names what it should
+    be ("JSON", "experiment TOML")."""
     try:
-        raw = Path(path).read_bytes()
+        raw = (path if hasattr(path, "read_bytes") else Path(path)).read_bytes()
     except FileNotFoundError:
         raise InputError(str(path), "no such file") from None
     except IsADirectoryError:

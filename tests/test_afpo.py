@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from granwork import afpo
-from granwork.afpo import GenomeSpace, dominates, fronts, knee, mutate, random_genome, select
-from granwork.material import from_dict
+from granwork.evolve import afpo
+from granwork.evolve.afpo import GenomeSpace, dominates, fronts, knee, mutate, random_genome, select
+from granwork.system.material import from_dict
 
 
 def test_dominance_needs_one_strictly_better():

@@ -15,14 +15,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from granwork import cli, render
+from granwork import cli
+from granwork.md import render
 from granwork.analysis import common, modes, particle_map, robustness, simultaneous, sweep
-from granwork.engine import shared_engine
+from granwork.md.engine import shared_engine
 from granwork.evaluate import evaluate, make_engine
-from granwork.material import from_dict
-from granwork.model import model_for
-from granwork.render import Drive
-from granwork.score import CASES
+from granwork.system.material import from_dict
+from granwork.system.model import model_for
+from granwork.md.render import Drive
+from granwork.measure.score import CASES
 
 REF = Path(__file__).resolve().parents[2] / "shared" / "reference" / "single_nand_seed1.json"
 if not REF.exists():

@@ -8,8 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from granwork import cli, figures
-from granwork.material import from_dict
+from granwork import cli
+from granwork.figures import analysis as figures
+from granwork.system.material import from_dict
 
 REF = Path(__file__).resolve().parents[2] / "shared" / "reference" / "single_nand_seed1.json"
 if not REF.exists():

@@ -16,10 +16,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from granwork import render
+from granwork.md import render
 from granwork.errors import InputError
-from granwork.material import from_dict, materials_from_json, parse_json_text
-from granwork.model import model_for
+from granwork.system.material import from_dict, materials_from_json, parse_json_text
+from granwork.system.model import model_for
 
 GOOD = {"stiffness": [5.0] * 30, "input1": 7, "input2": 20}
 
@@ -472,7 +472,7 @@ import json, os, sys, time, traceback, signal
 from granwork import cli
 cli.build_parser()  # imports every command module
 import h5py, matplotlib, matplotlib.pyplot, scipy.sparse.linalg, tomllib  # what the commands import lazily
-import granwork.evaluate, granwork.linear, granwork.figures, granwork.evolution, granwork.runstore, granwork.bench
+import granwork.evaluate, granwork.linear.packing, granwork.figures.analysis, granwork.evolve.loop, granwork.evolve.runstore, granwork.bench.speed
 for line in sys.stdin:
     req = json.loads(line)
     sys.stdout.flush(); sys.stderr.flush()
@@ -753,7 +753,7 @@ def test_hostile_materials_in_process_render_only_benign_commands():
 
 def test_hostile_materials_through_the_in_process_engine(tmp_path, monkeypatch):
     """The engine's command stream (not just the written files) holds only the benign commands."""
-    from granwork import engine as engine_mod
+    from granwork.md import engine as engine_mod
     from granwork.evaluate import evaluate
     monkeypatch.chdir(tmp_path)
     sent = []

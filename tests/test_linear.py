@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from granwork import linear as L
-from granwork.geometry import Lattice
+from granwork.linear import packing as L
+from granwork.system.geometry import Lattice
 
 REF = Path(__file__).resolve().parents[2] / "shared" / "reference" / "relaxed_positions.json"
 if not REF.exists():  # checkout outside /work/main
@@ -192,7 +192,7 @@ def _md_gains(k, pos, d, lx, ly, omegas, src, in1, in2, out, amp, dt_ratio=160, 
               t_discard=10.0, b=1.0):
     """Batch velocity Verlet of the 4 cases x omegas; harmonic contacts, published mixing.
 
-    Written independently of granwork.linear (own forces, all pairs). Damping -b v uses
+    Written independently of granwork.linear.packing (own forces, all pairs). Damping -b v uses
     v ~ v^{n-1/2} + dt/2 a^{n-1} (second order), and the amplitude at omega is a least-squares
     fit of [1, cos, sin] over the last whole number of periods after t_discard, so neither the
     published first-order damping nor FFT leakage enters. At dt = D/160 and 10 time units of

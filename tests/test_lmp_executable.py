@@ -10,8 +10,8 @@ import pytest
 
 from granwork.commands.evaluate import gains_from_dumps
 from granwork.evaluate import evaluate
-from granwork.material import from_dict
-from granwork.model import model_for
+from granwork.system.material import from_dict
+from granwork.system.model import model_for
 
 LMP = shutil.which("lmp") or str(Path(sys.executable).parent / "lmp")
 

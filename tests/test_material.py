@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, strategies as st
 
 from granwork.errors import InputError
-from granwork.material import from_dict, load_materials, materials_from_json, parse_json_text
+from granwork.system.material import from_dict, load_materials, materials_from_json, parse_json_text
 
 GOOD = {"stiffness": [5.0] * 30, "input1": 0, "input2": 16}
 

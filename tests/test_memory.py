@@ -1,9 +1,9 @@
 """One process evaluating many materials keeps a flat memory (the LAMMPS instance is reused)."""
 import numpy as np
 
-from granwork import bench
+from granwork.bench import speed as bench
 from granwork.evaluate import evaluate, make_engine
-from granwork.model import model_for
+from granwork.system.model import model_for
 
 
 def test_memory_is_flat_over_a_batch():

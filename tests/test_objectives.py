@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 
 from granwork.errors import InputError
-from granwork.objectives import Objective, drive_frequencies, parse_objectives, resolve, score
-from granwork.score import WORST
+from granwork.measure.objectives import Objective, drive_frequencies, parse_objectives, resolve, score
+from granwork.measure.score import WORST
 
 
 def test_parse_lists_and_strings():

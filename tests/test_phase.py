@@ -1,9 +1,9 @@
 """A phase offset between the inputs: input 2 follows a*sin(omega t + phase) in x and stays put in y."""
 import numpy as np
 
-from granwork.engine import LammpsEngine
-from granwork.material import from_dict
-from granwork.model import model_for
+from granwork.md.engine import LammpsEngine
+from granwork.system.material import from_dict
+from granwork.system.model import model_for
 
 
 def test_phase_shifted_input_is_held_in_y_and_follows_the_sine(best_seed1):

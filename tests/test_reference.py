@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from conftest import reference
-from granwork.engine import LammpsEngine
+from granwork.md.engine import LammpsEngine
 from granwork.evaluate import evaluate
-from granwork.material import from_dict
-from granwork.model import model_for
+from granwork.system.material import from_dict
+from granwork.system.model import model_for
 
 PUBLISHED = model_for("published")
 

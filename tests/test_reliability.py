@@ -15,8 +15,8 @@ import h5py
 import numpy as np
 import pytest
 
-from granwork.parallel import Task, evaluate_task
-from granwork.runstore import RunFolder
+from granwork.evolve.parallel import Task, evaluate_task
+from granwork.evolve.runstore import RunFolder
 from test_evolve import SMALL, content, evolve, same
 
 SOFT = {"stiffness": [1.0] * 30, "input1": 7, "input2": 20}
@@ -47,8 +47,8 @@ def test_batch_goes_on_past_failing_materials(tmp_path):
 
 def test_engine_is_sound_after_lost_atoms():
     from granwork.evaluate import evaluate, make_engine
-    from granwork.material import from_dict
-    from granwork.model import model_for
+    from granwork.system.material import from_dict
+    from granwork.system.model import model_for
     eng = make_engine("lammps")
     model = model_for("published", steps=2000)
     good = evaluate(from_dict(SOFT), model, [10.0], engine=eng)
@@ -72,7 +72,7 @@ class _Broken:
 
 @pytest.mark.parametrize("mode, reason", [("raise", "a bug a material provokes"), ("nan", "non-finite")])
 def test_engine_errors_and_nan_are_failed_results(mode, reason):
-    from granwork.model import model_for
+    from granwork.system.model import model_for
     task = Task(SOFT | {"rows": 5, "cols": 6}, model_for("published").to_dict(), (10.0,), "lammps")
     r = evaluate_task(task, _Broken(mode))
     assert r["status"] == "failed" and reason in r["reason"] and r["gains"] is None
@@ -262,7 +262,7 @@ def test_mpi_master_does_not_wait_forever(monkeypatch):
     """Results that never come back (a dead rank that mpiexec did not reap) end the wait with
     WorkerLost after the per-evaluation timeout, which the command turns into one line, exit 1."""
     from concurrent.futures import ThreadPoolExecutor
-    from granwork.parallel import ExecutorRunner, WorkerLost
+    from granwork.evolve.parallel import ExecutorRunner, WorkerLost
 
     class Stuck(ThreadPoolExecutor):
         def map(self, fn, tasks, timeout=None):

@@ -4,9 +4,9 @@ from pathlib import Path
 
 import pytest
 
-from granwork import render
-from granwork.material import from_dict
-from granwork.model import model_for
+from granwork.md import render
+from granwork.system.material import from_dict
+from granwork.system.model import model_for
 
 DATA = Path(__file__).parent / "data"
 

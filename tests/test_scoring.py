@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from granwork import spectral
-from granwork.score import GATES, WORST, gate_fitness, nandness
+from granwork.measure import spectral
+from granwork.measure.score import GATES, WORST, gate_fitness, nandness
 
 
 def test_fft_amplitude_matches_a_direct_published_computation():

@@ -6,12 +6,12 @@ Short runs (2,000 samples) keep the default set fast; the long sweep is behind -
 import numpy as np
 import pytest
 
-from granwork.engine import LammpsEngine
+from granwork.md.engine import LammpsEngine
 from granwork.errors import InputError
 from granwork.evaluate import evaluate, make_engine
-from granwork.geometry import Lattice
-from granwork.material import from_dict
-from granwork.model import model_for, stability_limit, validate
+from granwork.system.geometry import Lattice
+from granwork.system.material import from_dict
+from granwork.system.model import model_for, stability_limit, validate
 
 SHORT = dict(steps=2000)
 
@@ -97,7 +97,7 @@ def test_a_failure_does_not_stop_a_batch(engine):
 
 
 def test_growth_detector():
-    from granwork.engine import SimulationFailed, _check_growth
+    from granwork.md.engine import SimulationFailed, _check_growth
     t = np.arange(1000)
     _check_growth(np.sin(t / 5.0)[None] * 1e-4)
     _check_growth((np.exp(-t / 300) * np.sin(t / 5.0))[None] * 1e-4)

@@ -11,9 +11,9 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from ..errors import InputError
-from ..model import Model
-from ..material import Material, load_materials
+from granwork.errors import InputError
+from granwork.system.model import Model
+from granwork.system.material import Material, load_materials
 
 MAX_POINTS = 10_000
 
@@ -150,13 +150,13 @@ def material_label(m: Material, path: str) -> Material:
 
 def material_and_model(args) -> tuple[Material, Model]:
     """The command's material (named after its file) and model, from the parsed arguments."""
-    from ..commands.common import model_from_args
+    from granwork.commands.common import model_from_args
     return material_label(one_material(args.material), args.material), model_from_args(args)
 
 
 def material_model_omega(args) -> tuple[Material, Model, float]:
     """As ``material_and_model`` plus the drive frequency, validated against the model."""
-    from ..model import validate
+    from granwork.system.model import validate
     m, model = material_and_model(args)
     w = drive_omega(args, m, model)
     validate(model, m.lattice, [w])

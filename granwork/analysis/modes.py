@@ -3,7 +3,7 @@
 Two independent routes to the dynamical matrix D = M^-1/2 H M^-1/2 (H the Hessian of the
 potential energy, 2 DOFs per disk, walls included):
 
-* ``analytic``: ``granwork.linear.hessian`` at the relaxed positions (exact derivatives).
+* ``analytic``: ``granwork.linear.packing.hessian`` at the relaxed positions (exact derivatives).
 * ``lammps``: the PHONON package's ``dynamical_matrix`` command on the relaxed LAMMPS state
   (central finite differences of LAMMPS's own forces, pair and wall fixes; its text output
   carries 8 decimals).
@@ -20,10 +20,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import linear, render
-from ..engine import SimulationFailed
-from ..material import Material
-from ..model import Model
+from granwork.linear import packing as linear
+from granwork.md import render
+from granwork.md.engine import SimulationFailed
+from granwork.system.material import Material
+from granwork.system.model import Model
 
 ZERO_MODE = 1e-4
 SOURCES = ("analytic", "lammps")

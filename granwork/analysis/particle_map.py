@@ -10,9 +10,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..material import Material
-from ..model import Model
-from ..score import gate_fitness, nandness
+from granwork.system.material import Material
+from granwork.system.model import Model
+from granwork.measure.score import gate_fitness, nandness
 
 
 @dataclass

@@ -11,11 +11,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import linear
-from ..gains import case_gains, port_signals
-from ..material import Material
-from ..model import Model
-from ..score import CASES, gate_fitness, nandness
+from granwork.linear import packing as linear
+from granwork.measure.gains import case_gains, port_signals
+from granwork.system.material import Material
+from granwork.system.model import Model
+from granwork.measure.score import CASES, gate_fitness, nandness
 
 PORT_NAMES = ("source", "input1", "input2", "output")
 

@@ -24,13 +24,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import linear
-from ..engine import SimulationFailed
-from ..gains import gains_from_signals, port_signals
-from ..material import Material
-from ..model import Model
-from ..render import Drive
-from ..score import CASES, gate_fitness, nandness
+from granwork.linear import packing as linear
+from granwork.md.engine import SimulationFailed
+from granwork.measure.gains import gains_from_signals, port_signals
+from granwork.system.material import Material
+from granwork.system.model import Model
+from granwork.md.render import Drive
+from granwork.measure.score import CASES, gate_fitness, nandness
 
 DEFINITIONS = ("standard", "published")
 

@@ -25,13 +25,13 @@ import time
 
 import numpy as np
 
-from ..engine import SimulationFailed
-from ..evaluate import Evaluation
-from ..gains import amplitude
-from ..material import Material
-from ..model import Model
-from ..render import Drive, case_amplitudes
-from ..score import CASES
+from granwork.md.engine import SimulationFailed
+from granwork.evaluate import Evaluation
+from granwork.measure.gains import amplitude
+from granwork.system.material import Material
+from granwork.system.model import Model
+from granwork.md.render import Drive, case_amplitudes
+from granwork.measure.score import CASES
 
 
 def multi_port_signals(m: Material, model: Model, relaxed: np.ndarray, omegas, case: str,
@@ -69,7 +69,7 @@ def simultaneous_gains(m: Material, model: Model, omegas, engine) -> tuple[dict[
         out[w] = np.array(g)
     if model.linear_correction:
         # the correction is linear in the drive, so by superposition the separate one applies
-        from ..discrete import correction
+        from granwork.linear.discrete import correction
         for w, dg in correction(m, model, run.relaxed, ws, [m.output_index]).items():
             out[w] = out[w] + dg[:, 0]
     return out, run.relaxed

@@ -4,8 +4,8 @@ from __future__ import annotations
 import argparse
 import json
 
-from .. import bench
-from .common import add_model_options, model_from_args, positive_int, positive_float
+from granwork.bench import speed as bench
+from granwork.commands.common import add_model_options, model_from_args, positive_int, positive_float
 
 EXAMPLES = """examples:
   granwork bench speed                       # 50 materials, default fidelity, both engines
@@ -35,7 +35,7 @@ def add_parser(sub):
 def run_accuracy(args) -> int:
     import sys
     import numpy as np
-    from .. import accuracy
+    from granwork.bench import accuracy
     ref = [m for m, _ in bench.reference_materials()]
     shared = ref[:: max(1, len(ref) // max(1, args.materials // 2))][: (args.materials + 1) // 2]
     mats = shared + bench.random_materials(args.materials - len(shared), np.random.default_rng(args.seed))
@@ -69,8 +69,8 @@ def run(args) -> int:
     if args.omegas is None:
         args.omegas = [10.0, 20.0] if args.what == "accuracy" else [10.0]
     if args.what in ("speed", "memory"):  # random materials on the 5 x 6 lattice: refuse what they cannot run
-        from ..geometry import Lattice
-        from ..model import validate
+        from granwork.system.geometry import Lattice
+        from granwork.system.model import validate
         validate(model_from_args(args), Lattice(5, 6), args.omegas)
     if args.what == "accuracy":
         return run_accuracy(args)

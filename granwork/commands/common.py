@@ -4,8 +4,8 @@ from __future__ import annotations
 import argparse
 import math
 
-from ..errors import InputError
-from ..model import CONTACTS, DAMPING_SCHEMES, DEFAULT_FIDELITY, FIDELITIES, MIXINGS, SPECTRAL, model_for
+from granwork.errors import InputError
+from granwork.system.model import CONTACTS, DAMPING_SCHEMES, DEFAULT_FIDELITY, FIDELITIES, MIXINGS, SPECTRAL, model_for
 
 ENGINES = ("lammps", "linear")
 
@@ -82,7 +82,7 @@ def open_run(text: str):
     """The evolution run at ``text`` (a run folder or its run.h5), refused in one line if absent,
     unreadable or empty."""
     from pathlib import Path
-    from ..runstore import RESULTS, Run
+    from granwork.evolve.runstore import RESULTS, Run
     path = Path(text)
     results = path / RESULTS if path.is_dir() else path
     if not results.exists():

@@ -8,13 +8,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from ..evaluate import Evaluation, evaluate, evaluation_record, make_engine
-from ..gains import gains_from_signals
-from ..material import from_dict, load_materials, read_json
-from ..model import Model, validate
-from ..score import CASES
-from .common import add_model_options, model_from_args, positive_float
+from granwork.errors import InputError
+from granwork.evaluate import Evaluation, evaluate, evaluation_record, make_engine
+from granwork.measure.gains import gains_from_signals
+from granwork.system.material import from_dict, load_materials, read_json
+from granwork.system.model import Model, validate
+from granwork.measure.score import CASES
+from granwork.commands.common import add_model_options, model_from_args, positive_float
 
 EXAMPLES = """examples:
   granwork evaluate ../shared/reference/single_nand_seed1.json --json
@@ -53,8 +53,8 @@ def _print_human(index: int, name: str, rec: dict, out=sys.stdout) -> None:
 
 def gains_from_dumps(folder: Path) -> tuple[dict, Model, list[float], dict]:
     """Gains per omega from a folder written by ``granwork render`` and run with ``lmp``."""
-    from ..dumps import read_dump
-    from ..render import dump_file_name
+    from granwork.md.dumps import read_dump
+    from granwork.md.render import dump_file_name
     meta = read_json(folder / "granwork.json")
     try:
         material = from_dict(meta["material"])
@@ -82,8 +82,8 @@ def gains_from_dumps(folder: Path) -> tuple[dict, Model, list[float], dict]:
         gains[w] = np.array(g)
     if model.linear_correction:
         # the relaxed packing from the same model in numpy: equal to LAMMPS's FIRE to ~1e-14
-        from ..discrete import correction
-        from ..linear_engine import LinearEngine
+        from granwork.linear.discrete import correction
+        from granwork.linear.engine import LinearEngine
         relaxed = LinearEngine().relax(material, model)
         for w, dg in correction(material, model, relaxed, omegas, [material.output_index]).items():
             gains[w] = gains[w] + dg[:, 0]
@@ -118,7 +118,7 @@ def run(args) -> int:
     status = 0
     for i, (m, ws) in enumerate(plan):
         if args.simultaneous:
-            from ..analysis.simultaneous import evaluate_simultaneous
+            from granwork.analysis.simultaneous import evaluate_simultaneous
             ev = evaluate_simultaneous(m, model, ws, engine)
         else:
             ev = evaluate(m, model, ws, engine=engine)

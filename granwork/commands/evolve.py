@@ -9,13 +9,13 @@ import socket
 import sys
 from pathlib import Path
 
-from ..errors import InputError
-from ..experiment import DEFAULT_EXPERIMENT, ENGINES, builtin, load, with_overrides
-from ..experiment import from_dict as experiment_from_dict
-from ..model import CONTACTS, DAMPING_SCHEMES, FIDELITIES, MIXINGS, SPECTRAL
-from ..material import from_dict as material_from_dict
-from ..runstore import CHECKPOINT, JOURNAL, LOG, RESULTS, ResumeError, RunFolder, probe_write
-from .common import finite_float, positive_float, positive_int
+from granwork.errors import InputError
+from granwork.evolve.experiment import DEFAULT_EXPERIMENT, ENGINES, builtin, load, locate, with_overrides
+from granwork.evolve.experiment import from_dict as experiment_from_dict
+from granwork.system.model import CONTACTS, DAMPING_SCHEMES, FIDELITIES, MIXINGS, SPECTRAL
+from granwork.system.material import from_dict as material_from_dict
+from granwork.evolve.runstore import CHECKPOINT, JOURNAL, LOG, RESULTS, ResumeError, RunFolder, probe_write
+from granwork.commands.common import finite_float, positive_float, positive_int
 
 EXAMPLES = """examples:
   granwork evolve                                   # experiments/single_nand.toml: runs/single_nand-seed1
@@ -102,7 +102,7 @@ def _given(args) -> list[str]:
 
 def _experiment(args):
     if args.experiment:
-        exp = load(args.experiment)
+        exp = load(locate(args.experiment))
     else:
         exp = load(builtin(DEFAULT_EXPERIMENT))
     top = {key: getattr(args, opt) for opt, key in _TOP.items()}
@@ -181,8 +181,8 @@ def _check_engine(engine: str) -> None:
 
 
 def _master(args, mpi_runner=None) -> int:
-    from ..evolution import Evolution, Interrupts
-    from ..parallel import PoolRunner, SerialRunner, WorkerLost
+    from granwork.evolve.loop import Evolution, Interrupts
+    from granwork.evolve.parallel import PoolRunner, SerialRunner, WorkerLost
     if args.resume:
         exp, folder = _resume_experiment(args)
     else:
@@ -262,7 +262,7 @@ def _master(args, mpi_runner=None) -> int:
 
 
 def run(args) -> int:
-    from ..parallel import ExecutorRunner, mpi_world_size
+    from granwork.evolve.parallel import ExecutorRunner, mpi_world_size
     size = mpi_world_size()
     if size == 1:
         return _master(args)

@@ -6,15 +6,15 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..analysis.common import (material_and_model, add_output_options, json_line, output_dir,
+from granwork.analysis.common import (material_and_model, add_output_options, json_line, output_dir,
                                write_csv, write_json)
-from ..analysis.particle_map import particle_map
-from ..engine import SimulationFailed
-from ..errors import InputError
-from ..evaluate import make_engine
-from ..model import validate
-from ..score import CASES
-from .common import add_model_options, positive_float
+from granwork.analysis.particle_map import particle_map
+from granwork.md.engine import SimulationFailed
+from granwork.errors import InputError
+from granwork.evaluate import make_engine
+from granwork.system.model import validate
+from granwork.measure.score import CASES
+from granwork.commands.common import add_model_options, positive_float
 
 EXAMPLES = """examples:
   granwork map best.json --out figs/                     # at the material's omega (default 10)
@@ -67,7 +67,7 @@ def run(args) -> int:
                                   "best": {str(w): pm.best(w) for w in omegas}, "rows": rows})
     fig_path = None
     if not args.no_figure:
-        from .. import figures
+        from granwork.figures import analysis as figures
         fig_path = figures.save(figures.plot_map(pm, m), out, "map", args.format)
     if args.json:
         for r in rows:

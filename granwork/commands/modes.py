@@ -1,6 +1,6 @@
 """granwork modes: the normal-mode spectrum of the relaxed packing and its largest gap.
 
-The dynamical matrix comes from the analytic Hessian (granwork.linear, default) or from LAMMPS's
+The dynamical matrix comes from the analytic Hessian (granwork.linear.packing, default) or from LAMMPS's
 PHONON dynamical_matrix (--source lammps), or both (--source both: the two are compared and
 their largest frequency difference printed)."""
 from __future__ import annotations
@@ -10,12 +10,12 @@ import sys
 
 import numpy as np
 
-from ..analysis.common import (material_model_omega, add_output_options, drive_omega, json_line, output_dir, write_csv, write_json)
-from ..analysis.modes import modes
-from ..engine import SimulationFailed
-from ..errors import InputError
-from ..evaluate import make_engine
-from .common import add_model_options
+from granwork.analysis.common import (material_model_omega, add_output_options, drive_omega, json_line, output_dir, write_csv, write_json)
+from granwork.analysis.modes import modes
+from granwork.md.engine import SimulationFailed
+from granwork.errors import InputError
+from granwork.evaluate import make_engine
+from granwork.commands.common import add_model_options
 
 EXAMPLES = """examples:
   granwork modes best.json --out figs/
@@ -64,7 +64,7 @@ def run(args) -> int:
     write_json(out / "modes.json", summary | {"material": m.to_dict(), "model": model.to_dict(), "rows": rows})
     fig_path = None
     if not args.no_figure:
-        from .. import figures
+        from granwork.figures import analysis as figures
         ws = sorted({drive_omega(args, m, model)})
         fig_path = figures.save(figures.plot_modes(spectra, m, ws), out, "modes", args.format)
     if args.json:

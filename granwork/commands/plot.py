@@ -5,8 +5,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..errors import InputError
-from .common import open_run
+from granwork.errors import InputError
+from granwork.commands.common import open_run
 
 EXAMPLES = """examples:
   granwork plot runs/single_nand-seed1 --out figures/
@@ -27,7 +27,7 @@ def add_parser(sub):
 
 
 def run(args) -> int:
-    from .. import figures_evolution as fe
+    from granwork.figures import evolution as fe
     runs = []
     for r in args.runs:
         runs.append(open_run(r))

@@ -7,11 +7,12 @@ import os
 import tempfile
 from pathlib import Path
 
-from .. import __version__, render
-from ..errors import InputError
-from ..material import load_materials
-from ..model import validate
-from .common import add_model_options, model_from_args, positive_float
+from granwork import __version__
+from granwork.md import render
+from granwork.errors import InputError
+from granwork.system.material import load_materials
+from granwork.system.model import validate
+from granwork.commands.common import add_model_options, model_from_args, positive_float
 
 EXAMPLES = """examples:
   granwork render best.json --out inputs/

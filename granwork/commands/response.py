@@ -6,12 +6,12 @@ import argparse
 import sys
 
 
-from ..analysis.common import (material_model_omega, add_output_options, json_line, output_dir, write_csv, write_json)
-from ..analysis.response import PORT_NAMES, response
-from ..engine import SimulationFailed
-from ..evaluate import make_engine
-from ..score import CASES
-from .common import add_model_options
+from granwork.analysis.common import (material_model_omega, add_output_options, json_line, output_dir, write_csv, write_json)
+from granwork.analysis.response import PORT_NAMES, response
+from granwork.md.engine import SimulationFailed
+from granwork.evaluate import make_engine
+from granwork.measure.score import CASES
+from granwork.commands.common import add_model_options
 
 EXAMPLES = """examples:
   granwork response best.json --out figs/
@@ -54,7 +54,7 @@ def run(args) -> int:
     write_json(out / "response.json", rec | {"material": m.to_dict(), "model": model.to_dict()})
     figs = []
     if not args.no_figure:
-        from .. import figures
+        from granwork.figures import analysis as figures
         figs.append(figures.save(figures.plot_response(res, m), out, "response", args.format))
         with figures.style():
             import matplotlib.pyplot as plt

@@ -11,13 +11,13 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..analysis.common import (material_model_omega, add_output_options, json_line, output_dir, parse_range, write_csv, write_json)
-from ..analysis.robustness import robustness, signal_power
-from ..engine import SimulationFailed
-from ..errors import InputError
-from ..evaluate import make_engine
-from ..score import CASES
-from .common import add_model_options
+from granwork.analysis.common import (material_model_omega, add_output_options, json_line, output_dir, parse_range, write_csv, write_json)
+from granwork.analysis.robustness import robustness, signal_power
+from granwork.md.engine import SimulationFailed
+from granwork.errors import InputError
+from granwork.evaluate import make_engine
+from granwork.measure.score import CASES
+from granwork.commands.common import add_model_options
 
 EXAMPLES = """examples:
   granwork robustness best.json --snr=-20:50:10 --trials 10 --out figs/
@@ -101,7 +101,7 @@ def run(args) -> int:
                                          "noiseless_gains": dict(zip(CASES, rob.noiseless)), "rows": summary})
     fig_path = None
     if not args.no_figure:
-        from .. import figures
+        from granwork.figures import analysis as figures
         fig_path = figures.save(figures.plot_robustness(rob, m), out, "robustness", args.format)
     if args.json:
         for r in summary:

@@ -9,12 +9,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..afpo import knee, pareto_front
-from ..errors import InputError
-from ..objectives import parse_objective
-from ..runstore import CHECKPOINT, Run
-from ..score import CASES
-from .common import open_run
+from granwork.evolve.afpo import knee, pareto_front
+from granwork.errors import InputError
+from granwork.measure.objectives import parse_objective
+from granwork.evolve.runstore import CHECKPOINT, Run
+from granwork.measure.score import CASES
+from granwork.commands.common import open_run
 
 EXAMPLES = """examples:
   granwork summary runs/single_nand-seed1

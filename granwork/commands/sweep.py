@@ -8,14 +8,14 @@ import sys
 
 import numpy as np
 
-from ..analysis.common import (material_and_model, add_output_options, json_line, output_dir,
+from granwork.analysis.common import (material_and_model, add_output_options, json_line, output_dir,
                                parse_range, write_csv, write_json)
-from ..analysis.sweep import peaks, sweep
-from ..engine import SimulationFailed
-from ..evaluate import make_engine
-from ..model import validate
-from ..score import CASES
-from .common import add_model_options
+from granwork.analysis.sweep import peaks, sweep
+from granwork.md.engine import SimulationFailed
+from granwork.evaluate import make_engine
+from granwork.system.model import validate
+from granwork.measure.score import CASES
+from granwork.commands.common import add_model_options
 
 EXAMPLES = """examples:
   granwork sweep best.json --omegas 1:54 --out figs/            # the paper's omega = 1, 2, ..., 54
@@ -70,7 +70,7 @@ def run(args) -> int:
                                     "rows": rows, "nandness_peaks": [float(sw.omegas[i]) for i in pk]})
     fig_path = None
     if not args.no_figure:
-        from .. import figures
+        from granwork.figures import analysis as figures
         fig_path = figures.save(figures.plot_sweep(sw, m, pk, m.omega or model.omega), out, "sweep", args.format)
     if args.json:
         for r in rows:

@@ -13,11 +13,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import gains as gains_mod
-from . import render
-from .material import Material
-from .model import Model
-from .render import Scene
+from granwork.measure import gains as gains_mod
+from granwork.md import render
+from granwork.system.material import Material
+from granwork.system.model import Model
+from granwork.md.render import Scene
 
 
 class SimulationFailed(RuntimeError):
@@ -149,7 +149,7 @@ class LammpsEngine:
         t0 = time.perf_counter()
         warm = ""
         if model.warm_start:
-            from . import warmstart
+            from granwork.linear import warmstart
             warm = warmstart.commands(m, model, self._relaxed_lammps, scene) + "\n"
         self._commands("clear\n" + render.system(m, model, scene, self._relaxed_lammps) + "\n" + warm
                        + f"reset_timestep {self._clock}\n" + render.case(m, model, scene, tracked))
@@ -208,7 +208,7 @@ class LammpsEngine:
             signals = {c: run.cases[(w, c)].x for (ww, c) in run.cases if ww == w}
             out[w] = gains_mod.case_gains(m, model, run.relaxed, run.dt, w, signals)
         if model.linear_correction:
-            from . import discrete
+            from granwork.linear import discrete
             for w, dg in discrete.correction(m, model, run.relaxed, omegas, tracked).items():
                 out[w] = out[w] + dg
         return out, run.relaxed

@@ -20,12 +20,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
-from .material import Material
-from .model import Model
-from .score import CASES
+from granwork import __version__, resources
+from granwork.system.material import Material
+from granwork.system.model import Model
+from granwork.measure.score import CASES
 
-TEMPLATE_DIR = Path(os.environ.get("GRANWORK_TEMPLATES", Path(__file__).resolve().parent.parent / "lammps_templates"))
 MAX_GROUPS = 32  # LAMMPS's limit, "all" included
 LJ_MIN = 2 ** (1 / 6)
 
@@ -38,7 +37,7 @@ class _Template(string.Template):
 
 @lru_cache(maxsize=None)
 def _template(name: str) -> _Template:
-    return _Template((TEMPLATE_DIR / name).read_text())
+    return _Template(resources.templates().joinpath(name).read_text())
 
 
 def _fill(name: str, **values) -> str:
@@ -432,7 +431,8 @@ def files(m: Material, model: Model, omegas: list[float]) -> dict[str, str]:
             scene: Scene = ((c, float(w)),)
             warm = ""
             if model.warm_start:
-                from . import linear, warmstart
+                from granwork.linear import packing as linear
+                from granwork.linear import warmstart
                 lat = m.lattice
                 relaxed = linear.relax(lat.positions(), m.k, lat.diameter, lat.lx, lat.ly, model.mixing,
                                        model.contact)

@@ -10,8 +10,8 @@ import math
 from dataclasses import asdict, dataclass, replace
 from functools import lru_cache
 
-from .errors import InputError
-from .geometry import Lattice
+from granwork.errors import InputError
+from granwork.system.geometry import Lattice
 
 CONTACTS = ("harmonic", "lj")
 MIXINGS = ("published", "series")
@@ -41,8 +41,8 @@ class Model:
     discard: float = 0.5  # leading fraction of the samples dropped as transient
     rounding: int | None = 2  # decimals the gains are rounded to before scoring (None: none)
     fire_ftol: float = 1e-11  # relaxation stops when sum |F components| < fire_ftol (published)
-    warm_start: bool = False  # start the driven run on the linear steady state (granwork.warmstart)
-    linear_correction: bool = False  # add G_linear - G_linear,discrete to MD gains (granwork.discrete)
+    warm_start: bool = False  # start the driven run on the linear steady state (granwork.linear.warmstart)
+    linear_correction: bool = False  # add G_linear - G_linear,discrete to MD gains (granwork.linear.discrete)
     min_periods: float = 0.0  # lengthen the recorded window to this many periods of the lowest omega
 
     def timestep(self, lattice: Lattice) -> float:
@@ -100,7 +100,7 @@ def stability_limit(lattice: Lattice, mixing: str, contact: str, mass: float) ->
     contact, so a time step below this is stable for every one (the ports held, as when driven)."""
     import numpy as np
     import scipy.sparse.linalg
-    from . import linear
+    from granwork.linear import packing as linear
     pos = lattice.positions()
     k = np.full(lattice.n, 10.0)
     H = linear.hessian_sparse(pos, k, lattice.diameter, lattice.lx, lattice.ly, mixing, contact)

@@ -1,7 +1,7 @@
 """Start a driven run on the linear steady state instead of at rest.
 
 From rest the transient decays as exp(-B t / 2m): about 20 time units to fall below 1e-4 of the
-signal. Starting every free disk on the frequency-domain solution (``granwork.linear``) leaves
+signal. Starting every free disk on the frequency-domain solution (``granwork.linear.packing``) leaves
 only the nonlinear part of the transient, about 1e-3 of the signal at A = 1e-3, so a few time
 units of discard suffice.
 """
@@ -11,21 +11,22 @@ import math
 
 import numpy as np
 
-from . import linear, render
-from .material import Material
-from .model import Model
-from .render import Scene, _fill, _num
+from granwork.linear import packing as linear
+from granwork.md import render
+from granwork.system.material import Material
+from granwork.system.model import Model
+from granwork.md.render import Scene, _fill, _num
 
 
 def initial_states(m: Material, model: Model, positions: np.ndarray, scene: Scene) -> np.ndarray:
     """Per copy of ``scene``: displacement and velocity ``[len(scene), n, 4]`` (dx, dy, vx, vy).
 
     For the fix viscous schemes the start is the steady state of the discrete recurrence
-    (granwork.discrete), with v^0 chosen so that LAMMPS's first step lands on x^1 = Im(u z)
+    (granwork.linear.discrete), with v^0 chosen so that LAMMPS's first step lands on x^1 = Im(u z)
     exactly; then the linearised run is periodic from step 0. For the published scheme it is
     the continuous steady state (x = Im u, v = omega Re u).
     """
-    from . import discrete
+    from granwork.linear import discrete
     lat = m.lattice
     pos = np.asarray(positions, dtype=float)
     H = linear.hessian(pos, m.k, lat.diameter, lat.lx, lat.ly, model.mixing, model.contact)

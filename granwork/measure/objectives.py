@@ -16,8 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import InputError
-from .score import GATES, WORST, gate_fitness
+from granwork.errors import InputError
+from granwork.measure.score import GATES, WORST, gate_fitness
 
 DEFAULT_OBJECTIVES = ("nand@10",)
 

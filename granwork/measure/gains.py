@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import spectral
-from .material import Material
-from .model import Model
-from .render import case_amplitudes
-from .score import CASES
+from granwork.measure import spectral
+from granwork.system.material import Material
+from granwork.system.model import Model
+from granwork.md.render import case_amplitudes
+from granwork.measure.score import CASES
 
 
 def port_signals(m: Material, model: Model, relaxed: np.ndarray, omega: float, case: str,

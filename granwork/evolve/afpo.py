@@ -44,8 +44,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import Lattice
-from .material import K_MAX, K_MIN, Material
+from granwork.system.geometry import Lattice
+from granwork.system.material import K_MAX, K_MIN, Material
 
 K_DECIMALS = 1
 OMEGA_DECIMALS = 1

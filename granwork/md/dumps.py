@@ -5,7 +5,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
+from granwork.errors import InputError
 
 
 def read_dump(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -21,7 +21,7 @@ from matplotlib import patheffects  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Circle, Rectangle  # noqa: E402
 
-from .score import CASES, GATES  # noqa: E402
+from granwork.measure.score import CASES, GATES  # noqa: E402
 
 FORMATS = ("png", "pdf", "svg")
 DPI = 150
@@ -400,7 +400,7 @@ def plot_robustness(rob, m):
         ax_m.errorbar(s[ok], M[ok], yerr=Ms[ok], fmt="-o", ms=3, color="k", capsize=2, label="NAND-ness mean $\\pm$ std")
         ax_m.set_yscale("log")
         if rob.noiseless is not None:
-            from .score import nandness
+            from granwork.measure.score import nandness
             m0 = nandness(rob.noiseless)
             if np.isfinite(m0) and m0 > 0:
                 ax_m.axhline(m0, color="0.4", ls="--", lw=0.8, label=f"without noise (M={m0:.2f})")

@@ -353,7 +353,7 @@ def steady_state(H, mass, damping, omega, ports, port_amplitudes) -> np.ndarray:
 def _case_amplitudes(amplitude: float, phase: float) -> np.ndarray:
     """Port amplitudes ``[3, 4]`` (source, input1, input2) x cases 00, 01, 10, 11.
 
-    ``phase`` is the phase of input 2 against input 1 and the source (granwork.model.Model).
+    ``phase`` is the phase of input 2 against input 1 and the source (granwork.system.model.Model).
     """
     bits = np.array(CASES, float).T  # [2, 4]
     return np.vstack([np.full(4, amplitude), amplitude * bits[0],

@@ -1,6 +1,6 @@
 """``--engine linear``: gains from the frequency-domain steady state on the relaxed packing.
 
-(K - omega^2 M + i omega B) u_free = -K_fp u_ports with K the analytic Hessian (granwork.linear).
+(K - omega^2 M + i omega B) u_free = -K_fp u_ports with K the analytic Hessian (granwork.linear.packing).
 Exact for the linearised model: no time step, no transient, no spectral estimator; valid while
 no contact opens (about A < 1.4e-3 for the published materials at omega 10 and 20).
 """
@@ -10,9 +10,9 @@ from collections import OrderedDict
 
 import numpy as np
 
-from . import linear
-from .material import Material
-from .model import Model
+from granwork.linear import packing as linear
+from granwork.system.material import Material
+from granwork.system.model import Model
 
 
 class LinearEngine:
@@ -42,7 +42,7 @@ class LinearEngine:
         lat = m.lattice
         pos = self.relax(m, model)
         if not np.all(np.isfinite(pos)):
-            from .engine import SimulationFailed
+            from granwork.md.engine import SimulationFailed
             raise SimulationFailed("linear relaxation gave non-finite positions")
         phase = m.phase if m.phase is not None else model.phase
         maps = linear.linear_gain_maps(pos, m.k, lat.diameter, lat.lx, lat.ly, m.source_index, m.input1,

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .afpo import knee, pareto_front
+from granwork.evolve.afpo import knee, pareto_front
 
 
 def _plt():
@@ -19,7 +19,7 @@ def _plt():
 
 
 def _ok(values: np.ndarray) -> np.ndarray:
-    from .score import WORST
+    from granwork.measure.score import WORST
     v = np.asarray(values, dtype=float).copy()
     v[v >= WORST] = np.nan
     return v

@@ -20,12 +20,12 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from . import discrete
-from . import gains as gains_mod
-from .engine import LammpsEngine
-from .material import Material
-from .model import Model, model_for
-from .score import CASES
+from granwork.linear import discrete
+from granwork.measure import gains as gains_mod
+from granwork.md.engine import LammpsEngine
+from granwork.system.material import Material
+from granwork.system.model import Model, model_for
+from granwork.measure.score import CASES
 
 TRUTH_DT_RATIO = 640.0
 TRUTH_TIME, TRUTH_SETTLE = 40.0, 28.0
@@ -84,7 +84,7 @@ def study(materials: list[Material], omegas: list[float], schemes=SCHEMES, dt_ra
     estimated time per material (one omega's four cases), and whether it is on the Pareto front
     of (time, linear-regime error).
     """
-    from .linear_engine import LinearEngine
+    from granwork.linear.engine import LinearEngine
     engine, lin = LammpsEngine(), LinearEngine()
     truths, info = [], []
     for i, m in enumerate(materials):
@@ -165,7 +165,7 @@ def presets(materials: list[Material], omegas: list[float], truths: list[dict], 
             names=("published", "accurate", "linear")) -> list[dict]:
     """Each fidelity preset (and the linear engine) run as users run it: the measured median time
     per material and omega, and the worst error over the linear-regime and over all materials."""
-    from .linear_engine import LinearEngine
+    from granwork.linear.engine import LinearEngine
     engines = {"lammps": LammpsEngine(), "linear": LinearEngine()}
     linear_ok = [x["linear_regime"] for x in info]
     rows = []

@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .evaluate import evaluate, make_engine
-from .material import Material, from_dict
-from .model import Model
+from granwork.evaluate import evaluate, make_engine
+from granwork.system.material import Material, from_dict
+from granwork.system.model import Model
 
 PUBLISHED_SECONDS = 15.5  # the published pure-Python simulator, one material (STACK.md)
 

@@ -19,8 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from .errors import InputError
-from .geometry import Lattice
+from granwork.errors import InputError
+from granwork.system.geometry import Lattice
 
 K_MIN, K_MAX = 1.0, 10.0
 MAX_SIDE = 200
@@ -185,7 +185,7 @@ def parse_json_text(text: str, label: str) -> Any:
 
 
 def read_json(path: str | Path) -> Any:
-    from .files import read_text
+    from granwork.files import read_text
     text = read_text(path, "JSON")
     if not text.strip():
         raise InputError(str(path), "is empty, expected a JSON material or {\"materials\": [...]}")

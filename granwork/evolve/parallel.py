@@ -36,7 +36,7 @@ def task_timeout() -> float:
 
 def _engine(name: str):
     if name not in _ENGINES:
-        from .evaluate import make_engine
+        from granwork.evaluate import make_engine
         _ENGINES[name] = make_engine(name)
     return _ENGINES[name]
 
@@ -97,9 +97,9 @@ def evaluate_task(task: Task, engine=None) -> dict:
     error a material provokes (a bug), with the exception's type, so one bad material never stops
     a run (the run records it; the batch goes on).
     """
-    from .evaluate import evaluate
-    from .material import from_dict
-    from .model import Model
+    from granwork.evaluate import evaluate
+    from granwork.system.material import from_dict
+    from granwork.system.model import Model
     _worker_hook()
     t0 = time.perf_counter()
     try:

@@ -21,10 +21,11 @@ import math
 
 import numpy as np
 
-from . import linear, render
-from .material import Material
-from .model import Model
-from .score import CASES
+from granwork.linear import packing as linear
+from granwork.md import render
+from granwork.system.material import Material
+from granwork.system.model import Model
+from granwork.measure.score import CASES
 
 SCHEMES = ("half-step", "second-order")
 

@@ -24,7 +24,7 @@
     phase_sigma = 0.3927
     output = false                # the output particle
 
-    [model]                       # optional overrides of the model (granwork.model.Model fields)
+    [model]                       # optional overrides of the model (granwork.system.model.Model fields)
     # amplitude = 1e-3, steps = 10000, damping = 1.0, ...
 
     [selection]                   # optional: what AFPO's selection compares (reported F unchanged)
@@ -46,18 +46,19 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .afpo import GenomeSpace
-from .errors import InputError
-from .geometry import Lattice
-from .material import MAX_SIDE
-from .model import CONTACTS, DAMPING_SCHEMES, FIDELITIES, MIXINGS, SPECTRAL, Model, model_for, validate
-from .objectives import DEFAULT_OBJECTIVES, Objective, parse_objectives, resolve
+from granwork import resources
+
+from granwork.evolve.afpo import GenomeSpace
+from granwork.errors import InputError
+from granwork.system.geometry import Lattice
+from granwork.system.material import MAX_SIDE
+from granwork.system.model import CONTACTS, DAMPING_SCHEMES, FIDELITIES, MIXINGS, SPECTRAL, Model, model_for, validate
+from granwork.measure.objectives import DEFAULT_OBJECTIVES, Objective, parse_objectives, resolve
 
 ENGINES = ("lammps", "linear", "auto")
 SELECTION_FITNESS = ("rounded", "tiebreak", "unrounded")
 SELECTION_FILLS = ("fronts", "objectives")
 DEFAULT_SELECTION = {"fitness": "rounded", "fill": "fronts"}
-EXPERIMENTS = Path(__file__).resolve().parent.parent / "experiments"
 DEFAULT_EXPERIMENT = "single_nand"
 
 
@@ -279,7 +280,7 @@ def check(exp: Experiment, where: str = "") -> None:
 
 
 def load(path: str | Path) -> Experiment:
-    from .files import read_text
+    from granwork.files import read_text
     text = read_text(path, "experiment TOML")
     try:
         data = tomllib.loads(text)
@@ -288,8 +289,21 @@ def load(path: str | Path) -> Experiment:
     return from_dict(data)
 
 
-def builtin(name: str) -> Path:
-    return EXPERIMENTS / f"{name}.toml"
+def builtin(name: str):
+    """The experiment file shipped with the package under ``name`` (``single_nand``, ...)."""
+    return resources.experiments().joinpath(f"{name}.toml")
+
+
+def locate(arg: str):
+    """An experiment argument as a file: an existing path, else a shipped experiment named by it
+    (``single_nand``, ``single_nand.toml`` or ``experiments/single_nand.toml``), so the README's
+    commands work from any folder once the package is installed."""
+    if Path(arg).exists():
+        return Path(arg)
+    stem = Path(arg).name[:-5] if arg.endswith(".toml") else Path(arg).name
+    if stem in resources.experiment_names() and Path(arg).parent.name in ("", "experiments"):
+        return builtin(stem)
+    return Path(arg)  # read_text reports it missing
 
 
 def with_overrides(exp: Experiment, top: dict | None = None, lattice: dict | None = None,

@@ -1,0 +1,1 @@
+"""granwork's experiment files, shipped as package data (read with importlib.resources)."""

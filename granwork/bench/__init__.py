@@ -1,0 +1,2 @@
+"""Benchmarks: time per material and against N (``speed``), run time against error over the
+numerical settings (``accuracy``)."""

@@ -1,0 +1,1 @@
+"""Figures, one style: the analyses' figures (``analysis``) and an evolution's (``evolution``)."""

@@ -1,0 +1,1 @@
+"""granwork's LAMMPS input templates, shipped as package data (read with importlib.resources)."""
