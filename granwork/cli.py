@@ -39,14 +39,19 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
+def run_command(argv: list[str]) -> int:
+    """Run one command; bad input raises ``InputError`` (the Python interface's contract)."""
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "_run", None):
         parser.print_help()
         return 2
+    return int(args._run(args) or 0)
+
+
+def main(argv: list[str] | None = None) -> int:
     try:
-        return int(args._run(args) or 0)
+        return run_command(sys.argv[1:] if argv is None else argv)
     except InputError as err:
         print(f"granwork: error: {err}", file=sys.stderr)
         return 2

@@ -17,3 +17,8 @@ class InputError(ValueError):
     def __init__(self, field: str, message: str):
         self.field = one_line(field)
         super().__init__(f"{self.field}: {one_line(message)}")
+
+
+class SimulationFailed(RuntimeError):
+    """A candidate that cannot be scored (LAMMPS error, lost atoms, unconverged relaxation,
+    non-finite or runaway output): recorded as failed with this reason, never a crash."""

@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from granwork.evolve import afpo
-from granwork.evolve.afpo import GenomeSpace, dominates, fronts, knee, mutate, random_genome, select
+from granwork.evolution import afpo
+from granwork.evolution.afpo import GenomeSpace, dominates, fronts, knee, mutate, random_genome, select
 from granwork.system.material import from_dict
 
 

@@ -17,12 +17,12 @@ import pytest
 
 from granwork import cli
 from granwork.md import render
-from granwork.analysis import common, modes, particle_map, robustness, simultaneous, sweep
+from granwork.analysis import common, modes, particle_map, robustness, sweep
 from granwork.md.engine import shared_engine
-from granwork.evaluate import evaluate, make_engine
+from granwork.evaluation import evaluate, evaluate_simultaneous, make_engine, run_scene
 from granwork.system.material import from_dict
 from granwork.system.model import model_for
-from granwork.md.render import Drive
+from granwork.system.drive import Drive, full_scene
 from granwork.measure.score import CASES
 
 REF = Path(__file__).resolve().parents[2] / "shared" / "reference" / "single_nand_seed1.json"
@@ -124,7 +124,7 @@ def test_peaks_and_ranges():
 # ----------------------------------------------------------------------------- render.Drive
 
 def test_plain_drive_items_render_identically(best, model):
-    scene = render.full_scene([10.0, 20.0])
+    scene = full_scene([10.0, 20.0])
     dscene = tuple(Drive(c, w) for c, w in scene)
     assert render.system(best, model, dscene) == render.system(best, model, scene)
     assert render.case(best, model, dscene, [27]) == render.case(best, model, scene, [27])
@@ -153,13 +153,12 @@ def test_noise_reaches_lammps_and_y_is_held(best, model):
     z = {best.input1: np.random.default_rng(1).normal(size=model.steps) * 1e-4}
     z[best.input1][0] = 0.0
     scene = (Drive("10", 10.0, noise=z), Drive("11", 10.0, extra_omegas=(20.0,)))
-    run = eng.relax(best, model, scene)
-    eng.drive(best, model, run, scene, [best.input1, best.input2])
-    t = run.dt * np.arange(model.steps)
+    run = run_scene(eng, best, model, scene, [best.input1, best.input2])
+    t = model.timestep(best.lattice) * np.arange(model.steps)
     x0 = run.relaxed[[best.input1, best.input2], 0]
-    got = run.cases[(10.0, "10")].x[0]
+    got = run.traces[0].x[0]
     np.testing.assert_allclose(got, x0[0] + 1e-3 * np.sin(10 * t) + z[best.input1], atol=1e-15)
-    got2 = run.cases[(10.0, "11")].x[1]
+    got2 = run.traces[1].x[1]
     np.testing.assert_allclose(got2, x0[1] + 1e-3 * (np.sin(10 * t) + np.sin(20 * t)), atol=1e-15)
     eng.lmp.command(f"variable yin equal y[{best.input1 + 1}]")
     assert eng.lmp.extract_variable("yin") == run.relaxed[best.input1, 1]  # copy 0: noisy port's y held
@@ -255,7 +254,7 @@ def test_modes_hold_ports_and_gap():
 
 def test_simultaneous_linear_is_superposition(best, model):
     eng = make_engine("linear")
-    ev = simultaneous.evaluate_simultaneous(best, model, [10.0, 20.0], eng)
+    ev = evaluate_simultaneous(best, model, [10.0, 20.0], eng)
     sep = evaluate(best, model, [10.0, 20.0], engine=eng)
     for w in (10.0, 20.0):
         np.testing.assert_allclose(ev.gains[w], sep.gains[w], atol=1e-14)
@@ -263,12 +262,12 @@ def test_simultaneous_linear_is_superposition(best, model):
 
 def test_simultaneous_lammps_close_to_separate(best, model):
     eng = shared_engine()
-    ev = simultaneous.evaluate_simultaneous(best, model, [10.0, 20.0], eng)
+    ev = evaluate_simultaneous(best, model, [10.0, 20.0], eng)
     assert ev.ok
     sep = evaluate(best, model, [10.0, 20.0], engine=eng)
     for w in (10.0, 20.0):
         d = np.abs(ev.gains[w] - sep.gains[w])
         assert d.max() < 0.02  # nonlinearity and FFT leakage, measured ~5e-3 for this material
         assert d.max() > 1e-6  # but not the separate runs under another name
-    one = simultaneous.evaluate_simultaneous(best, model, [10.0], eng)  # one omega: the plain drive
+    one = evaluate_simultaneous(best, model, [10.0], eng)  # one omega: the plain drive
     np.testing.assert_allclose(one.gains[10.0], sep.gains[10.0], atol=SAME)

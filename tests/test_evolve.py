@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from granwork import cli
-from granwork.evolve.afpo import genome_key
+from granwork.evolution.afpo import genome_key
 from granwork.system.material import from_dict
 
 VENV_BIN = Path(sys.executable).parent
@@ -263,7 +263,7 @@ def test_default_run_folder_and_experiment(tmp_path, monkeypatch):
 
 
 def test_paper_experiment_files():
-    from granwork.evolve.experiment import load
+    from granwork.evolution.experiment import load
     root = Path(__file__).resolve().parent.parent / "experiments"
     s, p = load(root / "single_nand.toml"), load(root / "polycomputation.toml")
     assert (s.population, s.generations, s.objectives) == (50, 500, ("nand@10",))

@@ -12,8 +12,8 @@ import pytest
 
 from granwork import cli
 from granwork.errors import InputError
-from granwork.evolve.experiment import Experiment, from_dict
-from granwork.evolve.runstore import Run
+from granwork.evolution.experiment import Experiment, from_dict
+from granwork.evolution.runstore import Run
 from granwork.measure.score import gate_fitness
 
 SMALL = ["--engine", "linear", "--population", "10", "--generations", "15", "--seed", "2", "--quiet"]
@@ -122,7 +122,7 @@ def test_fill_objectives_gives_the_best_lineage_more_places(tmp_path):
 
 def test_paper_experiment_files_keep_the_published_selection():
     from pathlib import Path
-    from granwork.evolve.experiment import load
+    from granwork.evolution.experiment import load
     root = Path(__file__).resolve().parent.parent / "experiments"
     for name in ("single_nand.toml", "polycomputation.toml"):
         e = load(root / name)
@@ -131,7 +131,7 @@ def test_paper_experiment_files_keep_the_published_selection():
 
 def test_unrounded_experiment_files():
     from pathlib import Path
-    from granwork.evolve.experiment import load
+    from granwork.evolution.experiment import load
     root = Path(__file__).resolve().parent.parent / "experiments"
     s, p = load(root / "single_nand_unrounded.toml"), load(root / "polycomputation_unrounded.toml")
     assert (s.population, s.generations, s.objectives) == (50, 500, ("nand@10",))

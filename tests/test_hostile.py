@@ -16,6 +16,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from granwork.commands.render import material_inputs
 from granwork.md import render
 from granwork.errors import InputError
 from granwork.system.material import from_dict, materials_from_json, parse_json_text
@@ -472,7 +473,7 @@ import json, os, sys, time, traceback, signal
 from granwork import cli
 cli.build_parser()  # imports every command module
 import h5py, matplotlib, matplotlib.pyplot, scipy.sparse.linalg, tomllib  # what the commands import lazily
-import granwork.evaluate, granwork.linear.packing, granwork.figures.analysis, granwork.evolve.loop, granwork.evolve.runstore, granwork.bench.speed
+import granwork.evaluation, granwork.linear.packing, granwork.figures.analysis, granwork.evolution.loop, granwork.evolution.runstore, granwork.bench.speed
 for line in sys.stdin:
     req = json.loads(line)
     sys.stdout.flush(); sys.stderr.flush()
@@ -713,7 +714,7 @@ DANGEROUS = {"shell", "include", "python", "print", "write_dump", "write_data", 
 
 def _benign_inputs(model=None):
     m = from_dict(GOOD)
-    files = render.files(m, model or model_for("published"), [10.0])
+    files = material_inputs(m, model or model_for("published"), [10.0])
     return m, files
 
 
@@ -743,7 +744,7 @@ def test_hostile_materials_in_process_render_only_benign_commands():
         if m is None:
             continue
         accepted += 1
-        files = render.files(m, model_for("published"), [10.0])
+        files = material_inputs(m, model_for("published"), [10.0])
         assert {n: _commands(t) for n, t in files.items() if n.endswith(".lmp")} == benign, key
         for n, t in files.items():
             if n.endswith(".lmp"):
@@ -754,7 +755,7 @@ def test_hostile_materials_in_process_render_only_benign_commands():
 def test_hostile_materials_through_the_in_process_engine(tmp_path, monkeypatch):
     """The engine's command stream (not just the written files) holds only the benign commands."""
     from granwork.md import engine as engine_mod
-    from granwork.evaluate import evaluate
+    from granwork.evaluation import evaluate
     monkeypatch.chdir(tmp_path)
     sent = []
 

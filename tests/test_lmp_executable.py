@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from granwork.commands.evaluate import gains_from_dumps
-from granwork.evaluate import evaluate
+from granwork.evaluation import evaluate
 from granwork.system.material import from_dict
 from granwork.system.model import model_for
 

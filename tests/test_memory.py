@@ -2,7 +2,7 @@
 import numpy as np
 
 from granwork.bench import speed as bench
-from granwork.evaluate import evaluate, make_engine
+from granwork.evaluation import evaluate, make_engine
 from granwork.system.model import model_for
 
 

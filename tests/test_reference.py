@@ -9,7 +9,7 @@ import pytest
 
 from conftest import reference
 from granwork.md.engine import LammpsEngine
-from granwork.evaluate import evaluate
+from granwork.evaluation import evaluate
 from granwork.system.material import from_dict
 from granwork.system.model import model_for
 
@@ -61,7 +61,7 @@ def test_relaxation_matches_published_fire(engine):
     for entry in data["materials"]:
         m = from_dict({"stiffness": entry["stiffness"], "input1": 0, "input2": 1})
         assert m.lattice.diameter == pytest.approx(data["diameter"], rel=1e-15)
-        run = engine.relax(m, PUBLISHED, (("00", 10.0),))
+        run = engine.relax(m, PUBLISHED)
         ref = np.column_stack([entry["x"], entry["y"]])
         dx = (run.relaxed[:, 0] - ref[:, 0] + m.lattice.lx / 2) % m.lattice.lx - m.lattice.lx / 2
         assert np.max(np.abs(dx)) < 1e-12

@@ -15,8 +15,8 @@ import h5py
 import numpy as np
 import pytest
 
-from granwork.evolve.parallel import Task, evaluate_task
-from granwork.evolve.runstore import RunFolder
+from granwork.evolution.parallel import Task, evaluate_task
+from granwork.evolution.runstore import RunFolder
 from test_evolve import SMALL, content, evolve, same
 
 SOFT = {"stiffness": [1.0] * 30, "input1": 7, "input2": 20}
@@ -46,7 +46,7 @@ def test_batch_goes_on_past_failing_materials(tmp_path):
 
 
 def test_engine_is_sound_after_lost_atoms():
-    from granwork.evaluate import evaluate, make_engine
+    from granwork.evaluation import evaluate, make_engine
     from granwork.system.material import from_dict
     from granwork.system.model import model_for
     eng = make_engine("lammps")
@@ -64,10 +64,16 @@ class _Broken:
     def __init__(self, mode):
         self.mode = mode
 
-    def gains(self, m, model, omegas, tracked=None):
+    def relax(self, m, model):
+        from granwork.system.state import Packing
         if self.mode == "raise":
             raise ZeroDivisionError("a bug a material provokes")
-        return {w: np.full((4, 1), np.nan) for w in omegas}, None
+        return Packing(relaxed=m.lattice.positions())
+
+    def drive(self, m, model, packing, scene, tracked):
+        from granwork.system.state import Run, Trace
+        nan = [Trace(phasors={w: np.full(len(tracked), np.nan + 0j)}) for _, w in scene]
+        return Run(packing, tuple(scene), list(tracked), nan, model)
 
 
 @pytest.mark.parametrize("mode, reason", [("raise", "a bug a material provokes"), ("nan", "non-finite")])
@@ -262,7 +268,7 @@ def test_mpi_master_does_not_wait_forever(monkeypatch):
     """Results that never come back (a dead rank that mpiexec did not reap) end the wait with
     WorkerLost after the per-evaluation timeout, which the command turns into one line, exit 1."""
     from concurrent.futures import ThreadPoolExecutor
-    from granwork.evolve.parallel import ExecutorRunner, WorkerLost
+    from granwork.evolution.parallel import ExecutorRunner, WorkerLost
 
     class Stuck(ThreadPoolExecutor):
         def map(self, fn, tasks, timeout=None):

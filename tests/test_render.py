@@ -4,7 +4,9 @@ from pathlib import Path
 
 import pytest
 
+from granwork.commands.render import material_inputs
 from granwork.md import render
+from granwork.system.drive import full_scene
 from granwork.system.material import from_dict
 from granwork.system.model import model_for
 
@@ -44,7 +46,7 @@ def test_series_mixing_and_lj(material):
 
 
 def test_stacked_scene_fits_the_group_limit(material):
-    scene = render.full_scene([10.0, 20.0])
+    scene = full_scene([10.0, 20.0])
     assert render.group_count(material, model_for(), scene) <= render.MAX_GROUPS
     text = render.system(material, model_for(), scene)
     assert text.count("create_atoms") == 8 * 30
@@ -59,5 +61,5 @@ def test_hostile_material_fields_cannot_inject_commands(tmp_path, best_seed1):
             m = from_dict(h)
         except InputError:
             continue
-        text = "\n".join(render.files(m, model_for(), [10.0]).values())
+        text = "\n".join(material_inputs(m, model_for(), [10.0]).values())
         assert "shell" not in text and "include" not in text and "pwned" not in text

@@ -5,8 +5,8 @@ import h5py
 import numpy as np
 import pytest
 
-from granwork.evolve import runstore
-from granwork.evolve.runstore import RunFolder
+from granwork.evolution import runstore
+from granwork.evolution.runstore import RunFolder
 
 
 def _gen(g, k=2, n=30):

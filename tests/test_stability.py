@@ -8,7 +8,7 @@ import pytest
 
 from granwork.md.engine import LammpsEngine
 from granwork.errors import InputError
-from granwork.evaluate import evaluate, make_engine
+from granwork.evaluation import evaluate, make_engine
 from granwork.system.geometry import Lattice
 from granwork.system.material import from_dict
 from granwork.system.model import model_for, stability_limit, validate

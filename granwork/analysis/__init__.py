@@ -8,5 +8,5 @@
 * ``simultaneous``: polycomputation with both frequencies in one run per case.
 * ``common``: shared parsing and output helpers of the analysis commands.
 
-Engines are the ones of ``granwork.evaluate.make_engine``; nothing here starts LAMMPS itself.
+Engines are the ones of ``granwork.evaluation.make_engine``; nothing here starts LAMMPS itself.
 """

@@ -21,8 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from granwork.linear import packing as linear
-from granwork.md import render
-from granwork.md.engine import SimulationFailed
+from granwork.errors import SimulationFailed
 from granwork.system.material import Material
 from granwork.system.model import Model
 
@@ -69,8 +68,7 @@ def analytic_matrix(m: Material, model: Model, relaxed: np.ndarray) -> np.ndarra
 def lammps_matrix(m: Material, model: Model, engine) -> tuple[np.ndarray, np.ndarray]:
     """LAMMPS's dynamical matrix ``[2n, 2n]`` (z dropped) of the relaxed packing, and the
     relaxed positions ``[n, 2]``. ``engine`` is a ``LammpsEngine``; its instance is used as is."""
-    scene = render.full_scene([model.omega])[:1]
-    run = engine.relax(m, model, scene)
+    packing = engine.relax(m, model)  # leaves the instance on the relaxed state
     lmp = engine.lmp
     if not lmp.has_style("command", "dynamical_matrix"):
         raise SimulationFailed("this LAMMPS has no PHONON package (dynamical_matrix)")
@@ -87,7 +85,7 @@ def lammps_matrix(m: Material, model: Model, engine) -> tuple[np.ndarray, np.nda
         raise SimulationFailed(f"dynamical_matrix wrote {values.size} numbers, expected {9 * n * n}")
     D = values.reshape(3 * n, 3 * n)
     keep = np.array([[3 * i, 3 * i + 1] for i in range(n)]).ravel()
-    return D[np.ix_(keep, keep)], run.relaxed
+    return D[np.ix_(keep, keep)], packing.relaxed
 
 
 def modes(m: Material, model: Model, engine, source: str = "analytic", held=()) -> Spectrum:
@@ -102,10 +100,7 @@ def modes(m: Material, model: Model, engine, source: str = "analytic", held=()) 
             raise ValueError("the LAMMPS dynamical matrix needs --engine lammps")
         D, relaxed = lammps_matrix(m, model, engine)
     elif source == "analytic":
-        if getattr(engine, "name", "") == "linear":
-            relaxed = engine.relax(m, model)
-        else:
-            relaxed = engine.relax(m, model, render.full_scene([model.omega])[:1]).relaxed
+        relaxed = engine.relax(m, model).relaxed
         D = analytic_matrix(m, model, relaxed)
     else:
         raise ValueError(f"source must be one of {SOURCES}, got {source!r}")

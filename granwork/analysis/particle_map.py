@@ -1,6 +1,6 @@
 """Every particle but the source and the inputs taken as the output (the paper's Figs. 8 and 12).
 
-All particles are recorded in one set of runs (``engine.gains(..., tracked=...)``): the LAMMPS
+All particles are recorded in one set of runs (``granwork.evaluation.engine_gains(..., tracked=...)``): the LAMMPS
 engine keeps every tracked particle's x from the same four runs per frequency, the linear engine
 solves every particle at once. Nothing is rerun per particle.
 """
@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from granwork.evaluation import engine_gains
 from granwork.system.material import Material
 from granwork.system.model import Model
 from granwork.measure.score import gate_fitness, nandness
@@ -37,7 +38,7 @@ def candidate_outputs(m: Material) -> np.ndarray:
 def particle_map(m: Material, model: Model, omegas, engine) -> ParticleMap:
     ws = [float(w) for w in omegas]
     parts = candidate_outputs(m)
-    maps, relaxed = engine.gains(m, model, ws, tracked=[int(i) for i in parts])
+    maps, relaxed = engine_gains(engine, m, model, ws, tracked=[int(i) for i in parts])
     res = ParticleMap(ws, parts, relaxed=relaxed)
     for w in ws:
         g = np.asarray(maps[w]).T  # [p, 4]

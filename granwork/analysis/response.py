@@ -11,11 +11,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from granwork.linear import packing as linear
-from granwork.measure.gains import case_gains, port_signals
+from granwork.evaluation import run_scene
+from granwork.measure import gains as gains_mod
+from granwork.system.drive import full_scene, port_signals
 from granwork.system.material import Material
 from granwork.system.model import Model
-from granwork.measure.score import CASES, gate_fitness, nandness
+from granwork.measure.score import gate_fitness, nandness
 
 PORT_NAMES = ("source", "input1", "input2", "output")
 
@@ -52,33 +53,30 @@ def spectrum(x: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def response(m: Material, model: Model, omega: float, engine) -> Response:
-    """Signals of source, inputs and output in the four cases at ``omega``, their spectra and gains."""
+    """Signals of source, inputs and output in the four cases at ``omega``, their spectra and gains
+    (the gains ``granwork evaluate`` reports: same run, same ``measure.gains.gains``)."""
+    run = run_scene(engine, m, model, full_scene([omega]))
+    model = run.model  # the run the engine made (recorded window >= min_periods)
     lat = m.lattice
-    model = model.for_omegas(lat, [omega])  # the run the engine makes (recorded window >= min_periods)
     dt = model.timestep(lat)
     steps, start = model.steps, model.record_start()
     t = dt * np.arange(steps)
+    relaxed = run.relaxed
+    phase = m.phase if m.phase is not None else model.phase
     idx = [m.source_index, m.input1, m.input2]
-    if getattr(engine, "name", "") == "linear":
-        relaxed = engine.relax(m, model)
-        phase = m.phase if m.phase is not None else model.phase
-        H = linear.hessian(relaxed, m.k, lat.diameter, lat.lx, lat.ly, model.mixing, model.contact)
-        u = linear.steady_state_cases(H, model.mass, model.damping, [omega], m.source_index, m.input1,
-                                      m.input2, model.amplitude, phase)[0]  # [4, n, 2]
-        outs = {c: np.imag(u[i, m.output_index, 0] * np.exp(1j * omega * t)) for i, c in enumerate(CASES)}
-        maps, _ = engine.gains(m, model, [omega])
-        gains = maps[omega][:, 0]
-        kind = "linear (steady state)"
-    else:
-        run = engine.run_material(m, model, [omega], [m.output_index])
-        relaxed = run.relaxed
-        outs = {c: run.cases[(omega, c)].x[0] - relaxed[m.output_index, 0] for c in CASES}
-        gains = case_gains(m, model, relaxed, dt, omega,
-                           {c: run.cases[(omega, c)].x for c in CASES})[:, 0]
-        kind = "lammps"
-    res = Response(omega, dt, start, kind, relaxed, t, gains=np.asarray(gains, float))
-    for c in CASES:
-        ports = port_signals(m, model, relaxed, omega, c, 0, steps) - relaxed[idx, 0][:, None]
+    gains = gains_mod.gains(m, run, [omega])[omega][:, 0]
+    outs, exact = {}, False
+    for item, trace in zip(run.scene, run.traces):
+        if trace.x is not None:
+            outs[item[0]] = trace.x[0] - relaxed[m.output_index, 0]
+        else:  # exact steady state: no transient to show
+            outs[item[0]] = np.imag(trace.phasors[omega][0] * np.exp(1j * omega * t))
+            exact = True
+    res = Response(omega, dt, start, "linear (steady state)" if exact else "lammps", relaxed, t,
+                   gains=np.asarray(gains, float))
+    for item in run.scene:
+        c = item[0]
+        ports = port_signals(idx, relaxed[idx, 0], item, model.amplitude, phase, dt, 0, steps) - relaxed[idx, 0][:, None]
         res.signals[c] = np.vstack([ports, outs[c][None, :]])
         res.freq, res.spectra[c] = spectrum(res.signals[c][:, start:], dt)
     return res

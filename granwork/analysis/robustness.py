@@ -14,7 +14,7 @@ SNR = 10 log10(P_signal / P_noise), P_noise = sigma^2, with P_signal
 Noise arrays are drawn in Python from ``numpy.random.SeedSequence(seed, spawn_key=(trial,))``
 (standard normal, scaled by sigma): a trial sees the same realisation at every SNR, and results
 do not depend on the SNR grid. The LAMMPS engine receives them as vector variables (numbers
-only) indexed by step (``render.Drive``). The linear engine applies the packing's transfer
+only) indexed by step (``granwork.system.drive.Drive``). The linear engine applies the packing's transfer
 functions to them (FFT, zero-padded: a causal response from rest) on top of the steady state.
 """
 from __future__ import annotations
@@ -24,12 +24,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from granwork.linear import packing as linear
-from granwork.md.engine import SimulationFailed
-from granwork.measure.gains import gains_from_signals, port_signals
+from granwork.errors import SimulationFailed
+from granwork.evaluation import run_scene
+from granwork.measure import gains as gains_mod
+from granwork.system.drive import Drive, full_scene
 from granwork.system.material import Material
 from granwork.system.model import Model
-from granwork.md.render import Drive
 from granwork.measure.score import CASES, gate_fitness, nandness
 
 DEFINITIONS = ("standard", "published")
@@ -110,63 +110,6 @@ class Robustness:
         return rows
 
 
-def _gains(m, model, relaxed, omega, outs, noise_rows):
-    """outs: case -> output x [steps]; noise_rows: case -> [3, steps] -> gains [4]."""
-    dt, start, steps = model.timestep(m.lattice), model.record_start(), model.steps
-    g = []
-    for c in CASES:
-        ports = port_signals(m, model, relaxed, omega, c, start, steps) + noise_rows[c][:, start:]
-        g.append(float(gains_from_signals(outs[c][start:], ports, model, dt, omega, start)))
-    return np.array(g)
-
-
-class _LammpsTrials:
-    def __init__(self, m, model, omega, engine):
-        self.m, self.model, self.omega, self.engine = m, model, omega, engine
-        self.scene0 = tuple(Drive(c, omega) for c in CASES)
-        self.run = engine.relax(m, model, self.scene0)
-        self.relaxed = self.run.relaxed
-
-    def __call__(self, noise_rows: dict[str, np.ndarray], ports_of: dict[str, list]) -> np.ndarray:
-        m, w = self.m, self.omega
-        scene = tuple(Drive(c, w, noise={p: noise_rows[c][r] for r, p in ports_of[c]}) for c in CASES)
-        self.engine.drive(m, self.model, self.run, scene, [m.output_index])
-        outs = {c: self.run.cases[(w, c)].x[0] for c in CASES}
-        return _gains(m, self.model, self.relaxed, w, outs, noise_rows)
-
-
-class _LinearTrials:
-    """Steady state at omega plus the causal linear response to the noise (transfer functions)."""
-
-    def __init__(self, m, model, omega, engine):
-        self.m, self.model, self.omega = m, model, omega
-        lat = m.lattice
-        self.relaxed = engine.relax(m, model)
-        H = linear.hessian(self.relaxed, m.k, lat.diameter, lat.lx, lat.ly, model.mixing, model.contact)
-        phase = m.phase if m.phase is not None else model.phase
-        dt, steps = model.timestep(lat), model.steps
-        t = dt * np.arange(steps)
-        u = linear.steady_state_cases(H, model.mass, model.damping, [omega], m.source_index, m.input1,
-                                      m.input2, model.amplitude, phase)[0]
-        out = m.output_index
-        self.clean = {c: self.relaxed[out, 0] + np.imag(u[i, out, 0] * np.exp(1j * omega * t))
-                      for i, c in enumerate(CASES)}
-        self.nfft = 2 * steps  # zero padding: linear (not circular) convolution from rest
-        freqs = 2 * np.pi * np.fft.rfftfreq(self.nfft, dt)
-        ports = [m.source_index, m.input1, m.input2]
-        self.transfer = np.array([linear.steady_state(H, model.mass, model.damping, w, ports, np.eye(3))[2 * out]
-                                  for w in freqs])  # [f, 3]: output x per unit x of each port
-
-    def __call__(self, noise_rows, ports_of) -> np.ndarray:
-        steps = self.model.steps
-        outs = {}
-        for c in CASES:
-            spec = np.fft.rfft(noise_rows[c], self.nfft, axis=-1)  # [3, f]
-            resp = np.fft.irfft((self.transfer.T * spec).sum(axis=0), self.nfft)[:steps]
-            outs[c] = self.clean[c] + resp
-        return _gains(self.m, self.model, self.relaxed, self.omega, outs, noise_rows)
-
-
 def robustness(m: Material, model: Model, omega: float, snrs, trials: int, engine, seed: int = 0,
                definition: str = "standard", noisy_source: bool = False, progress=None) -> Robustness:
     """Gains ``[s, trials, 4]`` at each SNR (dB) over ``trials`` noise realisations.
@@ -178,22 +121,20 @@ def robustness(m: Material, model: Model, omega: float, snrs, trials: int, engin
     dt, steps = model.timestep(m.lattice), model.steps
     power = signal_power(definition, model.amplitude, omega, dt, steps)
     sigmas = np.array([noise_sigma(s, power) for s in snrs])
-    runner = (_LinearTrials if getattr(engine, "name", "") == "linear" else _LammpsTrials)(m, model, omega, engine)
+    packing = engine.relax(m, model)
     ports_of = {c: _noisy_ports(m, c, noisy_source) for c in CASES}
-    noiseless = engine.gains(m, model, [omega])[0][omega][:, 0]
+    clean = run_scene(engine, m, model, full_scene([omega]), packing=packing)
+    noiseless = gains_mod.gains(m, clean, [omega])[omega][:, 0]
     res = Robustness(float(omega), definition, np.asarray(snrs, float), sigmas, int(seed), noisy_source,
                      np.full((len(sigmas), trials, len(CASES)), np.nan), noiseless=np.asarray(noiseless))
     base = [standard_noise(seed, k, steps) for k in range(trials)]
     for i, sigma in enumerate(sigmas):
         for k in range(trials):
-            rows = {}
-            for ci, c in enumerate(CASES):
-                r = np.zeros((3, steps))
-                for row, _ in ports_of[c]:
-                    r[row] = sigma * base[k][ci, row]
-                rows[c] = r
+            scene = tuple(Drive(c, omega, noise={p: sigma * base[k][ci, row] for row, p in ports_of[c]})
+                          for ci, c in enumerate(CASES))
             try:
-                g = runner(rows, ports_of)
+                run = engine.drive(m, model, packing, scene, [m.output_index])
+                g = gains_mod.gains(m, run, [omega])[omega][:, 0]
                 if not np.all(np.isfinite(g)):
                     raise SimulationFailed("non-finite gain")
                 res.gains[i, k] = g

@@ -1,6 +1,6 @@
 """Gains, fitness and NAND-ness of one material against the drive frequency (the paper's Fig. 7).
 
-All frequencies come from one relaxation: ``engine.gains`` with the whole list (the LAMMPS
+All frequencies come from one relaxation: ``granwork.evaluation.engine_gains`` with the whole list (the LAMMPS
 engine runs them as stacked copies, split into as few runs as LAMMPS's group limit allows).
 """
 from __future__ import annotations
@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from granwork.evaluation import engine_gains
 from granwork.system.material import Material
 from granwork.system.model import Model
 from granwork.measure.score import gate_fitness, nandness
@@ -25,7 +26,7 @@ class Sweep:
 
 def sweep(m: Material, model: Model, omegas, engine) -> Sweep:
     ws = [float(w) for w in omegas]
-    maps, relaxed = engine.gains(m, model, ws)
+    maps, relaxed = engine_gains(engine, m, model, ws)
     g = np.array([maps[w][:, 0] for w in ws])
     dec = model.rounding
     return Sweep(np.array(ws), g, np.array([gate_fitness(x, "nand", dec) for x in g]),

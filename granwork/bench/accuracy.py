@@ -22,10 +22,12 @@ import numpy as np
 
 from granwork.linear import discrete
 from granwork.measure import gains as gains_mod
+from granwork.evaluation import engine_gains, run_scene
 from granwork.md.engine import LammpsEngine
+from granwork.system.drive import full_scene
+from granwork.system.state import Run, Trace
 from granwork.system.material import Material
 from granwork.system.model import Model, model_for
-from granwork.measure.score import CASES
 
 TRUTH_DT_RATIO = 640.0
 TRUTH_TIME, TRUTH_SETTLE = 40.0, 28.0
@@ -47,7 +49,7 @@ def _samples(m: Material, dt_ratio: float, t: float) -> int:
 def truth(m: Material, omegas: list[float], engine: LammpsEngine) -> dict[float, np.ndarray]:
     n = _samples(m, TRUTH_DT_RATIO, TRUTH_TIME)
     model = replace(truth_model(), steps=n, discard=(_samples(m, TRUTH_DT_RATIO, TRUTH_SETTLE) - 1) / n)
-    g, _ = engine.gains(m, model, omegas)
+    g, _ = engine_gains(engine, m, model, omegas)
     return {w: v[:, 0] for w, v in g.items()}
 
 
@@ -90,7 +92,7 @@ def study(materials: list[Material], omegas: list[float], schemes=SCHEMES, dt_ra
     for i, m in enumerate(materials):
         tr = truth(m, omegas, engine)
         truths.append(tr)
-        gl, _ = lin.gains(m, model_for("published"), omegas)
+        gl, _ = engine_gains(lin, m, model_for("published"), omegas)
         lin_err = max(error(gl[w][:, 0], tr[w]) for w in omegas)
         info.append({"material": i, "linear_vs_truth": lin_err, "linear_regime": lin_err < LINEAR_REGIME})
         if progress:
@@ -104,8 +106,8 @@ def study(materials: list[Material], omegas: list[float], schemes=SCHEMES, dt_ra
                 for m, tr in zip(materials, truths):
                     n_all = _samples(m, r, longest)
                     base = model_for("published", damping_scheme=scheme, dt_ratio=r, warm_start=warm, steps=n_all)
-                    run = engine.run_material(m, base, omegas)
-                    per_step = run.run_seconds / (n_all * len(omegas))  # one omega's four cases
+                    run = run_scene(engine, m, base, full_scene(omegas))
+                    per_step = run.seconds / (n_all * len(omegas))  # one omega's four cases
                     # the correction depends on the scheme and dt only, not on the window
                     t0 = time.perf_counter()
                     corr = (discrete.correction(m, base, run.relaxed, omegas, [m.output_index])
@@ -116,16 +118,20 @@ def study(materials: list[Material], omegas: list[float], schemes=SCHEMES, dt_ra
                             for fix in ((False, True) if corr is not None else (False,)):
                                 model = Config(scheme, r, warm, t_run, settle, spectral, fix).model(m)
                                 key = (scheme, r, warm, t_run, settle, spectral, fix)
+                                # the run's first samples, read as a run of this length; the
+                                # correction, computed once above, is added here
+                                short = Run(run.packing, run.scene, run.tracked,
+                                            [Trace(x=t.x[:, :model.steps], discrete=True) for t in run.traces],
+                                            replace(model, linear_correction=False))
                                 e = 0.0
                                 for w in omegas:
-                                    sig = {c: run.cases[(w, c)].x[:, :model.steps] for c in CASES}
-                                    g = gains_mod.case_gains(m, model, run.relaxed, run.dt, w, sig)[:, 0]
+                                    g = gains_mod.gains(m, short, [w])[w][:, 0]
                                     if fix:
                                         g = g + corr[w][:, 0]
                                     e = max(e, error(g, tr[w]))
                                 errors.setdefault(key, []).append(e)
                                 seconds.setdefault(key, []).append(
-                                    run.relax_seconds + per_step * model.steps + (corr_seconds if fix else 0.0))
+                                    run.packing.seconds + per_step * model.steps + (corr_seconds if fix else 0.0))
                 if progress:
                     progress(f"{scheme} D/{r:g} {'warm' if warm else 'rest'} done")
     linear_ok = np.array([x["linear_regime"] for x in info])
@@ -172,13 +178,13 @@ def presets(materials: list[Material], omegas: list[float], truths: list[dict], 
     for name in names:
         model = model_for("published" if name == "linear" else name)
         engine = engines["linear" if name == "linear" else "lammps"]
-        engine.gains(materials[0], model, omegas[:1])  # warm-up, not timed
+        engine_gains(engine, materials[0], model, omegas[:1])  # warm-up, not timed
         errs, times = [], []
         for m, tr in zip(materials, truths):
             e = 0.0
             for w in omegas:
                 t0 = time.perf_counter()
-                g, _ = engine.gains(m, model, [w])
+                g, _ = engine_gains(engine, m, model, [w])
                 times.append(time.perf_counter() - t0)
                 e = max(e, error(g[w][:, 0], tr[w]))
             errs.append(e)

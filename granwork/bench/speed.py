@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from granwork.evaluate import evaluate, make_engine
+from granwork.evaluation import evaluate, make_engine
 from granwork.system.material import Material, from_dict
 from granwork.system.model import Model
 

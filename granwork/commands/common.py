@@ -82,7 +82,7 @@ def open_run(text: str):
     """The evolution run at ``text`` (a run folder or its run.h5), refused in one line if absent,
     unreadable or empty."""
     from pathlib import Path
-    from granwork.evolve.runstore import RESULTS, Run
+    from granwork.evolution.runstore import RESULTS, Run
     path = Path(text)
     results = path / RESULTS if path.is_dir() else path
     if not results.exists():

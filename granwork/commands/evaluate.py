@@ -6,11 +6,13 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
 
 from granwork.errors import InputError
-from granwork.evaluate import Evaluation, evaluate, evaluation_record, make_engine
-from granwork.measure.gains import gains_from_signals
+from granwork.evaluation import Evaluation, evaluate, evaluate_simultaneous, evaluation_record, make_engine
+from granwork.linear.engine import LinearEngine
+from granwork.measure import gains as gains_mod
+from granwork.system.drive import full_scene
+from granwork.system.state import Run, Trace
 from granwork.system.material import from_dict, load_materials, read_json
 from granwork.system.model import Model, validate
 from granwork.measure.score import CASES
@@ -62,31 +64,23 @@ def gains_from_dumps(folder: Path) -> tuple[dict, Model, list[float], dict]:
         omegas = [float(w) for w in meta["omegas"]]
     except (KeyError, TypeError) as err:
         raise InputError(str(folder / "granwork.json"), f"is not a granwork render record ({err})") from None
-    dt = model.timestep(material.lattice)
-    start = model.record_start()
-    gains = {}
-    for w in omegas:
-        g = []
-        for c in CASES:
-            path = folder / dump_file_name(c, w)
-            if not path.exists():
-                raise InputError(str(path), "is missing: run the case input with lmp first "
-                                            f"(cd {folder} && lmp -in {path.name[:-5]}.lmp)")
-            _, ids, pos = read_dump(path)
-            if pos.shape[0] != model.steps:
-                raise InputError(str(path), f"has {pos.shape[0]} snapshots, expected {model.steps}")
-            col = {int(a) - 1: j for j, a in enumerate(ids)}
-            x = pos[start:, :, 0].T
-            ports = x[[col[material.source_index], col[material.input1], col[material.input2]]]
-            g.append(gains_from_signals(x[col[material.output_index]], ports, model, dt, w, start))
-        gains[w] = np.array(g)
-    if model.linear_correction:
-        # the relaxed packing from the same model in numpy: equal to LAMMPS's FIRE to ~1e-14
-        from granwork.linear.discrete import correction
-        from granwork.linear.engine import LinearEngine
-        relaxed = LinearEngine().relax(material, model)
-        for w, dg in correction(material, model, relaxed, omegas, [material.output_index]).items():
-            gains[w] = gains[w] + dg[:, 0]
+    scene = full_scene(omegas)
+    traces = []
+    for c, w in scene:
+        path = folder / dump_file_name(c, w)
+        if not path.exists():
+            raise InputError(str(path), "is missing: run the case input with lmp first "
+                                        f"(cd {folder} && lmp -in {path.name[:-5]}.lmp)")
+        _, ids, pos = read_dump(path)
+        if pos.shape[0] != model.steps:
+            raise InputError(str(path), f"has {pos.shape[0]} snapshots, expected {model.steps}")
+        col = {int(a) - 1: j for j, a in enumerate(ids)}
+        traces.append(Trace(x=pos[:, col[material.output_index], 0][None, :], discrete=True))
+    # the relaxed packing from the same model in numpy (equal to LAMMPS's FIRE to ~1e-14): the
+    # ports' prescribed signals and the linear correction are taken about it
+    packing = LinearEngine().relax(material, model)
+    run = Run(packing, scene, [material.output_index], traces, model)
+    gains = {w: g[:, 0] for w, g in gains_mod.gains(material, run, omegas).items()}
     return gains, model, omegas, meta
 
 
@@ -118,8 +112,7 @@ def run(args) -> int:
     status = 0
     for i, (m, ws) in enumerate(plan):
         if args.simultaneous:
-            from granwork.analysis.simultaneous import evaluate_simultaneous
-            ev = evaluate_simultaneous(m, model, ws, engine)
+                ev = evaluate_simultaneous(m, model, ws, engine)
         else:
             ev = evaluate(m, model, ws, engine=engine)
         for w in ws:

@@ -10,11 +10,11 @@ import sys
 from pathlib import Path
 
 from granwork.errors import InputError
-from granwork.evolve.experiment import DEFAULT_EXPERIMENT, ENGINES, builtin, load, locate, with_overrides
-from granwork.evolve.experiment import from_dict as experiment_from_dict
+from granwork.evolution.experiment import DEFAULT_EXPERIMENT, ENGINES, builtin, load, locate, with_overrides
+from granwork.evolution.experiment import from_dict as experiment_from_dict
 from granwork.system.model import CONTACTS, DAMPING_SCHEMES, FIDELITIES, MIXINGS, SPECTRAL
 from granwork.system.material import from_dict as material_from_dict
-from granwork.evolve.runstore import CHECKPOINT, JOURNAL, LOG, RESULTS, ResumeError, RunFolder, probe_write
+from granwork.evolution.runstore import CHECKPOINT, JOURNAL, LOG, RESULTS, ResumeError, RunFolder, probe_write
 from granwork.commands.common import finite_float, positive_float, positive_int
 
 EXAMPLES = """examples:
@@ -55,7 +55,7 @@ def add_parser(sub):
     p.add_argument("--quiet", action="store_true", help="no progress line (the log still gets one)")
     g = p.add_argument_group("genome")
     g.add_argument("--rows", type=positive_int("--rows", 2), help="lattice rows (default 5)")
-    g.add_argument("--cols", type=positive_int("--cols", 2), help="lattice columns (default 6)")
+    g.add_argument("--cols", type=positive_int("--cols", 3), help="lattice columns (default 6)")
     g.add_argument("--source", type=positive_int("--source", 0), help="source particle (default the lattice's)")
     g.add_argument("--output", type=positive_int("--output", 0), help="output particle (default the lattice's)")
     g.add_argument("--evolve", metavar="GENES", help="extra evolved genes, comma-separated: omega, phase, output")
@@ -181,8 +181,8 @@ def _check_engine(engine: str) -> None:
 
 
 def _master(args, mpi_runner=None) -> int:
-    from granwork.evolve.loop import Evolution, Interrupts
-    from granwork.evolve.parallel import PoolRunner, SerialRunner, WorkerLost
+    from granwork.evolution.loop import Evolution, Interrupts
+    from granwork.evolution.parallel import PoolRunner, SerialRunner, WorkerLost
     if args.resume:
         exp, folder = _resume_experiment(args)
     else:
@@ -262,7 +262,7 @@ def _master(args, mpi_runner=None) -> int:
 
 
 def run(args) -> int:
-    from granwork.evolve.parallel import ExecutorRunner, mpi_world_size
+    from granwork.evolution.parallel import ExecutorRunner, mpi_world_size
     size = mpi_world_size()
     if size == 1:
         return _master(args)

@@ -11,7 +11,7 @@ from granwork.analysis.common import (material_and_model, add_output_options, js
 from granwork.analysis.particle_map import particle_map
 from granwork.md.engine import SimulationFailed
 from granwork.errors import InputError
-from granwork.evaluate import make_engine
+from granwork.evaluation import make_engine
 from granwork.system.model import validate
 from granwork.measure.score import CASES
 from granwork.commands.common import add_model_options, positive_float

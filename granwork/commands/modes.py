@@ -14,7 +14,7 @@ from granwork.analysis.common import (material_model_omega, add_output_options, 
 from granwork.analysis.modes import modes
 from granwork.md.engine import SimulationFailed
 from granwork.errors import InputError
-from granwork.evaluate import make_engine
+from granwork.evaluation import make_engine
 from granwork.commands.common import add_model_options
 
 EXAMPLES = """examples:

@@ -11,6 +11,7 @@ from granwork import __version__
 from granwork.md import render
 from granwork.errors import InputError
 from granwork.system.material import load_materials
+from granwork.system.drive import CASES
 from granwork.system.model import validate
 from granwork.commands.common import add_model_options, model_from_args, positive_float
 
@@ -42,6 +43,20 @@ def write_atomically(path: Path, text: str) -> None:
         raise
 
 
+def material_inputs(m, model, omegas) -> dict[str, str]:
+    """Every LAMMPS input of a material (``render.files``), with the initial states of a
+    warm-starting model computed here, so the renderer only writes text."""
+    warm = None
+    if model.warm_start:
+        # the numpy relaxation lands on LAMMPS's FIRE minimum to ~1e-14 (tests/test_reference.py)
+        from granwork.linear.discrete import initial_states
+        from granwork.linear.engine import LinearEngine
+        relaxed = LinearEngine().relax(m, model).relaxed
+        warm = (relaxed, {(c, float(w)): initial_states(m, model, relaxed, ((c, float(w)),))
+                          for w in omegas for c in CASES})
+    return render.files(m, model, omegas, warm)
+
+
 def run(args) -> int:
     materials, batch = load_materials(args.material)
     if batch and len(materials) != 1:
@@ -56,7 +71,7 @@ def run(args) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise InputError("--out", f"{out} exists and is not a folder")
-    files = render.files(m, model, omegas)
+    files = material_inputs(m, model, omegas)
     files["granwork.json"] = json.dumps({"granwork": __version__, "material": m.to_dict() | {"rows": m.rows, "cols": m.cols},
                                          "model": model.to_dict(), "omegas": omegas,
                                          "inputs": sorted(k for k in files if k.endswith(".lmp"))}, indent=1)

@@ -9,7 +9,7 @@ import sys
 from granwork.analysis.common import (material_model_omega, add_output_options, json_line, output_dir, write_csv, write_json)
 from granwork.analysis.response import PORT_NAMES, response
 from granwork.md.engine import SimulationFailed
-from granwork.evaluate import make_engine
+from granwork.evaluation import make_engine
 from granwork.measure.score import CASES
 from granwork.commands.common import add_model_options
 

@@ -15,7 +15,7 @@ from granwork.analysis.common import (material_model_omega, add_output_options, 
 from granwork.analysis.robustness import robustness, signal_power
 from granwork.md.engine import SimulationFailed
 from granwork.errors import InputError
-from granwork.evaluate import make_engine
+from granwork.evaluation import make_engine
 from granwork.measure.score import CASES
 from granwork.commands.common import add_model_options
 

@@ -9,10 +9,10 @@ from pathlib import Path
 
 import numpy as np
 
-from granwork.evolve.afpo import knee, pareto_front
+from granwork.evolution.afpo import knee, pareto_front
 from granwork.errors import InputError
 from granwork.measure.objectives import parse_objective
-from granwork.evolve.runstore import CHECKPOINT, Run
+from granwork.evolution.runstore import CHECKPOINT, Run
 from granwork.measure.score import CASES
 from granwork.commands.common import open_run
 

@@ -12,7 +12,7 @@ from granwork.analysis.common import (material_and_model, add_output_options, js
                                parse_range, write_csv, write_json)
 from granwork.analysis.sweep import peaks, sweep
 from granwork.md.engine import SimulationFailed
-from granwork.evaluate import make_engine
+from granwork.evaluation import make_engine
 from granwork.system.model import validate
 from granwork.measure.score import CASES
 from granwork.commands.common import add_model_options

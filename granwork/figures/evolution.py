@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from granwork.evolve.afpo import knee, pareto_front
+from granwork.evolution.afpo import knee, pareto_front
 
 
 def _plt():

@@ -4,14 +4,15 @@ With fix viscous (``half-step`` and ``second-order``), velocity Verlet is, in St
 
     m' (x^{n+1} - 2 x^n + x^{n-1}) / dt^2 + B (x^n - x^{n-1}) / dt = F(x^n)
 
-(m' = m, or m + B dt/2 for ``second-order``: ``render.effective_mass``). For x^n = Im(u z^n),
+(m' = m, or m + B dt/2 for ``second-order``: ``granwork.system.model.effective_mass``). For x^n = Im(u z^n),
 z = exp(i omega dt), the linearised recurrence is (K + c) u = -K_fp u_ports with the scalar
 
     c = m' (2 cos(omega dt) - 2) / dt^2 + B (1 - exp(-i omega dt)) / dt,
 
 which tends to -m omega^2 + i omega B as dt -> 0. Two uses:
-* warm start on the discrete steady state, so the run starts exactly periodic in the linear
-  model and only the nonlinear transient is left to decay;
+* warm start on the discrete steady state (``initial_states``), so the run starts exactly
+  periodic in the linear model and only the nonlinear transient is left to decay (from rest the
+  transient decays as exp(-B t / 2m): about 20 time units to fall below 1e-4 of the signal);
 * linear correction of the time-step error: G = G_MD + (G_linear - G_linear,discrete) removes the
   linear part of the discretisation error exactly, leaving the nonlinear-times-dt^2 cross terms.
 """
@@ -22,10 +23,9 @@ import math
 import numpy as np
 
 from granwork.linear import packing as linear
-from granwork.md import render
+from granwork.system.drive import CASES, Scene, drive_omegas, scene_omegas
 from granwork.system.material import Material
-from granwork.system.model import Model
-from granwork.measure.score import CASES
+from granwork.system.model import Model, effective_mass
 
 SCHEMES = ("half-step", "second-order")
 
@@ -35,7 +35,7 @@ def mass_and_damping(model: Model, m: Material, omega: float) -> tuple[float, fl
     if model.damping_scheme not in SCHEMES:
         raise ValueError(f"no discrete linear model for the {model.damping_scheme!r} damping scheme")
     dt = model.timestep(m.lattice)
-    mp = render.effective_mass(model, m)
+    mp = effective_mass(model, m.lattice)
     th = omega * dt
     c = mp * (2 * math.cos(th) - 2) / dt**2 + model.damping * (1 - complex(math.cos(th), -math.sin(th))) / dt
     return -c.real / omega**2, c.imag / omega
@@ -67,3 +67,37 @@ def correction(m: Material, model: Model, positions: np.ndarray, omegas, tracked
     denom = np.array([a + a * int(c[0]) + a * int(c[1]) for c in CASES])[:, None]
     return {w: (np.abs(cont[j][:, tracked, 0]) - np.abs(disc[j][:, tracked, 0])) / denom
             for j, w in enumerate(omegas)}
+
+
+def initial_states(m: Material, model: Model, positions: np.ndarray, scene: Scene) -> np.ndarray:
+    """Per copy of ``scene``: displacement and velocity ``[len(scene), n, 4]`` (dx, dy, vx, vy)
+    of the linear steady state at t = 0, the start of a warm-started MD run.
+
+    For the fix viscous schemes the start is the steady state of the discrete recurrence, with
+    v^0 chosen so that LAMMPS's first step lands on x^1 = Im(u z) exactly; then the linearised
+    run is periodic from step 0. For the published scheme it is the continuous steady state
+    (x = Im u, v = omega Re u). A copy driven at several frequencies starts on the sum of their
+    steady states (superposition); noise on a port starts from rest.
+    """
+    lat = m.lattice
+    pos = np.asarray(positions, dtype=float)
+    H = linear.hessian(pos, m.k, lat.diameter, lat.lx, lat.ly, model.mixing, model.contact)
+    omegas = scene_omegas(scene)
+    exact = model.damping_scheme in SCHEMES
+    u = responses(m, model, pos, omegas, exact, H)  # [n_omega, 4, n, 2]
+    out = np.zeros((len(scene), m.n, 4))
+    dt = model.timestep(lat)
+    mp = effective_mass(model, lat)
+    for c, item in enumerate(scene):
+        for w in drive_omegas(item):
+            uc = u[omegas.index(w), CASES.index(item[0])]
+            x0 = uc.imag
+            out[c, :, :2] += x0
+            if exact:
+                # x^1 = x^0 + dt v^0 + dt^2/(2 m') (F(x^0) - B v^0), F linearised about the relaxed state
+                x1 = (uc * complex(math.cos(w * dt), math.sin(w * dt))).imag
+                f0 = -(H @ x0.ravel()).reshape(m.n, 2)
+                out[c, :, 2:] += (x1 - x0 - dt * dt / (2 * mp) * f0) / (dt * (1 - dt * model.damping / (2 * mp)))
+            else:
+                out[c, :, 2:] += w * uc.real
+    return out

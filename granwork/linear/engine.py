@@ -1,18 +1,26 @@
-"""``--engine linear``: gains from the frequency-domain steady state on the relaxed packing.
+"""``--engine linear``: the frequency-domain steady state on the relaxed packing.
 
-(K - omega^2 M + i omega B) u_free = -K_fp u_ports with K the analytic Hessian (granwork.linear.packing).
-Exact for the linearised model: no time step, no transient, no spectral estimator; valid while
-no contact opens (about A < 1.4e-3 for the published materials at omega 10 and 20).
+(K - omega^2 M + i omega B) u_free = -K_fp u_ports with K the analytic Hessian
+(``granwork.linear.packing``). Exact for the linearised model: no time step, no transient, no
+spectral estimator; valid while no contact opens (about A < 1.4e-3 for the published materials
+at omega 10 and 20). Same contract as the LAMMPS engine (``granwork.system.state``): a scene
+copy's trace is the exact phasor at each frequency of its drive (superposition: a summed drive's
+response at w_j is the response to the w_j term), or, with noise on the ports, the time series
+of the steady state plus the causal linear response to the noise.
 """
 from __future__ import annotations
 
+import time
 from collections import OrderedDict
 
 import numpy as np
 
+from granwork.errors import SimulationFailed
 from granwork.linear import packing as linear
+from granwork.system.drive import CASES, Scene, drive_omegas, extras, port_amplitudes, scene_omegas
 from granwork.system.material import Material
-from granwork.system.model import Model
+from granwork.system.model import Model, relaxation_tolerance
+from granwork.system.state import Packing, Run, Trace
 
 
 class LinearEngine:
@@ -24,29 +32,74 @@ class LinearEngine:
         self._relaxed: OrderedDict[tuple, np.ndarray] = OrderedDict()
         self._cache_size = cache_size
 
-    def relax(self, m: Material, model: Model) -> np.ndarray:
-        key = (m.stiffness, m.rows, m.cols, model.mixing, model.contact)
+    def relax(self, m: Material, model: Model) -> Packing:
+        t0 = time.perf_counter()
+        key = (m.stiffness, m.rows, m.cols, model.mixing, model.contact, model.fire_ftol)
         if key in self._relaxed:
             self._relaxed.move_to_end(key)
-            return self._relaxed[key].copy()
-        lat = m.lattice
-        pos = linear.relax(lat.positions(), m.k, lat.diameter, lat.lx, lat.ly, model.mixing, model.contact)
-        self._relaxed[key] = pos
-        if len(self._relaxed) > self._cache_size:
-            self._relaxed.popitem(last=False)
-        return pos.copy()
+            pos = self._relaxed[key].copy()
+        else:
+            lat = m.lattice
+            try:
+                pos = linear.relax(lat.positions(), m.k, lat.diameter, lat.lx, lat.ly, model.mixing,
+                                   model.contact, tol=relaxation_tolerance(model, m.n))
+            except linear.RelaxationFailed as err:
+                raise SimulationFailed(str(err)) from None
+            if not np.all(np.isfinite(pos)):
+                raise SimulationFailed("linear relaxation gave non-finite positions")
+            self._relaxed[key] = pos
+            if len(self._relaxed) > self._cache_size:
+                self._relaxed.popitem(last=False)
+            pos = pos.copy()
+        return Packing(relaxed=pos, native=pos, seconds=time.perf_counter() - t0)
 
-    def gains(self, m: Material, model: Model, omegas: list[float],
-              tracked: list[int] | None = None) -> tuple[dict[float, np.ndarray], np.ndarray]:
-        """Same contract as ``LammpsEngine.gains``: ``{omega: [4, k]}`` and relaxed ``[n, 2]``."""
+    def drive(self, m: Material, model: Model, packing: Packing, scene: Scene, tracked: list[int]) -> Run:
+        t0 = time.perf_counter()
         lat = m.lattice
-        pos = self.relax(m, model)
-        if not np.all(np.isfinite(pos)):
-            from granwork.md.engine import SimulationFailed
-            raise SimulationFailed("linear relaxation gave non-finite positions")
+        pos = packing.relaxed
+        tracked = list(tracked)
         phase = m.phase if m.phase is not None else model.phase
-        maps = linear.linear_gain_maps(pos, m.k, lat.diameter, lat.lx, lat.ly, m.source_index, m.input1,
-                                       m.input2, np.asarray(omegas, dtype=float), model.amplitude, phase,
-                                       model.damping, model.mass, model.mixing, model.contact)
-        tracked = [m.output_index] if tracked is None else list(tracked)
-        return {w: maps[j][:, tracked] for j, w in enumerate(omegas)}, pos
+        H = linear._hessian_auto(pos, m.k, lat.diameter, lat.lx, lat.ly, model.mixing, model.contact)
+        omegas = scene_omegas(scene)
+        u = linear.steady_state_cases(H, model.mass, model.damping, omegas, m.source_index, m.input1,
+                                      m.input2, model.amplitude, phase)  # [n_omega, 4, n, 2]
+        transfer = None
+        traces = []
+        for item in scene:
+            c = CASES.index(item[0])
+            phasors = {w: u[omegas.index(w), c, tracked, 0] for w in drive_omegas(item)}
+            noise = extras(item)[1]
+            if not noise:
+                traces.append(Trace(phasors=phasors))
+                continue
+            if transfer is None:
+                transfer = _noise_transfer(H, model, m, tracked)
+            traces.append(Trace(x=_noisy_series(pos, model, m, tracked, phasors, noise,
+                                                 port_amplitudes(item[0], model.amplitude), *transfer)))
+        return Run(packing, tuple(scene), tracked, traces, model, time.perf_counter() - t0)
+
+
+def _noise_transfer(H, model: Model, m: Material, tracked: list[int]):
+    """Transfer functions ``[f, k, 3]`` from the x of (source, input1, input2) to the tracked x,
+    on the rfft grid of a zero-padded record (linear, not circular, convolution from rest)."""
+    dt, steps = model.timestep(m.lattice), model.steps
+    nfft = 2 * steps
+    freqs = 2 * np.pi * np.fft.rfftfreq(nfft, dt)
+    ports = [m.source_index, m.input1, m.input2]
+    rows = [2 * i for i in tracked]
+    tf = np.array([linear.steady_state(H, model.mass, model.damping, w, ports, np.eye(3))[rows] for w in freqs])
+    return tf, nfft
+
+
+def _noisy_series(pos, model: Model, m: Material, tracked, phasors, noise, amplitudes, tf, nfft) -> np.ndarray:
+    """x ``[k, steps]``: the steady state of the sine drive plus the response to the port noise."""
+    dt, steps = model.timestep(m.lattice), model.steps
+    t = dt * np.arange(steps)
+    x = pos[tracked, 0][:, None] + sum(np.imag(z[:, None] * np.exp(1j * w * t)) for w, z in phasors.items())
+    rows = np.zeros((3, steps))
+    for j, p in enumerate((m.source_index, m.input1, m.input2)):
+        if p in noise and amplitudes[j]:  # a held input stays held, as in LAMMPS
+            rows[j] = noise[p]
+    spec = np.fft.rfft(rows, nfft, axis=-1)  # [3, f]
+    resp = np.fft.irfft(np.einsum("fkp,pf->kf", tf, spec), nfft, axis=-1)[:, :steps]
+    return x + resp

@@ -27,6 +27,8 @@ import scipy.sparse.linalg
 from scipy.optimize import minimize
 from scipy.spatial import cKDTree
 
+from granwork.system.contact import pair_stiffness  # noqa: F401  (part of this module's API)
+
 CONTACTS = ("harmonic", "lj")
 MIXINGS = ("published", "series")
 CASES = ((0, 0), (0, 1), (1, 0), (1, 1))  # (input1, input2) bits, the published case order
@@ -40,22 +42,6 @@ def _check(mixing: str, contact: str) -> None:
         raise ValueError(f"mixing must be one of {MIXINGS}, got {mixing!r}")
     if contact not in CONTACTS:
         raise ValueError(f"contact must be one of {CONTACTS}, got {contact!r}")
-
-
-def pair_stiffness(ki: np.ndarray, kj: np.ndarray, mixing: str = "published") -> np.ndarray:
-    """Contact stiffness k_ij of the pairs, same shape as ``ki``/``kj``.
-
-    ``series``: k_i k_j/(k_i+k_j). ``published``: the same except k_ij = k_i when k_i == k_j,
-    the discontinuity of the published code (kept so its gains are reproduced).
-    """
-    ki = np.asarray(ki, float)
-    kj = np.asarray(kj, float)
-    kij = ki * kj / (ki + kj)
-    if mixing == "published":
-        kij = np.where(ki == kj, ki, kij)
-    elif mixing != "series":
-        raise ValueError(f"mixing must be one of {MIXINGS}, got {mixing!r}")
-    return kij
 
 
 def _radial(r: np.ndarray, cut: float, k: np.ndarray, contact: str):
@@ -191,7 +177,11 @@ def hessian_sparse(pos, k, diameter, lx, ly, mixing="published", contact="harmon
     return scipy.sparse.coo_matrix((vals, (rows, cols)), shape=(n2, n2)).tocsr()
 
 
-def _newton(q, fun, hess, n, maxiter=60):
+class RelaxationFailed(RuntimeError):
+    """The minimisation ended above the relaxation tolerance."""
+
+
+def _newton(q, fun, hess, n, tol, maxiter=60):
     """Damped Newton from ``q`` [2n]; returns the minimum [2n] or None when it fails.
 
     Where the Hessian is not positive definite (far from the minimum) a Levenberg shift makes
@@ -234,13 +224,16 @@ def _newton(q, fun, hess, n, maxiter=60):
             if a < 1e-8:
                 return None
         q, e, g = q + a * step, e2, g2
-        # the published FIRE stops at sum |F| < 1e-11 (REFERENCE.md)
-        converged = np.abs(g).sum() < 1e-11 * max(1.0, n / 30)
+        converged = np.abs(g).sum() < tol
     return None
 
 
-def relax(pos0, k, diameter, lx, ly, mixing="published", contact="harmonic", method="auto"):
+def relax(pos0, k, diameter, lx, ly, mixing="published", contact="harmonic", method="auto", tol=None):
     """Minimise the energy from ``pos0`` ``[n, 2]``; returns relaxed positions ``[n, 2]``.
+
+    Relaxed means sum |F components| < ``tol`` (default: the published FIRE's 1e-11, per disk
+    above 30 disks: ``granwork.system.model.relaxation_tolerance``); a minimisation that does not
+    get there raises ``RelaxationFailed``, whichever method ran.
 
     ``method``:
       ``newton``: damped Newton with the analytic Hessian (a few ms for 5x6, quadratic
@@ -255,6 +248,8 @@ def relax(pos0, k, diameter, lx, ly, mixing="published", contact="harmonic", met
     pos0 = np.asarray(pos0, float)
     k = np.asarray(k, float)
     n = len(pos0)
+    if tol is None:
+        tol = 1e-11 * max(1.0, n / 30)
     if method not in ("auto", "newton", "lbfgs"):
         raise ValueError(f"method must be auto, newton or lbfgs, got {method!r}")
 
@@ -267,18 +262,21 @@ def relax(pos0, k, diameter, lx, ly, mixing="published", contact="harmonic", met
 
     dense_ok = 2 * n <= 4000  # Newton uses dense Cholesky (its convexity test): 40x40 takes ~2 s
     if method in ("auto", "newton") and dense_ok:
-        q = _newton(pos0.ravel().copy(), fun, hess, n)
+        q = _newton(pos0.ravel().copy(), fun, hess, n, tol)
         if q is not None:
             return q.reshape(n, 2)
         if method == "newton":
-            raise RuntimeError("Newton relaxation left the convex basin; use method='lbfgs'")
+            raise RelaxationFailed("Newton relaxation left the convex basin; use method='lbfgs'")
     res = minimize(fun, pos0.ravel(), jac=True, method="L-BFGS-B",
                    options=dict(maxiter=100_000, maxcor=50, ftol=1e-30, gtol=1e-16))
     q = res.x
     if dense_ok:
-        polished = _newton(q.copy(), fun, hess, n, maxiter=5)
+        polished = _newton(q.copy(), fun, hess, n, tol, maxiter=5)
         if polished is not None:
             q = polished
+    residual = float(np.abs(fun(q)[1]).sum())
+    if not residual < tol:
+        raise RelaxationFailed(f"relaxation did not converge (sum |F| {residual:.3g} >= {tol:.3g})")
     return q.reshape(n, 2)
 
 

@@ -4,42 +4,25 @@ its driven cases from the rendered input text, handing back the recorded traject
 Nothing here steps the simulation from Python: the relaxation is one ``minimize`` and all driven
 cases of a material (every input case at every omega) are one ``run`` of stacked copies (see
 ``render``), whose per-step positions ``fix vector`` keeps; they are read once at the end.
+
+The engine contract, shared with ``granwork.linear.engine.LinearEngine``: ``relax(m, model)``
+gives a ``Packing``; ``drive(m, model, packing, scene, tracked)`` gives a ``Run`` with one
+``Trace`` per scene item; ``granwork.measure.gains.gains`` turns a run into gains.
 """
 from __future__ import annotations
 
 import ctypes
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 
-from granwork.measure import gains as gains_mod
+from granwork.errors import SimulationFailed
+from granwork.linear.discrete import initial_states
 from granwork.md import render
+from granwork.system.state import Packing, Run, Trace
+from granwork.system.drive import CASES, Scene
 from granwork.system.material import Material
-from granwork.system.model import Model
-from granwork.md.render import Scene
-
-
-class SimulationFailed(RuntimeError):
-    """A candidate that cannot be scored (LAMMPS error, lost atoms, non-finite or runaway output)."""
-
-
-@dataclass
-class CaseRun:
-    case: str
-    omega: float
-    tracked: list[int]
-    x: np.ndarray  # [len(tracked), steps] x of the tracked particles, every step from 0, unwrapped
-
-
-@dataclass
-class MaterialRun:
-    relaxed: np.ndarray  # [n, 2] relaxed positions, x unwrapped around the lattice site
-    fire_iterations: int
-    dt: float
-    cases: dict[tuple[float, str], CaseRun] = field(default_factory=dict)
-    relax_seconds: float = 0.0
-    run_seconds: float = 0.0
+from granwork.system.model import Model, fire_component_tolerance
 
 
 def _lammps_message(err: Exception) -> str:
@@ -114,23 +97,25 @@ class LammpsEngine:
             raise SimulationFailed(f"LAMMPS returned no data for {name}")
         return np.ctypeslib.as_array(data, shape=(size,)).copy()  # internal memory: copy, never free
 
-    def relax(self, m: Material, model: Model, scene: Scene) -> MaterialRun:
+    def relax(self, m: Material, model: Model) -> Packing:
+        """FIRE from the lattice (``min_style fire``), checked against the relaxation criterion."""
         t0 = time.perf_counter()
-        self._commands("clear\n" + render.system(m, model, scene[:1]) + "\n" + render.relax(m, model))
+        scene: Scene = ((CASES[0], float(model.omega)),)  # one copy; relaxation ignores the drive
+        self._commands("clear\n" + render.system(m, model, scene) + "\n" + render.relax(m, model))
         n = m.n
         x = self._atoms("x", n)
         f = self._atoms("f", n)
         if not np.all(np.isfinite(x)):
             raise SimulationFailed("relaxation gave non-finite positions")
-        tol = render.fire_component_tolerance(model, m)
+        tol = fire_component_tolerance(model, n)
         if not np.max(np.abs(f)) < tol * (1 + 1e-9):
             raise SimulationFailed(f"relaxation did not converge (max |F| component {np.max(np.abs(f)):.3g} > {tol:.3g})")
         self._check_walls(m, x, 0)
         lat = m.lattice
-        self._relaxed_lammps = x.copy()  # exactly LAMMPS's numbers, wrapped into the box
+        native = x.copy()  # exactly LAMMPS's numbers, wrapped into the box: the driven runs start here
         x[:, 0] = near_site(x[:, 0], lat.positions()[:, 0], lat.lx)
-        return MaterialRun(relaxed=x, fire_iterations=int(self.lmp.extract_global("ntimestep")),
-                           dt=model.timestep(lat), relax_seconds=time.perf_counter() - t0)
+        return Packing(relaxed=x, native=native, iterations=int(self.lmp.extract_global("ntimestep")),
+                       seconds=time.perf_counter() - t0)
 
     def _check_walls(self, m: Material, pos: np.ndarray, copy: int) -> None:
         # Walls act on the wall rows only (render._walls). An interior disk within D/2 of a wall
@@ -144,14 +129,21 @@ class LammpsEngine:
         if np.min(y) < r or np.max(y) > lat.ly - r:
             raise SimulationFailed("an interior disk reached a wall (the packing rearranged)")
 
-    def drive(self, m: Material, model: Model, run: MaterialRun, scene: Scene, tracked: list[int]) -> None:
-        """All of ``scene`` in one run from the relaxed state of ``run``; fills ``run.cases``."""
+    def drive(self, m: Material, model: Model, packing: Packing, scene: Scene, tracked: list[int]) -> Run:
+        """Every item of ``scene`` from ``packing``, as few LAMMPS runs as the group limit allows."""
         t0 = time.perf_counter()
-        warm = ""
+        traces: list[Trace] = []
+        for part in _split(m, model, scene):
+            traces += self._drive_part(m, model, packing, part, list(tracked))
+        return Run(packing, tuple(scene), list(tracked), traces, model, time.perf_counter() - t0)
+
+    def _drive_part(self, m: Material, model: Model, packing: Packing, scene: Scene,
+                    tracked: list[int]) -> list[Trace]:
+        start = ""
         if model.warm_start:
-            from granwork.linear import warmstart
-            warm = warmstart.commands(m, model, self._relaxed_lammps, scene) + "\n"
-        self._commands("clear\n" + render.system(m, model, scene, self._relaxed_lammps) + "\n" + warm
+            states = initial_states(m, model, packing.native, scene)
+            start = render.warm_start(m, packing.native, scene, states) + "\n"
+        self._commands("clear\n" + render.system(m, model, scene, packing.native) + "\n" + start
                        + f"reset_timestep {self._clock}\n" + render.case(m, model, scene, tracked))
         cols = render.record_columns(m, scene, tracked)
         try:
@@ -173,7 +165,7 @@ class LammpsEngine:
         if not np.all(np.isfinite(xs)):
             raise SimulationFailed("non-finite positions in the driven run")
         lat = m.lattice
-        site = run.relaxed[[i for _, i in cols], 0][:, None]
+        site = packing.relaxed[[i for _, i in cols], 0][:, None]
         xs = near_site(xs, site, lat.lx)  # undo the periodic wrap (steps are far below Lx/2)
         if np.max(np.abs(xs - site)) > lat.diameter:
             raise SimulationFailed("a tracked disk moved more than a diameter (unstable run)")
@@ -181,37 +173,7 @@ class LammpsEngine:
         for c in range(len(scene)):
             self._check_walls(m, final[c * m.n:(c + 1) * m.n], c)
         k = len(tracked)
-        for c, (case_name, w) in enumerate(scene):
-            run.cases[(w, case_name)] = CaseRun(case_name, w, list(tracked), xs[c * k:(c + 1) * k])
-        run.run_seconds += time.perf_counter() - t0
-
-    def run_material(self, m: Material, model: Model, omegas: list[float],
-                     tracked: list[int] | None = None, scene: Scene | None = None) -> MaterialRun:
-        tracked = [m.output_index] if tracked is None else list(tracked)
-        scene = scene or render.full_scene(omegas)
-        model = model.for_omegas(m.lattice, sorted({w for _, w in scene}))
-        run = self.relax(m, model, scene)
-        # LAMMPS allows 32 groups; a scene that needs more is split into runs that fit.
-        for part in _split(m, model, scene):
-            self.drive(m, model, run, part, tracked)
-        return run
-
-    def gains(self, m: Material, model: Model, omegas: list[float],
-              tracked: list[int] | None = None) -> tuple[dict[float, np.ndarray], np.ndarray]:
-        """Gains ``{omega: [4, k]}`` of the k tracked particles (default: the output, k = 1) and the
-        relaxed positions ``[n, 2]``."""
-        tracked = [m.output_index] if tracked is None else list(tracked)
-        model = model.for_omegas(m.lattice, omegas)
-        run = self.run_material(m, model, omegas, tracked)
-        out = {}
-        for w in omegas:
-            signals = {c: run.cases[(w, c)].x for (ww, c) in run.cases if ww == w}
-            out[w] = gains_mod.case_gains(m, model, run.relaxed, run.dt, w, signals)
-        if model.linear_correction:
-            from granwork.linear import discrete
-            for w, dg in discrete.correction(m, model, run.relaxed, omegas, tracked).items():
-                out[w] = out[w] + dg
-        return out, run.relaxed
+        return [Trace(x=xs[c * k:(c + 1) * k], discrete=True) for c in range(len(scene))]
 
 
 def _check_growth(x: np.ndarray) -> None:

@@ -12,23 +12,22 @@ command in an input. Templates use ``@{name}`` placeholders because LAMMPS itsel
 from __future__ import annotations
 
 import math
-import os
 import string
 from dataclasses import dataclass
 from functools import lru_cache
-from pathlib import Path
 
 import numpy as np
 
 from granwork import __version__, resources
 from granwork.system.material import Material
 from granwork.system.model import Model
-from granwork.measure.score import CASES
+from granwork.system.drive import CASES, Scene, extras
+from granwork.system.contact import pair_stiffness
+from granwork.system.model import effective_mass, fire_component_tolerance
 
 MAX_GROUPS = 32  # LAMMPS's limit, "all" included
 LJ_MIN = 2 ** (1 / 6)
 
-Scene = tuple[tuple[str, float], ...]  # ((case, omega), ...): copy r runs scene[r]
 
 
 class _Template(string.Template):
@@ -54,21 +53,6 @@ def _num(v: float) -> str:
 
 def _ids(atom_ids) -> str:
     return " ".join(str(int(i)) for i in atom_ids)
-
-
-def pair_stiffness(ki: float, kj: float, mixing: str) -> float:
-    """Contact stiffness k_ij: the series value, except k_i itself for equal disks when published."""
-    if mixing == "published" and ki == kj:
-        return ki
-    return ki * kj / (ki + kj)
-
-
-def case_amplitudes(case: str, amplitude: float) -> tuple[float, float]:
-    return (amplitude if case[0] == "1" else 0.0, amplitude if case[1] == "1" else 0.0)
-
-
-def full_scene(omegas) -> Scene:
-    return tuple((c, float(w)) for w in omegas for c in CASES)
 
 
 def pitch(m: Material) -> float:
@@ -98,29 +82,6 @@ class Layout:
         return cls(type_k, tuple(index[k] for k in m.stiffness), classes)
 
 
-class Drive(tuple):
-    """One copy of a scene with extras to its drive; unpacks as ``(case, omega)`` like a plain item.
-
-    ``extra_omegas``: further angular frequencies added to the drive of the source and of the
-    inputs carrying a 1, each with the same amplitude: x = x_relaxed + a*sum_j sin(w_j*t + phase)
-    (the simultaneous two-frequency drive of polycomputation).
-    ``noise``: {particle index: array [steps]} added to that port's prescribed x at every step
-    (step n gets ``noise[n]``; step 0 is the relaxed place, as for the sine). Only the source and
-    inputs carrying a 1 take noise; a held input stays held.
-    Plain ``(case, omega)`` items render exactly as before.
-    """
-
-    def __new__(cls, case: str, omega: float, extra_omegas=(), noise=None):
-        self = super().__new__(cls, (case, float(omega)))
-        self.extra_omegas = tuple(float(w) for w in extra_omegas)
-        self.noise = {int(p): np.asarray(v, dtype=float) for p, v in (noise or {}).items()}
-        return self
-
-
-def _extras(item) -> tuple[tuple[float, ...], dict]:
-    return getattr(item, "extra_omegas", ()), getattr(item, "noise", None) or {}
-
-
 def _drive_groups(m: Material, model: Model, scene: Scene) -> tuple[list[tuple[str, list[int]]], list[int]]:
     """[(group name, atom ids)] of moving ports per omega (and phase-shifted input 2), and held ids.
 
@@ -131,10 +92,10 @@ def _drive_groups(m: Material, model: Model, scene: Scene) -> tuple[list[tuple[s
     groups: dict[str, list[int]] = {}
     held: list[int] = []
     omegas = sorted({w for _, w in scene})
-    combos = sorted({(item[1],) + _extras(item)[0] for item in scene if _extras(item)[0]})
+    combos = sorted({(item[1],) + extras(item)[0] for item in scene if extras(item)[0]})
     for r, item in enumerate(scene):
         c, w = item
-        extra, noise = _extras(item)
+        extra, noise = extras(item)
         if extra:
             k = combos.index((w,) + extra) + 1
             main, shifted = f"sum{k}", f"sumphase{k}"
@@ -163,10 +124,10 @@ def _group_signals(m: Material, model: Model, scene: Scene) -> dict[str, tuple[t
     """For the groups of copies with extras: name -> (((omega, phase), ...) sine terms, noise or None)."""
     phase = m.phase if m.phase is not None else model.phase
     out = {}
-    combos = sorted({(item[1],) + _extras(item)[0] for item in scene if _extras(item)[0]})
+    combos = sorted({(item[1],) + extras(item)[0] for item in scene if extras(item)[0]})
     for r, item in enumerate(scene):
         c, w = item
-        extra, noise = _extras(item)
+        extra, noise = extras(item)
         ws = (w,) + extra
         if extra:
             k = combos.index(ws) + 1
@@ -310,41 +271,16 @@ def system(m: Material, model: Model, scene: Scene, positions: np.ndarray | None
     ports.append("group           mobile subtract all " + " ".join([n for n, _ in drives] + (["held"] if held else [])))
     return _fill("system.lmp", rows=lat.rows, cols=lat.cols, n=m.n, diameter=_num(d), lx=_num(lat.lx),
                  ly=_num(lat.ly), nrep=len(scene), pitch=_num(h), box_ly=_num((len(scene) - 1) * h + lat.ly),
-                 ntypes=len(layout.type_k), create_atoms=atoms, mass=_num(effective_mass(model, m)), contact_comment=comment,
+                 ntypes=len(layout.type_k), create_atoms=atoms, mass=_num(effective_mass(model, m.lattice)), contact_comment=comment,
                  pair_style=pair_style, pair_modify=pair_modify, pair_coeffs="\n".join(coeffs),
                  skin=_num(0.1 * d), wall_comment=wall_comment, slabs=slabs, walls=walls,
                  port_groups="\n".join(ports))
 
 
-def fire_component_tolerance(model: Model, m: Material) -> float:
-    """Largest force component at which FIRE stops.
-
-    LAMMPS has no one-norm. For the published 30 disks, max |F_c| < fire_ftol/60 bounds the
-    published sum |F_c| < fire_ftol. Larger lattices keep the published criterion per disk,
-    sum |F_c| < fire_ftol * N/30, i.e. the same bound scaled by N/30: a fixed per-component
-    bound would sit below the round-off of a large packing and never be met.
-    """
-    return model.fire_ftol / 60 * max(1.0, m.n / 30)
-
-
 def relax(m: Material, model: Model) -> str:
     d = m.lattice.diameter
-    return _fill("relax.lmp", ftol=_num(fire_component_tolerance(model, m)), fire_ftol=_num(model.fire_ftol),
+    return _fill("relax.lmp", ftol=_num(fire_component_tolerance(model, m.n)), fire_ftol=_num(model.fire_ftol),
                  fire_dt=_num(0.01 * d * math.sqrt(10 / 11)), maxiter=max(100_000, 400 * m.n))
-
-
-def effective_mass(model: Model, m: Material) -> float:
-    """The mass LAMMPS integrates with.
-
-    ``second-order``: fix viscous applies -B v^{n-1/2}; in Stormer form that is
-    m (x^{n+1} - 2x^n + x^{n-1})/dt^2 + B (x^n - x^{n-1})/dt = F, whose backward difference makes
-    the scheme solve (m - B dt/2) a = F - B v to O(dt^2). Integrating with m + B dt/2 cancels that
-    first-order term exactly, for free. The drive is kinematic and the relaxation ends at the
-    energy minimum, so the mass enters nowhere else.
-    """
-    if model.damping_scheme == "second-order":
-        return model.mass + model.damping * model.timestep(m.lattice) / 2
-    return model.mass
 
 
 def _damping_fixes(model: Model) -> str:
@@ -420,25 +356,44 @@ def _header(m: Material, model: Model, what: str) -> str:
     return "\n".join(lines)
 
 
-def files(m: Material, model: Model, omegas: list[float]) -> dict[str, str]:
-    """Every input of a material: ``relax.lmp`` and one self-contained file per case and omega."""
+def warm_start(m: Material, positions: np.ndarray, scene: Scene, states: np.ndarray) -> str:
+    """``set atom`` lines putting every free disk of every copy on its initial state.
+
+    positions ``[n, 2]`` relaxed; states ``[len(scene), n, 4]`` (dx, dy, vx, vy) per copy, from
+    ``granwork.linear.discrete.initial_states``; the ports are left to the drive.
+    """
+    ports = {m.source_index, m.input1, m.input2}
+    h = pitch(m)
+    lines = []
+    for c in range(len(scene)):
+        for i in range(m.n):
+            if i in ports:
+                continue
+            dx, dy, vx, vy = states[c, i]
+            x, y = positions[i, 0] + dx, positions[i, 1] + c * h + dy
+            lines.append(f"set             atom {atom_id(m, c, i)} x {_num(x)} y {_num(y)} "
+                         f"vx {_num(vx)} vy {_num(vy)}")
+    return _fill("warm_start.lmp", set_lines="\n".join(lines))
+
+
+def files(m: Material, model: Model, omegas: list[float], warm=None) -> dict[str, str]:
+    """Every input of a material: ``relax.lmp`` and one self-contained file per case and omega.
+
+    warm: with a warm-starting model, ``(positions [n, 2], {(case, omega): states [1, n, 4]})``,
+    the relaxed packing and each case's initial state (``granwork.linear.discrete``).
+    """
     tracked = [m.output_index]
     first: Scene = ((CASES[0], float(omegas[0])),)
     out = {"relax.lmp": _header(m, model, "granwork: relaxation of the material (writes relaxed.dump)")
            + system(m, model, first) + "\n" + relax(m, model) + "\n" + _fill("write_relaxed.lmp")}
+    if model.warm_start and warm is None:
+        raise ValueError("a warm-starting model needs the initial states (warm=...)")
     for w in omegas:
         for c in CASES:
             scene: Scene = ((c, float(w)),)
-            warm = ""
-            if model.warm_start:
-                from granwork.linear import packing as linear
-                from granwork.linear import warmstart
-                lat = m.lattice
-                relaxed = linear.relax(lat.positions(), m.k, lat.diameter, lat.lx, lat.ly, model.mixing,
-                                       model.contact)
-                warm = warmstart.commands(m, model, relaxed, scene) + "\n"
+            start = warm_start(m, warm[0], scene, warm[1][(c, float(w))]) + "\n" if model.warm_start else ""
             out[case_file_name(c, w)] = (
                 _header(m, model, f"granwork: input case {c} at omega {w:g} (relaxation, then the driven run)")
-                + system(m, model, scene) + "\n" + relax(m, model) + "\n" + warm
+                + system(m, model, scene) + "\n" + relax(m, model) + "\n" + start
                 + case(m, model, scene, tracked, dump_file_name(c, w)))
     return out

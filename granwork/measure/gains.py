@@ -1,31 +1,23 @@
-"""Recorded signals -> the four gains of a material (pure functions of arrays).
+"""A driven run -> the gains of a material: the one path every command takes.
 
 The gain of case ab is out/(src + in1 + in2), each the amplitude at omega of that particle's x
-(the source in the denominator, as published). Port signals are known exactly (kinematic drive),
-so only the output is recorded from LAMMPS; the ports' amplitudes come from the same estimator
-applied to their prescribed signals, as the published code does.
+(the source in the denominator, as published). The ports' signals are known exactly (kinematic
+drive), so only the tracked particles are recorded; a time series is read with the model's
+estimator (``spectral``), the ports through the same estimator on their prescribed signals, as
+the published code does; an exact phasor (the linear engine) is read as its modulus over the
+drive amplitudes. Where the model asks for it (``linear_correction``), a run of the discretised
+equations (MD) gets G_linear - G_linear,discrete added (``granwork.linear.discrete``).
 """
 from __future__ import annotations
 
 import numpy as np
 
+from granwork.linear import discrete
 from granwork.measure import spectral
+from granwork.system.drive import CASES, drive_omegas, extras, port_amplitudes, port_signals, scene_omegas
 from granwork.system.material import Material
 from granwork.system.model import Model
-from granwork.md.render import case_amplitudes
-from granwork.measure.score import CASES
-
-
-def port_signals(m: Material, model: Model, relaxed: np.ndarray, omega: float, case: str,
-                 start: int, stop: int) -> np.ndarray:
-    """Prescribed x of source, input1, input2 at steps start..stop-1, shape ``[3, stop-start]``."""
-    a1, a2 = case_amplitudes(case, model.amplitude)
-    phase = m.phase if m.phase is not None else model.phase
-    t = model.timestep(m.lattice) * np.arange(start, stop)
-    idx = [m.source_index, m.input1, m.input2]
-    amp = np.array([model.amplitude, a1, a2])[:, None]
-    ph = np.array([0.0, 0.0, phase])[:, None]
-    return relaxed[idx, 0][:, None] + amp * np.sin(omega * t + ph)
+from granwork.system.state import Run
 
 
 def amplitude(signals: np.ndarray, model: Model, dt: float, omega: float, start: int) -> np.ndarray:
@@ -41,12 +33,38 @@ def gains_from_signals(out: np.ndarray, ports: np.ndarray, model: Model, dt: flo
     return amplitude(out, model, dt, omega, start) / amplitude(ports, model, dt, omega, start).sum()
 
 
-def case_gains(m: Material, model: Model, relaxed: np.ndarray, dt: float, omega: float,
-               signals: dict[str, np.ndarray]) -> np.ndarray:
-    """signals: case -> x ``[k, steps]`` of k tracked particles -> gains ``[4, k]`` (CASES order)."""
-    start, stop = model.record_start(), model.steps
-    rows = []
-    for c in CASES:
-        ports = port_signals(m, model, relaxed, omega, c, start, stop)
-        rows.append(gains_from_signals(signals[c][:, start:stop], ports, model, dt, omega, start))
-    return np.array(rows)
+def _item_for(scene, case: str, omega: float) -> int:
+    for r, item in enumerate(scene):
+        if item[0] == case and omega in drive_omegas(item):
+            return r
+    raise ValueError(f"the run has no copy driving case {case} at omega {omega:g}")
+
+
+def gains(m: Material, run: Run, omegas=None) -> dict[float, np.ndarray]:
+    """Gains ``{omega: [4, k]}`` (CASES order, k tracked particles) read from ``run`` at each of
+    ``omegas`` (default: every driven frequency). Case ab at omega is read from the first copy of
+    the scene that drives case ab at omega (alone or with other frequencies)."""
+    model = run.model
+    lat = m.lattice
+    dt, start, stop = model.timestep(lat), model.record_start(), model.steps
+    phase = m.phase if m.phase is not None else model.phase
+    idx = [m.source_index, m.input1, m.input2]
+    ws = scene_omegas(run.scene) if omegas is None else [float(w) for w in omegas]
+    out, corrected = {}, False
+    for w in ws:
+        rows = []
+        for c in CASES:
+            r = _item_for(run.scene, c, w)
+            item, trace = run.scene[r], run.traces[r]
+            if trace.phasors is not None and not extras(item)[1]:
+                rows.append(np.abs(trace.phasors[w]) / port_amplitudes(c, model.amplitude).sum())
+                continue
+            ports = port_signals(idx, run.relaxed[idx, 0], item, model.amplitude, phase, dt, start, stop)
+            rows.append(gains_from_signals(trace.x[:, start:stop], ports, model, dt, w, start))
+            corrected |= trace.discrete
+        out[w] = np.array(rows)
+    if model.linear_correction and corrected:
+        # linear in the drive: by superposition the separate-drive correction applies to every copy
+        for w, dg in discrete.correction(m, model, run.relaxed, ws, run.tracked).items():
+            out[w] = out[w] + dg
+    return out

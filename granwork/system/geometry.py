@@ -13,6 +13,12 @@ D0 = 0.1  # lattice spacing
 DPHI = 0.1  # packing-fraction increment used to inflate the disks
 
 
+# The box is periodic in x and both engines take the minimum image there, which counts a row
+# neighbour once only if the box is wider than two diameters: at 2 columns (Lx = 0.2 < 2 D) LAMMPS
+# would see both periodic images of the neighbour and the linear model one.
+MIN_COLS = 3
+
+
 @dataclass(frozen=True)
 class Lattice:
     rows: int = 5

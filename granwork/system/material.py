@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from granwork.errors import InputError
-from granwork.system.geometry import Lattice
+from granwork.system.geometry import MIN_COLS, Lattice
 
 K_MIN, K_MAX = 1.0, 10.0
 MAX_SIDE = 200
@@ -118,7 +118,7 @@ def from_dict(d: Any, where: str = "") -> Material:
         if key not in d:
             raise InputError(f"{where}{key}", "is required")
     rows = _int_field(d, "rows", where, 2, MAX_SIDE, 5)
-    cols = _int_field(d, "cols", where, 2, MAX_SIDE, 6)
+    cols = _int_field(d, "cols", where, MIN_COLS, MAX_SIDE, 6)
     lat = Lattice(rows, cols)
     n = lat.n
     ks = d["stiffness"]

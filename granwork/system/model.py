@@ -19,7 +19,7 @@ MIXINGS = ("published", "series")
 #   published   : v of the previous full step (the published code; first order in dt)
 #   half-step   : v at the half step, LAMMPS's own fix viscous (first order)
 #   second-order: fix viscous with the mass raised by B dt/2, which cancels the first-order
-#                 term exactly (render.effective_mass); O(dt^2) at no extra cost
+#                 term exactly (effective_mass below); O(dt^2) at no extra cost
 DAMPING_SCHEMES = ("published", "half-step", "second-order")
 SPECTRAL = ("fft", "projection")
 
@@ -152,3 +152,32 @@ def validate(model: Model, lattice: Lattice, omegas: list[float] | None = None) 
         if w <= lowest:
             raise InputError("--omega", f"must be above {lowest:.6g}: the recorded window of {window:.4g} time "
                                         f"units must hold a whole period (lengthen --steps), got {w!r}")
+
+
+def effective_mass(model: Model, lattice: Lattice) -> float:
+    """The mass the MD integrates with.
+
+    ``second-order``: fix viscous applies -B v^{n-1/2}; in Stormer form that is
+    m (x^{n+1} - 2x^n + x^{n-1})/dt^2 + B (x^n - x^{n-1})/dt = F, whose backward difference makes
+    the scheme solve (m - B dt/2) a = F - B v to O(dt^2). Integrating with m + B dt/2 cancels that
+    first-order term exactly, for free. The drive is kinematic and the relaxation ends at the
+    energy minimum, so the mass enters nowhere else.
+    """
+    if model.damping_scheme == "second-order":
+        return model.mass + model.damping * model.timestep(lattice) / 2
+    return model.mass
+
+
+def relaxation_tolerance(model: Model, n: int) -> float:
+    """The one relaxation criterion: a packing of n disks is relaxed when the sum of the |F|
+    components is below this. For the published 30 disks it is the published FIRE's
+    ``fire_ftol``; larger lattices keep it per disk (scaled by n/30), since a fixed bound would sit
+    below the round-off of a large packing and never be met."""
+    return model.fire_ftol * max(1.0, n / 30)
+
+
+def fire_component_tolerance(model: Model, n: int) -> float:
+    """The largest force component at which LAMMPS's FIRE stops. LAMMPS has no one-norm; a
+    component bound of tolerance/60 implies the sum bound for the published 30 disks (60
+    components), and is kept per disk for larger lattices (see ``relaxation_tolerance``)."""
+    return relaxation_tolerance(model, n) / 60

@@ -30,12 +30,12 @@ from importlib import metadata
 import numpy as np
 
 from granwork import __version__
-from granwork.evolve import afpo
+from granwork.evolution import afpo
 from granwork.measure import objectives as objmod
-from granwork.evolve.experiment import Experiment
+from granwork.evolution.experiment import Experiment
 from granwork.system.material import Material, from_dict
-from granwork.evolve.parallel import Task
-from granwork.evolve.runstore import RunFolder, append_results, dumps, hook, init_results, rebuild_results
+from granwork.evolution.parallel import Task
+from granwork.evolution.runstore import RunFolder, append_results, dumps, hook, init_results, rebuild_results
 
 CONFIRM_ENGINE = "lammps"
 SCREEN_ENGINE = "linear"
@@ -385,7 +385,7 @@ class Evolution:
         self._progress(record)
 
     def state(self) -> dict:
-        from granwork.evolve.runstore import FORMAT, FORMAT_VERSION
+        from granwork.evolution.runstore import FORMAT, FORMAT_VERSION
         return {"format": FORMAT, "version": FORMAT_VERSION, "experiment": self.exp.to_dict(),
                 "generation": self.generation, "next_id": self.next_id,
                 "rng": self.rng.bit_generator.state, "counters": self.counters,

@@ -48,9 +48,9 @@ from typing import Any
 
 from granwork import resources
 
-from granwork.evolve.afpo import GenomeSpace
+from granwork.evolution.afpo import GenomeSpace
 from granwork.errors import InputError
-from granwork.system.geometry import Lattice
+from granwork.system.geometry import MIN_COLS, Lattice
 from granwork.system.material import MAX_SIDE
 from granwork.system.model import CONTACTS, DAMPING_SCHEMES, FIDELITIES, MIXINGS, SPECTRAL, Model, model_for, validate
 from granwork.measure.objectives import DEFAULT_OBJECTIVES, Objective, parse_objectives, resolve
@@ -227,7 +227,7 @@ def from_dict(d: dict, where: str = "") -> Experiment:
     lattice = {}
     for key in ("rows", "cols"):
         if key in lat:
-            lattice[key] = _int(f"{where}lattice.{key}", lat[key], 2, MAX_SIDE)
+            lattice[key] = _int(f"{where}lattice.{key}", lat[key], MIN_COLS if key == "cols" else 2, MAX_SIDE)
     n = lattice.get("rows", 5) * lattice.get("cols", 6)
     for key in ("source", "output"):
         if key in lat:

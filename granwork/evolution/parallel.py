@@ -36,7 +36,7 @@ def task_timeout() -> float:
 
 def _engine(name: str):
     if name not in _ENGINES:
-        from granwork.evaluate import make_engine
+        from granwork.evaluation import make_engine
         _ENGINES[name] = make_engine(name)
     return _ENGINES[name]
 
@@ -97,7 +97,7 @@ def evaluate_task(task: Task, engine=None) -> dict:
     error a material provokes (a bug), with the exception's type, so one bad material never stops
     a run (the run records it; the batch goes on).
     """
-    from granwork.evaluate import evaluate
+    from granwork.evaluation import evaluate
     from granwork.system.material import from_dict
     from granwork.system.model import Model
     _worker_hook()

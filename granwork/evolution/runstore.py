@@ -58,7 +58,7 @@ CHECKPOINT = "checkpoint.json"
 JOURNAL = "journal.jsonl"
 RESULTS = "run.h5"
 LOG = "evolve.log"
-FORMAT = "granwork.evolve.checkpoint"
+FORMAT = "granwork.evolution.checkpoint"
 FORMAT_VERSION = 1
 HOOK_ENV = "GRANWORK_EVOLVE_HOOK"
 

@@ -1,0 +1,129 @@
+"""Material -> engine -> gains -> fitness, with failures recorded, never raised.
+
+Every command goes through ``run_scene`` (relax, then drive a scene) and
+``granwork.measure.gains.gains`` (the run's gains, with the model's corrections), whichever
+engine: ``make_engine("lammps")`` (MD) or ``make_engine("linear")`` (frequency domain).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from granwork.errors import SimulationFailed
+from granwork.measure import gains as gains_mod
+from granwork.measure.score import CASES, WORST, gate_fitness, nandness
+from granwork.system.drive import Scene, full_scene, scene_omegas
+from granwork.system.material import Material
+from granwork.system.model import Model
+from granwork.system.state import Run
+
+
+@dataclass
+class Evaluation:
+    status: str  # "ok" | "failed"
+    reason: str | None = None
+    gains: dict[float, np.ndarray] = field(default_factory=dict)  # omega -> [4] in CASES order
+    seconds: float = 0.0
+    relaxed: np.ndarray | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+    def fitness(self, omega: float, gate: str = "nand", decimals: int | None = 2) -> float:
+        return gate_fitness(self.gains[omega], gate, decimals) if self.ok else WORST
+
+    def nandness(self, omega: float, decimals: int | None = 2) -> float:
+        return nandness(self.gains[omega], decimals) if self.ok else float("nan")
+
+
+def material_omegas(m: Material, model: Model, omegas: list[float] | None) -> list[float]:
+    if omegas:
+        return list(omegas)
+    return [m.omega if m.omega is not None else model.omega]
+
+
+def run_scene(engine, m: Material, model: Model, scene: Scene, tracked: list[int] | None = None,
+              packing=None) -> Run:
+    """Relax (unless ``packing`` is given) and drive ``scene``; the recorded window is lengthened
+    to the model's ``min_periods`` of the lowest driven frequency. Raises SimulationFailed."""
+    tracked = [m.output_index] if tracked is None else list(tracked)
+    model = model.for_omegas(m.lattice, scene_omegas(scene))
+    packing = packing if packing is not None else engine.relax(m, model)
+    return engine.drive(m, model, packing, scene, tracked)
+
+
+def engine_gains(engine, m: Material, model: Model, omegas: list[float],
+                 tracked: list[int] | None = None) -> tuple[dict[float, np.ndarray], np.ndarray]:
+    """Gains ``{omega: [4, k]}`` of the k tracked particles (default: the output) from one
+    relaxation and the four cases at every omega, and the relaxed positions ``[n, 2]``."""
+    run = run_scene(engine, m, model, full_scene(omegas), tracked)
+    return gains_mod.gains(m, run, omegas), run.relaxed
+
+
+def _checked(m: Material, engine, model: Model, omegas, scene: Scene) -> Evaluation:
+    t0 = time.perf_counter()
+    try:
+        run = run_scene(engine, m, model, scene)
+        gains = {w: g[:, 0] for w, g in gains_mod.gains(m, run, omegas).items()}
+        for w, g in gains.items():
+            if not np.all(np.isfinite(g)):
+                raise SimulationFailed(f"non-finite gain at omega {w:g}")
+    except SimulationFailed as err:
+        return Evaluation("failed", str(err), seconds=time.perf_counter() - t0)
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError) as err:
+        # a candidate the estimators cannot score must not stop a batch or an evolution
+        return Evaluation("failed", f"scoring failed: {err}", seconds=time.perf_counter() - t0)
+    return Evaluation("ok", None, gains, time.perf_counter() - t0, run.relaxed)
+
+
+def evaluate(m: Material, model: Model, omegas: list[float] | None = None, engine=None) -> Evaluation:
+    """Relax once, run the four cases at every omega, return the gains; never raises on a bad run."""
+    engine = engine or make_engine("lammps")
+    ws = material_omegas(m, model, omegas)
+    return _checked(m, engine, model, ws, full_scene(ws))
+
+
+def evaluate_simultaneous(m: Material, model: Model, omegas, engine=None) -> Evaluation:
+    """Like ``evaluate`` but with every omega in one run per case: the source and the inputs
+    carrying a 1 move with the sum of the sines, each gate read at its own frequency."""
+    from granwork.system.drive import Drive
+    ws = [float(w) for w in omegas]
+    if len(set(ws)) != len(ws):
+        raise ValueError(f"the frequencies must differ, got {ws}")
+    scene = tuple(Drive(c, ws[0], extra_omegas=ws[1:]) for c in CASES)
+    return _checked(m, engine or make_engine("lammps"), model, ws, scene)
+
+
+def make_engine(name: str):
+    """The engine named by ``--engine``: ``lammps`` (this process's one LAMMPS instance) or a new
+    ``linear`` one."""
+    if name == "lammps":
+        from granwork.md.engine import shared_engine
+        return shared_engine()
+    if name == "linear":
+        from granwork.linear.engine import LinearEngine
+        return LinearEngine()
+    raise ValueError(f"unknown engine {name!r}")
+
+
+def evaluation_record(ev: Evaluation, omega: float, decimals: int | None = 2) -> dict:
+    """The JSON line of ``granwork evaluate --json`` for one material at one omega."""
+    def clean(v: float):
+        return v if math.isfinite(v) else None
+    rec = {"status": ev.status, "reason": ev.reason}
+    if ev.ok:
+        g = ev.gains[omega]
+        rec["gains"] = {c: float(v) for c, v in zip(CASES, g)}
+        rec["fitness"] = clean(ev.fitness(omega, "nand", decimals))
+        rec["nandness"] = clean(ev.nandness(omega, decimals))
+    else:
+        rec["gains"] = None
+        rec["fitness"] = None
+        rec["nandness"] = None
+    rec["omega"] = omega
+    rec["seconds"] = round(ev.seconds, 6)
+    return rec
