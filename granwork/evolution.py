@@ -34,7 +34,7 @@ from . import objectives as objmod
 from .experiment import Experiment
 from .material import Material, from_dict
 from .parallel import Task
-from .runstore import RunFolder, append_results, dumps, hook, init_results, rebuild_results
+from .runstore import RunFolder, append_results, dumps, init_results, rebuild_results
 
 CONFIRM_ENGINE = "lammps"
 SCREEN_ENGINE = "linear"
@@ -218,7 +218,7 @@ class Evolution:
             ind = Individual(p["id"], p["parent"], p["clade"], p["age"], m, result_from_json(p["result"]))
             self._score(ind)
             self.population.append(ind)
-        rebuild_results(self.folder.results_path, self.header(), gens, self.k, self.n)
+        rebuild_results(self.folder.results_path, self.header(), gens, self.k, self.n, self.folder.on_event)
         self.folder.log(f"resumed at generation {self.generation} ({self.runner.kind}, {self.runner.workers} workers)")
 
     def _key_of(self, material: dict) -> str:
@@ -283,7 +283,7 @@ class Evolution:
                 todo[key] = Task(mdict, self.model.to_dict(), tuple(omegas), engine)
         fresh = {}
         if todo:
-            hook("evaluating", self.generation)
+            self.folder.on_event("evaluating", self.generation)
             results = self.runner.map(list(todo.values()))
             for key, res in zip(todo, results):
                 fresh[key] = res
@@ -378,7 +378,7 @@ class Evolution:
                   "seconds": round(time.perf_counter() - t0, 6), **self.counters}
         with self.interrupts.critical():
             self.journal_bytes = self.folder.append_journal(record)
-            append_results(self.folder.results_path, record, self.k, self.n)
+            append_results(self.folder.results_path, record, self.k, self.n, self.folder.on_event)
             self.folder.write_checkpoint(self.state())
         self._session_gens += 1
         self._progress(record)

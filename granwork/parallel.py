@@ -11,7 +11,6 @@ from __future__ import annotations
 import math
 import os
 import signal
-import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -49,46 +48,6 @@ class Task:
     engine: str  # "lammps" | "linear"
 
 
-WORKER_HOOK_ENV = "GRANWORK_WORKER_HOOK"
-_TASKS_DONE = 0
-
-
-def _worker_hook() -> None:
-    """``GRANWORK_WORKER_HOOK="exit@N[:rank=R][:once=FILE]"``: a worker process (an MPI rank other
-    than 0, or a pool process; with ``rank=R`` only MPI rank R) dies with ``os._exit(3)`` as it
-    starts its N-th task; with ``once=FILE`` only the first one to get there (FILE marks it).
-    Only the crash tests set it."""
-    global _TASKS_DONE
-    spec = os.environ.get(WORKER_HOOK_ENV)
-    if not spec:
-        return
-    _TASKS_DONE += 1
-    what, _, opts = spec.partition(":")
-    action, _, n = what.partition("@")
-    if action != "exit" or not n.isdigit() or _TASKS_DONE != int(n):
-        return
-    import multiprocessing
-    rank = None
-    if "mpi4py.MPI" in sys.modules:
-        rank = sys.modules["mpi4py.MPI"].COMM_WORLD.Get_rank()
-    want = once = None
-    for opt in opts.split(":"):
-        if opt.startswith("rank="):
-            want = opt[5:]
-        elif opt.startswith("once="):
-            once = opt[5:]
-    worker = (rank is not None and rank > 0 and (want is None or str(rank) == want)) or \
-             (rank is None and want is None and multiprocessing.parent_process() is not None)
-    if not worker:
-        return
-    if once is not None:  # only the first process to get here dies (its marker file says so)
-        try:
-            os.close(os.open(once, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
-        except FileExistsError:
-            return
-    os._exit(3)
-
-
 def evaluate_task(task: Task, engine=None) -> dict:
     """One material at every frequency of the task: a JSON-able result, never an exception.
 
@@ -100,7 +59,6 @@ def evaluate_task(task: Task, engine=None) -> dict:
     from .evaluate import evaluate
     from .material import from_dict
     from .model import Model
-    _worker_hook()
     t0 = time.perf_counter()
     try:
         eng = engine if engine is not None else _engine(task.engine)

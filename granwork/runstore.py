@@ -7,6 +7,8 @@
     journal.jsonl    one JSON line per generation with every candidate (the source of run.h5 and
                      of the evaluation cache); only its first ``journal_bytes`` bytes are valid
     evolve.log       human-readable log, one line per generation
+    .lock            while a process writes the run: flocked by it, holding its pid and host
+                     (one writer per folder; a second ``evolve`` into it is refused)
 
 Crash safety. Per generation the master (1) appends the generation's line to the journal and
 fsyncs it, (2) appends the generation to run.h5, (3) replaces checkpoint.json atomically
@@ -47,7 +49,6 @@ import errno
 import json
 import math
 import os
-import signal
 import tempfile
 import time
 from pathlib import Path
@@ -60,31 +61,26 @@ RESULTS = "run.h5"
 LOG = "evolve.log"
 FORMAT = "granwork.evolve.checkpoint"
 FORMAT_VERSION = 1
-HOOK_ENV = "GRANWORK_EVOLVE_HOOK"
+LOCK = ".lock"
 
 
-# --- fault injection for the crash tests ------------------------------------------------------
+# --- events --------------------------------------------------------------------------------
 
-def hook(point: str, generation: int) -> None:
-    """``GRANWORK_EVOLVE_HOOK="point@generation[:sleep=S]"[,...]``: SIGKILL (or sleep) here.
+def no_event(point: str, generation: int) -> None:
+    """The default ``on_event``: nothing happens."""
 
-    Points: ``evaluating`` (between two evaluations), ``journal`` (half a journal line written),
-    ``h5`` (inside the run.h5 append), ``checkpoint`` (temporary checkpoint written, not renamed),
-    ``rebuild`` (``--resume`` rebuilding run.h5, after generation g went into the temporary file),
-    ``probe`` (``probe=enospc``: the writability probe fails as on a full disk; generation ignored).
-    Only the crash tests set it.
-    """
-    spec = os.environ.get(HOOK_ENV)
-    if not spec:
-        return
-    for item in spec.split(","):
-        where, _, action = item.partition(":")
-        p, _, g = where.partition("@")
-        if p == point and g.isdigit() and int(g) == generation:
-            if action.startswith("sleep="):
-                time.sleep(float(action[6:]))
-            else:
-                os.kill(os.getpid(), signal.SIGKILL)
+
+# ``on_event(point, generation)`` is called at these moments of writing a run, so that a test can
+# stop the process exactly there (tests/faults.py kills it; production passes nothing):
+EVENTS = {
+    "evaluating": "between two evaluations (before a batch is handed to the runner)",
+    "journal": "half of the generation's journal line written",
+    "h5": "inside the run.h5 append (the id column written)",
+    "checkpoint": "temporary checkpoint written, not yet renamed",
+    "rebuild": "--resume rebuilding run.h5, generation g in the temporary file",
+    "probe": "the writability probe file opened, nothing written (generation -1); an OSError "
+             "raised here is the probe's",
+}
 
 
 # --- atomic files -----------------------------------------------------------------------------
@@ -102,13 +98,13 @@ def fsync_dir(folder: Path) -> None:
         os.close(fd)
 
 
-def write_atomic(path: Path, data: bytes, generation: int = -1) -> None:
+def write_atomic(path: Path, data: bytes, generation: int = -1, on_event=no_event) -> None:
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "wb") as f:
         f.write(data)
         f.flush()
         os.fsync(f.fileno())
-    hook("checkpoint", generation)
+    on_event("checkpoint", generation)
     os.replace(tmp, path)
     fsync_dir(path.parent)
 
@@ -134,7 +130,7 @@ class ResumeError(ValueError):
 PROBE_BYTES = 1 << 20  # a run's first generation needs more than this
 
 
-def probe_write(folder: Path) -> str | None:
+def probe_write(folder: Path, on_event=no_event) -> str | None:
     """Why ``folder`` cannot take a run (None: it can): a probe file of ``PROBE_BYTES`` is written,
     fsynced and removed, so a read-only or full file system is found before any computing
     (``os.access`` says yes to root on read-only file systems, and an empty file fits on a full one)."""
@@ -142,8 +138,7 @@ def probe_write(folder: Path) -> str | None:
     try:
         fd, name = tempfile.mkstemp(prefix=".granwork-probe-", dir=folder)
         with os.fdopen(fd, "wb") as f:
-            if "probe=enospc" in os.environ.get(HOOK_ENV, ""):
-                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+            on_event("probe", -1)
             f.write(b"\0" * PROBE_BYTES)
             f.flush()
             os.fsync(f.fileno())
@@ -162,9 +157,98 @@ def probe_write(folder: Path) -> str | None:
 
 # --- the folder -------------------------------------------------------------------------------
 
+class RunLocked(Exception):
+    """Another live process writes the run folder; ``holder`` is what its lock file says."""
+
+    def __init__(self, path: Path, holder: dict):
+        self.path = path
+        self.holder = holder
+        if holder.get("pid"):
+            who = f"process {holder['pid']} on {holder.get('host', '?')}"
+            since = f"since {holder['since']}; " if holder.get("since") else ""
+        else:  # it has the lock but has not written its name yet (or wrote something else)
+            who, since = "another process", ""
+        super().__init__(f"is being written by {who} ({since}wait for it to end, or stop it and then "
+                         f"granwork evolve --resume {path})")
+
+
+def _read_holder(fd: int) -> dict:
+    # the holder writes its name just after taking the lock: an empty file may be that moment
+    for _ in range(20):
+        raw = os.pread(fd, 4096, 0)
+        if raw:
+            try:
+                d = json.loads(raw.decode("utf-8"))
+                return d if isinstance(d, dict) else {}
+            except (UnicodeDecodeError, ValueError):
+                return {}
+        time.sleep(0.01)
+    return {}
+
+
 class RunFolder:
-    def __init__(self, path: str | Path):
+    """A run's folder. ``on_event(point, generation)`` is called at the moments listed in
+    ``EVENTS`` (crash tests only; the default does nothing)."""
+
+    def __init__(self, path: str | Path, on_event=None):
         self.path = Path(path)
+        self.on_event = on_event or no_event
+        self._lock_fd: int | None = None
+
+    @property
+    def lock_path(self) -> Path:
+        return self.path / LOCK
+
+    @property
+    def locked(self) -> bool:
+        """This process holds the folder's lock."""
+        return self._lock_fd is not None
+
+    def lock(self) -> None:
+        """Become the folder's one writer: an exclusive ``flock`` on ``RUN/.lock``, which then
+        holds this process's pid and host; ``RunLocked`` (naming the holder) if another process
+        has it. The folder must exist. The kernel drops a flock when its process dies, so a run
+        killed with SIGKILL never blocks its ``--resume``."""
+        import fcntl
+        import socket
+        while True:
+            fd = os.open(self.lock_path, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = _read_holder(fd)
+                os.close(fd)
+                raise RunLocked(self.path, holder) from None
+            except BaseException:
+                os.close(fd)
+                raise
+            # the holder before us may have removed the file between our open and our flock
+            # (``unlock``): a lock on a removed file locks nothing, so take the new one
+            try:
+                same = os.path.samestat(os.fstat(fd), os.stat(self.lock_path))
+            except FileNotFoundError:
+                same = False
+            if same:
+                break
+            os.close(fd)
+        holder = {"pid": os.getpid(), "host": socket.gethostname(),
+                  "since": time.strftime("%Y-%m-%d %H:%M:%S")}
+        data = (dumps(holder) + "\n").encode()
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, data, 0)
+        self._lock_fd = fd
+
+    def unlock(self) -> None:
+        """Give the lock up and remove its file (removed while still locked, so that a process
+        waiting on the old file sees that it is gone and takes a new one)."""
+        if self._lock_fd is None:
+            return
+        try:
+            self.lock_path.unlink()
+        except FileNotFoundError:  # the folder was removed (an interrupted start)
+            pass
+        os.close(self._lock_fd)
+        self._lock_fd = None
 
     @property
     def checkpoint_path(self) -> Path:
@@ -185,18 +269,19 @@ class RunFolder:
     def exists(self) -> bool:
         return self.checkpoint_path.exists()
 
-    def writable_problem(self) -> str | None:
-        """Why the run cannot be written here (None: it can). Creates nothing."""
+    def writable_problem(self, ignore: frozenset[str] = frozenset()) -> str | None:
+        """Why the run cannot be written here (None: it can); files named in ``ignore`` do not
+        make the folder non-empty. Creates nothing."""
         p = self.path.resolve()
         probe = p
         while not probe.exists():
             probe = probe.parent
         if not probe.is_dir():
             return f"{probe} is not a folder"
-        problem = probe_write(probe)
+        problem = probe_write(probe, self.on_event)
         if problem:
             return problem
-        if p.exists() and any(p.iterdir()):
+        if p.exists() and any(q.name not in ignore for q in p.iterdir()):
             return "exists and is not empty (use --resume to continue a run, or another --out)"
         return None
 
@@ -271,7 +356,7 @@ class RunFolder:
         return json.loads(self.checkpoint_path.read_text())
 
     def write_checkpoint(self, state: dict) -> None:
-        write_atomic(self.checkpoint_path, dumps(state).encode(), state.get("generation", -1))
+        write_atomic(self.checkpoint_path, dumps(state).encode(), state.get("generation", -1), self.on_event)
 
     # journal
     def append_journal(self, record: dict) -> int:
@@ -281,7 +366,7 @@ class RunFolder:
             half = len(line) // 2
             f.write(line[:half])
             f.flush()
-            hook("journal", record["generation"])
+            self.on_event("journal", record["generation"])
             f.write(line[half:])
             f.flush()
             os.fsync(f.fileno())
@@ -381,7 +466,7 @@ def init_results(path: Path, header: dict) -> None:
                 p.attrs[key] = value
 
 
-def append_results(path: Path, gen: dict, k: int, n: int) -> None:
+def append_results(path: Path, gen: dict, k: int, n: int, on_event=no_event) -> None:
     """Append one generation (a journal record) to run.h5."""
     import h5py
     cols = _columns(gen, k, n)
@@ -394,7 +479,7 @@ def append_results(path: Path, gen: dict, k: int, n: int) -> None:
             start = _append(ind, name, values)
             offset = start if offset is None else offset
             if name == "id":
-                hook("h5", g)
+                on_event("h5", g)
         gens = f.require_group("generations")
         _append(gens, "step", np.array([g], dtype=np.int32))
         _append(gens, "offset", np.array([offset], dtype=np.int64))
@@ -412,13 +497,14 @@ def append_results(path: Path, gen: dict, k: int, n: int) -> None:
         _append(t, "seconds", np.array([r["seconds"] for r in gen["pool"]], dtype=float))
 
 
-def rebuild_results(path: Path, header: dict, generations: list[dict], k: int, n: int) -> None:
+def rebuild_results(path: Path, header: dict, generations: list[dict], k: int, n: int,
+                    on_event=no_event) -> None:
     """run.h5 made again from journal records, into a temporary file that replaces it."""
     tmp = path.with_name(path.name + ".tmp")
     init_results(tmp, header)
     for gen in generations:
         append_results(tmp, gen, k, n)
-        hook("rebuild", gen["generation"])
+        on_event("rebuild", gen["generation"])
     with open(tmp, "rb") as f:
         os.fsync(f.fileno())
     os.replace(tmp, path)

@@ -46,11 +46,18 @@ def same(a, b):
             assert np.array_equal(x, y), key
 
 
+FAULTS = Path(__file__).resolve().with_name("faults.py")  # granwork with faults injected (tests only)
+
+
+def granwork_cmd(faults=False):
+    return [sys.executable, str(FAULTS)] if faults else [sys.executable, "-m", "granwork.cli"]
+
+
 def evolve(args, cwd, env_extra=None, mpi=0, check=True, timeout=120):
-    env = dict(os.environ)
-    env.pop("GRANWORK_EVOLVE_HOOK", None)
+    """``granwork evolve ARGS`` in a subprocess; through tests/faults.py if ``env_extra`` asks for faults."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("GRANWORK_FAULT_")}
     env.update(env_extra or {})
-    cmd = [sys.executable, "-m", "granwork.cli", "evolve", *args]
+    cmd = [*granwork_cmd(any(k.startswith("GRANWORK_FAULT_") for k in env_extra or {})), "evolve", *args]
     if mpi:
         cmd = [str(VENV_BIN / "mpiexec"), "-n", str(mpi), *cmd]
     p = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
@@ -95,7 +102,7 @@ def test_sigkill_anywhere_then_resume_is_identical(reference, tmp_path, kills):
     started = False
     for hook in kills:
         args = ["--resume", "run"] if started else SMALL + ["--out", "run"]
-        p = evolve(args, tmp_path, {"GRANWORK_EVOLVE_HOOK": hook}, check=False)
+        p = evolve(args, tmp_path, {"GRANWORK_FAULT_EVOLVE": hook}, check=False)
         assert p.returncode == -signal.SIGKILL, p.stderr
         started = (tmp_path / "run" / "checkpoint.json").exists()
         if started:  # the checkpoint is always whole (run.h5 may be torn: resume rebuilds it)
@@ -111,8 +118,8 @@ def test_sigkill_anywhere_then_resume_is_identical(reference, tmp_path, kills):
 
 
 def test_sigint_checkpoints_exits_130_and_resumes(reference, tmp_path):
-    env = dict(os.environ, GRANWORK_EVOLVE_HOOK="evaluating@3:sleep=60")
-    p = subprocess.Popen([sys.executable, "-m", "granwork.cli", "evolve", *SMALL, "--out", "run"], cwd=tmp_path,
+    env = dict(os.environ, GRANWORK_FAULT_EVOLVE="evaluating@3:sleep=60")
+    p = subprocess.Popen([*granwork_cmd(True), "evolve", *SMALL, "--out", "run"], cwd=tmp_path,
                          env=env, stderr=subprocess.PIPE, text=True)
     ck = tmp_path / "run" / "checkpoint.json"
     deadline = time.time() + 60

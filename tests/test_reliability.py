@@ -17,7 +17,7 @@ import pytest
 
 from granwork.parallel import Task, evaluate_task
 from granwork.runstore import RunFolder
-from test_evolve import SMALL, content, evolve, same
+from test_evolve import SMALL, content, evolve, granwork_cmd, same
 
 SOFT = {"stiffness": [1.0] * 30, "input1": 7, "input2": 20}
 STIFF = {"stiffness": [10.0] * 30, "input1": 7, "input2": 20}
@@ -135,7 +135,7 @@ def test_sigkill_at_ten_more_places_then_resume_is_identical(reference, tmp_path
     gen = -1
     for hook in KILL_SEQUENCE:
         args = ["--resume", "run"] if gen >= 0 else SMALL + ["--out", "run"]
-        p = evolve(args, tmp_path, {"GRANWORK_EVOLVE_HOOK": hook}, check=False)
+        p = evolve(args, tmp_path, {"GRANWORK_FAULT_EVOLVE": hook}, check=False)
         assert p.returncode == -signal.SIGKILL, (hook, p.stderr)
         gen = _consistent(run, gen)
     assert gen == 5  # the last kills were all in generation 6, after 5 was checkpointed
@@ -152,7 +152,6 @@ def test_sigkill_at_random_moments_then_resume_is_identical(reference, tmp_path)
     run = tmp_path / "run"
     gen, kills, places = -1, 0, set()
     env = dict(os.environ)
-    env.pop("GRANWORK_EVOLVE_HOOK", None)
     final = (reference / "journal.jsonl").stat().st_size
     for _ in range(40):
         args = ["--resume", "run"] if gen >= 0 else SMALL + ["--out", "run"]
@@ -195,8 +194,8 @@ def test_sigkill_at_random_moments_then_resume_is_identical(reference, tmp_path)
 # --- signals ----------------------------------------------------------------------------------
 
 def _start_and_signal(tmp_path, hook, sig, wait_gen):
-    env = dict(os.environ, GRANWORK_EVOLVE_HOOK=hook)
-    p = subprocess.Popen([sys.executable, "-m", "granwork.cli", "evolve", *SMALL, "--out", "run"], cwd=tmp_path,
+    env = dict(os.environ, GRANWORK_FAULT_EVOLVE=hook)
+    p = subprocess.Popen([*granwork_cmd(True), "evolve", *SMALL, "--out", "run"], cwd=tmp_path,
                          env=env, stderr=subprocess.PIPE, text=True)
     marker = tmp_path / "run" / ("checkpoint.json.tmp" if hook.startswith("checkpoint") else "checkpoint.json")
     deadline = time.time() + 60
@@ -230,14 +229,14 @@ def test_sigterm_checkpoints_exits_143(reference, tmp_path):
 
 def test_dead_pool_worker_is_replaced_and_the_run_is_identical(reference, tmp_path):
     hook = f"exit@3:once={tmp_path / 'died'}"  # one worker dies once, in its third evaluation
-    p = evolve(SMALL + ["--out", "run", "--workers", "2"], tmp_path, {"GRANWORK_WORKER_HOOK": hook}, timeout=180)
+    p = evolve(SMALL + ["--out", "run", "--workers", "2"], tmp_path, {"GRANWORK_FAULT_WORKER": hook}, timeout=180)
     assert (tmp_path / "died").exists()
     assert "Traceback" not in p.stderr
     same(content(reference / "run.h5"), content(tmp_path / "run" / "run.h5"))
 
 
 def test_pool_that_keeps_dying_stops_with_the_checkpoint_intact(reference, tmp_path):
-    p = evolve(SMALL + ["--out", "run", "--workers", "2"], tmp_path, {"GRANWORK_WORKER_HOOK": "exit@1"},
+    p = evolve(SMALL + ["--out", "run", "--workers", "2"], tmp_path, {"GRANWORK_FAULT_WORKER": "exit@1"},
                check=False, timeout=180)
     assert p.returncode == 1 and "Traceback" not in p.stderr, p.stderr
     assert len(p.stderr.strip().splitlines()) == 1 and "worker processes died" in p.stderr
@@ -249,7 +248,7 @@ def test_mpi_worker_rank_dies_then_resume_is_identical(reference, tmp_path):
     """A worker rank os._exit()s during generation 3's evaluations: mpiexec ends the job (the
     subprocess timeout guarantees the test never hangs); the checkpoint is whole and --resume
     (here serially) gives the uninterrupted run."""
-    p = evolve(SMALL + ["--out", "run"], tmp_path, {"GRANWORK_WORKER_HOOK": "exit@13:rank=1"}, mpi=3,
+    p = evolve(SMALL + ["--out", "run"], tmp_path, {"GRANWORK_FAULT_WORKER": "exit@13:rank=1"}, mpi=3,
                check=False, timeout=120)
     assert p.returncode != 0
     st = RunFolder(tmp_path / "run").check_resumable()
@@ -278,7 +277,7 @@ def test_mpi_master_does_not_wait_forever(monkeypatch):
 # --- the disk ---------------------------------------------------------------------------------
 
 def test_full_disk_found_before_computing(tmp_path):
-    p = evolve(SMALL + ["--out", "run"], tmp_path, {"GRANWORK_EVOLVE_HOOK": "probe=enospc"}, check=False)
+    p = evolve(SMALL + ["--out", "run"], tmp_path, {"GRANWORK_FAULT_EVOLVE": "probe=enospc"}, check=False)
     assert p.returncode == 2 and "full (No space left on device" in p.stderr and "--out" in p.stderr
     assert not (tmp_path / "run").exists()
 
@@ -301,7 +300,7 @@ def test_resume_on_a_full_disk_is_refused_untouched(reference, tmp_path):
     import shutil
     shutil.copytree(reference, tmp_path / "run")
     before = {p.name: p.read_bytes() for p in (tmp_path / "run").iterdir()}
-    p = evolve(["--resume", "run", "--generations", "8"], tmp_path, {"GRANWORK_EVOLVE_HOOK": "probe=enospc"},
+    p = evolve(["--resume", "run", "--generations", "8"], tmp_path, {"GRANWORK_FAULT_EVOLVE": "probe=enospc"},
                check=False)
     assert p.returncode == 2 and "--resume" in p.stderr and "full" in p.stderr
     assert {p.name: p.read_bytes() for p in (tmp_path / "run").iterdir()} == before

@@ -14,7 +14,7 @@ from ..experiment import DEFAULT_EXPERIMENT, ENGINES, builtin, load, with_overri
 from ..experiment import from_dict as experiment_from_dict
 from ..model import CONTACTS, DAMPING_SCHEMES, FIDELITIES, MIXINGS, SPECTRAL
 from ..material import from_dict as material_from_dict
-from ..runstore import CHECKPOINT, JOURNAL, LOG, RESULTS, ResumeError, RunFolder, probe_write
+from ..runstore import CHECKPOINT, JOURNAL, LOCK, LOG, RESULTS, ResumeError, RunFolder, RunLocked, probe_write
 from .common import finite_float, positive_float, positive_int
 
 EXAMPLES = """examples:
@@ -119,33 +119,79 @@ def _experiment(args):
         raise
 
 
-_OWN_FILES = {CHECKPOINT, JOURNAL, RESULTS, LOG, CHECKPOINT + ".tmp", RESULTS + ".tmp", ".write-test"}
+_OWN_FILES = frozenset({CHECKPOINT, JOURNAL, RESULTS, LOG, LOCK, CHECKPOINT + ".tmp", RESULTS + ".tmp",
+                        ".write-test"})
+
+
+def _lock(folder: RunFolder) -> None:
+    """One writer per run folder: a live one is named, exit 2 (a killed one holds nothing)."""
+    try:
+        folder.lock()
+    except RunLocked as err:
+        raise InputError(str(folder.path), str(err)) from None
+
+
+def _leftovers(folder: RunFolder) -> frozenset[str]:
+    """The file names that do not make ``folder`` taken: granwork's own, if they are all it holds
+    and there is no checkpoint (a start killed before its first one)."""
+    p = folder.path
+    if p.is_dir() and not folder.exists() and {q.name for q in p.iterdir()} <= _OWN_FILES:
+        return _OWN_FILES
+    return frozenset()
 
 
 def _fresh_folder(path: Path) -> RunFolder:
+    """The folder for a new run, locked: made, or empty, or holding only what a start killed
+    before its first checkpoint left (removed). Refused (exit 2), a folder is left as it was."""
     folder = RunFolder(path)
-    if path.exists() and path.is_dir() and not folder.exists():
-        # a start killed before its first checkpoint left only granwork's files: start again
-        if {p.name for p in path.iterdir()} <= _OWN_FILES:
-            for p in path.iterdir():
-                p.unlink()
-    problem = folder.writable_problem()
-    if problem:
-        raise InputError("--out", f"{path}: {problem}")
+    try:
+        if path.is_dir():  # locked before anything is written into it
+            try:
+                _lock(folder)
+            except OSError:
+                pass  # not writable: writable_problem says why
+        problem = folder.writable_problem(ignore=_leftovers(folder))
+        if problem:
+            raise InputError("--out", f"{path}: {problem}")
+        if not folder.locked:
+            folder.path.mkdir(parents=True, exist_ok=True)
+            try:
+                _lock(folder)
+            except OSError as err:
+                raise InputError("--out", f"{path}: cannot be locked ({err.strerror})") from None
+        if folder.exists():  # another start got its first checkpoint in before our lock
+            raise InputError("--out", f"{path}: exists and is not empty (use --resume to continue a run, "
+                             "or another --out)")
+        for q in path.iterdir():  # a start killed before its first checkpoint: start again
+            if q.name in _OWN_FILES and q.name != LOCK:
+                q.unlink()
+    except BaseException:
+        folder.unlock()
+        raise
     return folder
 
 
 def _resume_experiment(args):
+    """The experiment to continue and its folder, locked (a refusal leaves the folder as it was)."""
     folder = RunFolder(args.resume)
     if not folder.exists():
         raise InputError("--resume", f"{args.resume}: no {CHECKPOINT} here (not a granwork evolve run)")
     if args.experiment:
         raise InputError("--resume", "give either an experiment file or --resume RUN, not both")
+    _lock(folder)
+    try:
+        return _resume_checked(args, folder), folder
+    except BaseException:
+        folder.unlock()
+        raise
+
+
+def _resume_checked(args, folder: RunFolder):
     try:  # checkpoint and journal whole and in agreement, checked before anything is touched
         st = folder.check_resumable()
     except ResumeError as err:
         raise InputError("--resume", str(err)) from None
-    problem = probe_write(folder.path)
+    problem = probe_write(folder.path, folder.on_event)
     if problem:
         raise InputError("--resume", problem)
     for i, p in enumerate(st["population"]):
@@ -167,7 +213,7 @@ def _resume_experiment(args):
     if args.workers is not None:
         d["workers"] = args.workers
     try:
-        return experiment_from_dict(d), folder
+        return experiment_from_dict(d)
     except InputError as err:
         if err.field in ("generations", "workers"):
             raise InputError(f"--{err.field}", str(err).split(": ", 1)[1]) from None
@@ -181,14 +227,25 @@ def _check_engine(engine: str) -> None:
 
 
 def _master(args, mpi_runner=None) -> int:
-    from ..evolution import Evolution, Interrupts
-    from ..parallel import PoolRunner, SerialRunner, WorkerLost
+    """The master process (MPI rank 0 under mpiexec): it alone holds the run folder's lock, from
+    before the folder is first written to the end."""
     if args.resume:
         exp, folder = _resume_experiment(args)
     else:
         exp = _experiment(args)
+        _check_engine(exp.engine)
         folder = _fresh_folder(Path(args.out) if args.out else Path("runs") / exp.run_name())
-    _check_engine(exp.engine)
+    try:
+        if args.resume:
+            _check_engine(exp.engine)
+        return _evolve(args, exp, folder, mpi_runner)
+    finally:
+        folder.unlock()
+
+
+def _evolve(args, exp, folder: RunFolder, mpi_runner=None) -> int:
+    from ..evolution import Evolution, Interrupts
+    from ..parallel import PoolRunner, SerialRunner, WorkerLost
     out = None if args.quiet else sys.stderr
     notes = []
     if mpi_runner is not None:
