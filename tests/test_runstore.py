@@ -125,3 +125,32 @@ def test_check_resumable_reads_only_and_names_the_damage(tmp_path):
         with pytest.raises(runstore.ResumeError, match=message):
             folder.check_resumable()
         assert (folder.checkpoint_path.read_bytes(), folder.journal_path.read_bytes()) == before
+
+
+def test_on_event_is_called_at_every_writing_moment(tmp_path):
+    """The seam the crash tests kill through (tests/faults.py): each moment in EVENTS that the
+    folder's own writing reaches is reported with its generation; "evaluating" is the loop's."""
+    seen = []
+    folder = RunFolder(tmp_path, on_event=lambda point, g: seen.append((point, g)))
+    folder.append_journal(_gen(0))
+    folder.write_checkpoint({"generation": 0})
+    runstore.init_results(folder.results_path, HEADER)
+    runstore.append_results(folder.results_path, _gen(0), 2, 30, folder.on_event)
+    runstore.rebuild_results(folder.results_path, HEADER, [_gen(0), _gen(1)], 2, 30, folder.on_event)
+    assert folder.writable_problem() is None
+    assert seen == [("journal", 0), ("checkpoint", 0), ("h5", 0), ("h5", 0), ("rebuild", 0), ("h5", 1),
+                    ("rebuild", 1), ("probe", -1)]
+    assert {p for p, _ in seen} | {"evaluating"} == set(runstore.EVENTS)
+    seen.clear()
+    RunFolder(tmp_path).append_journal(_gen(1))  # the default does nothing
+    assert seen == []
+
+
+def test_probe_failing_as_on_a_full_disk(tmp_path):
+    import errno
+
+    def full(point, g):
+        if point == "probe":
+            raise OSError(errno.ENOSPC, "No space left on device")
+    assert "is full (No space left on device" in RunFolder(tmp_path / "run", on_event=full).writable_problem()
+    assert list(tmp_path.iterdir()) == []  # the probe file is removed
