@@ -503,7 +503,7 @@ def rebuild_results(path: Path, header: dict, generations: list[dict], k: int, n
     tmp = path.with_name(path.name + ".tmp")
     init_results(tmp, header)
     for gen in generations:
-        append_results(tmp, gen, k, n)
+        append_results(tmp, gen, k, n, on_event)
         on_event("rebuild", gen["generation"])
     with open(tmp, "rb") as f:
         os.fsync(f.fileno())

@@ -137,7 +137,7 @@ def test_on_event_is_called_at_every_writing_moment(tmp_path):
     runstore.init_results(folder.results_path, HEADER)
     runstore.append_results(folder.results_path, _gen(0), 2, 30, folder.on_event)
     runstore.rebuild_results(folder.results_path, HEADER, [_gen(0), _gen(1)], 2, 30, folder.on_event)
-    assert folder.writable_problem() is None
+    assert "not empty" in folder.writable_problem()  # it probed first
     assert seen == [("journal", 0), ("checkpoint", 0), ("h5", 0), ("h5", 0), ("rebuild", 0), ("h5", 1),
                     ("rebuild", 1), ("probe", -1)]
     assert {p for p, _ in seen} | {"evaluating"} == set(runstore.EVENTS)
