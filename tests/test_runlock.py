@@ -160,3 +160,33 @@ def test_sigkilled_writer_does_not_block_resume(reference, tmp_path):
     evolve(["--resume", "run"], tmp_path)
     same(content(reference / "run.h5"), content(run / "run.h5"))
     assert not (run / LOCK).exists()
+
+
+def test_under_mpiexec_rank_0_holds_the_lock(reference, tmp_path):
+    from test_evolve import VENV_BIN
+    release = tmp_path / "release"
+    env = dict(os.environ, GRANWORK_FAULT_EVOLVE=f"evaluating@3:wait={release}")
+    p = subprocess.Popen([str(VENV_BIN / "mpiexec"), "-n", "3", *granwork_cmd(True), "evolve", *SMALL, "--out", "run"],
+                         cwd=tmp_path, env=env, stderr=subprocess.PIPE, text=True)
+    run = tmp_path / "run"
+    try:
+        deadline = time.time() + 90
+        while time.time() < deadline and p.poll() is None:
+            ck = run / "checkpoint.json"
+            if ck.exists() and json.loads(ck.read_text())["generation"] == 2:
+                break
+            time.sleep(0.05)
+        pid = json.loads((run / LOCK).read_text())["pid"]
+        environ = dict(kv.split("=", 1) for kv in open(f"/proc/{pid}/environ").read().split("\0") if "=" in kv)
+        rank = next(environ[k] for k in ("PMI_RANK", "OMPI_COMM_WORLD_RANK", "PMIX_RANK") if k in environ)
+        assert rank == "0"
+        r = evolve(["--resume", "run"], tmp_path, check=False)
+        assert r.returncode == 2 and _refusal(pid).fullmatch(r.stderr), r.stderr
+        release.touch()
+        _, err = p.communicate(timeout=120)
+        assert p.returncode == 0, err
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    same(content(reference / "run.h5"), content(run / "run.h5"))
