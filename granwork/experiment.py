@@ -8,7 +8,7 @@
     generations = 500             # AFPO steps after the random initial population (generation 0)
     objectives = ["nand@10"]      # GATE@OMEGA, gates: nand and or nor xor xnor
     engine = "lammps"             # lammps | linear | auto (linear screens, MD confirms)
-    fidelity = "published"
+    fidelity = "published"        # accurate (the default), published or converged (granwork.model)
     workers = 1                   # local processes (under mpiexec the MPI ranks are the workers)
 
     [lattice]                     # optional
@@ -24,8 +24,8 @@
     phase_sigma = 0.3927
     output = false                # the output particle
 
-    [model]                       # optional overrides of the model (granwork.model.Model fields)
-    # amplitude = 1e-3, steps = 10000, damping = 1.0, ...
+    [model]                       # optional overrides of the model: any granwork.model.Model field,
+    # amplitude = 1e-3, steps = 10000, damping = 1.0, ...   checked by its Spec ("none" for a null)
 
     [selection]                   # optional: what AFPO's selection compares (reported F unchanged)
     fitness = "rounded"           # rounded (default: the published F, gains rounded to 2 decimals,
@@ -50,7 +50,7 @@ from .afpo import GenomeSpace
 from .errors import InputError
 from .geometry import Lattice
 from .material import MAX_SIDE
-from .model import CONTACTS, DAMPING_SCHEMES, FIDELITIES, MIXINGS, SPECTRAL, Model, model_for, validate
+from .model import DEFAULT_FIDELITY, FIDELITIES, SPECS, Model, apply, preset, validate
 from .objectives import DEFAULT_OBJECTIVES, Objective, parse_objectives, resolve
 
 ENGINES = ("lammps", "linear", "auto")
@@ -70,7 +70,7 @@ class Experiment:
     generations: int = 500
     objectives: tuple[str, ...] = DEFAULT_OBJECTIVES
     engine: str = "lammps"
-    fidelity: str = "published"
+    fidelity: str = DEFAULT_FIDELITY  # the paper's experiment files say "published"
     workers: int = 1
     out: str | None = None
     lattice: dict = field(default_factory=dict)
@@ -80,7 +80,8 @@ class Experiment:
 
     # --- derived -----------------------------------------------------------------------------
     def model_settings(self) -> Model:
-        return model_for(self.fidelity, **self.model)
+        """The preset ``fidelity`` with the ``[model]`` fields on top (a None there sets None)."""
+        return apply(preset(self.fidelity, "fidelity"), self.model, lambda key: f"model.{key}")
 
     def genome_space(self) -> GenomeSpace:
         ev = self.evolve
@@ -169,24 +170,6 @@ def _unknown(prefix: str, given: dict, allowed) -> None:
         raise InputError(f"{prefix}{extra[0]}", f"unknown key (allowed: {', '.join(sorted(allowed))})")
 
 
-# Model fields settable from [model]: their checker
-_MODEL_KEYS = {
-    "contact": lambda k, v: _str(k, v, CONTACTS),
-    "mixing": lambda k, v: _str(k, v, MIXINGS),
-    "damping_scheme": lambda k, v: _str(k, v, DAMPING_SCHEMES),
-    "spectral": lambda k, v: _str(k, v, SPECTRAL),
-    "omega": lambda k, v: _real(k, v, True),
-    "amplitude": lambda k, v: _real(k, v, True),
-    "phase": lambda k, v: _real(k, v),
-    "damping": lambda k, v: _real(k, v, True),
-    "mass": lambda k, v: _real(k, v, True),
-    "dt_ratio": lambda k, v: _real(k, v, True),
-    "dt": lambda k, v: _real(k, v, True),
-    "steps": lambda k, v: _int(k, v, 100),
-    "discard": lambda k, v: _real(k, v),
-    "rounding": lambda k, v: _int(k, v, 0, 12),
-    "fire_ftol": lambda k, v: _real(k, v, True),
-}
 _LATTICE_KEYS = ("rows", "cols", "source", "output")
 _EVOLVE_KEYS = ("omega", "omega_range", "omega_sigma", "phase", "phase_sigma", "output")
 _SELECTION_KEYS = ("fitness", "fill")
@@ -247,8 +230,8 @@ def from_dict(d: dict, where: str = "") -> Experiment:
             raise InputError(f"{where}evolve.omega_range", f"must be [lo, hi] with 0 < lo < hi, got {r!r}")
         evolve["omega_range"] = (float(r[0]), float(r[1]))
     mod = _table(f"{where}model", d.get("model", {}))
-    _unknown(f"{where}model.", mod, _MODEL_KEYS)
-    model = {k: _MODEL_KEYS[k](f"{where}model.{k}", v) for k, v in mod.items()}
+    _unknown(f"{where}model.", mod, SPECS)
+    model = {k: SPECS[k].check(v, f"{where}model.{k}") for k, v in mod.items()}
     sel = _table(f"{where}selection", d.get("selection", {}))
     _unknown(f"{where}selection.", sel, _SELECTION_KEYS)
     selection = {}

@@ -6,7 +6,9 @@ File format (the entries of ../shared/reference/*.json)::
      "rows": 5, "cols": 6, "source": 3, "output": 27,      # optional
      "omega": 10.0, "phase": 0.0}                           # optional drive overrides
 
-A file holding ``{"materials": [...]}`` is a batch. Recorded results that travel with a
+A file holding ``{"materials": [...]}`` is a batch. A material may carry how it was scored:
+``"model"`` and ``"objectives"`` (granwork.provenance), which ``evaluate``, ``render`` and the
+analyses use unless the command line says otherwise. Other recorded results that travel with a
 material (``fitness``, ``age``, ``gains``, ...) are accepted and ignored.
 """
 from __future__ import annotations
@@ -21,11 +23,13 @@ import numpy as np
 
 from .errors import InputError
 from .geometry import Lattice
+from .provenance import Scoring, parse as parse_scoring
 
 K_MIN, K_MAX = 1.0, 10.0
 MAX_SIDE = 200
 PHYSICS_KEYS = {"stiffness", "input1", "input2", "rows", "cols", "source", "output", "omega", "phase"}
-METADATA_KEYS = {"fitness", "age", "gains", "origin", "seconds", "name", "comment", "id", "objectives"}
+SCORING_KEYS = {"model", "objectives"}
+METADATA_KEYS = {"fitness", "age", "gains", "origin", "seconds", "name", "comment", "id"}
 
 
 @dataclass(frozen=True)
@@ -40,6 +44,8 @@ class Material:
     omega: float | None = None  # drive frequency carried by the material (evolved); None: the model's
     phase: float | None = None  # phase offset of input 2 against input 1, radians; None: the model's
     name: str = field(default="", compare=False)
+    # how the material was scored (its file's "model" and "objectives"); not part of the material
+    scoring: Scoring | None = field(default=None, compare=False)
 
     @property
     def lattice(self) -> Lattice:
@@ -70,6 +76,8 @@ class Material:
         for key in ("source", "output", "omega", "phase"):
             if getattr(self, key) is not None:
                 d[key] = getattr(self, key)
+        if self.scoring is not None:
+            d.update(self.scoring.to_dict())
         return d
 
     def with_(self, **changes) -> "Material":
@@ -110,9 +118,9 @@ def from_dict(d: Any, where: str = "") -> Material:
     """Validate one material dictionary. ``where`` prefixes field names in errors ("materials[3].")."""
     if not isinstance(d, dict):
         raise InputError(where.rstrip(".") or "material", "must be a JSON object with 'stiffness', 'input1', 'input2'")
-    unknown = sorted(set(d) - PHYSICS_KEYS - METADATA_KEYS)
+    unknown = sorted(set(d) - PHYSICS_KEYS - SCORING_KEYS - METADATA_KEYS)
     if unknown:
-        allowed = ", ".join(sorted(PHYSICS_KEYS))
+        allowed = ", ".join(sorted(PHYSICS_KEYS | SCORING_KEYS))
         raise InputError(f"{where}{unknown[0]}", f"unknown key (allowed: {allowed})")
     for key in ("stiffness", "input1", "input2"):
         if key not in d:
@@ -153,7 +161,7 @@ def from_dict(d: Any, where: str = "") -> Material:
     name = d.get("name", "")
     return Material(tuple(float(v) for v in ks), in1, in2, rows, cols, source, output,
                     None if omega is None else float(omega), None if phase is None else float(phase),
-                    name=str(name) if isinstance(name, str) else "")
+                    name=str(name) if isinstance(name, str) else "", scoring=parse_scoring(d, where))
 
 
 def _reject_constant(token: str):

@@ -7,7 +7,7 @@ settings; ``published`` reproduces the published simulator (REFERENCE.md) exactl
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from functools import lru_cache
 
 from .errors import InputError
@@ -24,74 +24,251 @@ DAMPING_SCHEMES = ("published", "half-step", "second-order")
 SPECTRAL = ("fft", "projection")
 
 
+class Spec:
+    """What one ``Model`` field admits: the single definition behind its command-line option
+    (``commands.common.add_model_options``), its ``[model]`` key in an experiment TOML and its key
+    in a material file's ``"model"`` object.
+
+    ``kind`` is str (one of ``choices``), float, int or bool; numbers may be bounded below and
+    above (``*_open``: the bound itself excluded). A ``nullable`` field also takes None: JSON
+    ``null``, or ``"none"`` on the command line and in TOML (which has no null)."""
+
+    def __init__(self, kind: type, help: str, choices: tuple = (), low: float | None = None,
+                 low_open: bool = False, high: float | None = None, high_open: bool = False,
+                 nullable: bool = False):
+        self.kind, self.help, self.choices = kind, help, tuple(choices)
+        self.low, self.low_open, self.high, self.high_open = low, low_open, high, high_open
+        self.nullable = nullable
+
+    def allowed(self) -> str:
+        if self.kind is str:
+            text = f"one of {', '.join(self.choices)}"
+        elif self.kind is bool:
+            text = "true or false"
+        else:
+            what = "an integer" if self.kind is int else "a finite number"
+            lo = None if self.low is None else f"{'>' if self.low_open else '>='} {self.low:g}"
+            hi = None if self.high is None else f"{'<' if self.high_open else '<='} {self.high:g}"
+            if lo and hi:
+                text = f"{what} in {'(' if self.low_open else '['}{self.low:g}, {self.high:g}{')' if self.high_open else ']'}"
+            else:
+                text = " ".join(x for x in (what, lo or hi) if x)
+        return text + (" or none" if self.nullable else "")
+
+    def check(self, value, label: str):
+        """``value`` (from JSON, TOML or ``parse``) as the field's Python value, or InputError(label)."""
+        if self.nullable and (value is None or value == "none"):
+            return None
+        bad = InputError(label, f"must be {self.allowed()}, got {value!r}")
+        if self.kind is str:
+            if not isinstance(value, str) or value not in self.choices:
+                raise bad
+            return value
+        if self.kind is bool:
+            if not isinstance(value, bool):
+                raise bad
+            return value
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise bad
+        if self.kind is int and not isinstance(value, int):
+            raise bad
+        try:
+            v = float(value)
+        except OverflowError:
+            raise bad from None
+        if not math.isfinite(v):
+            raise bad
+        if self.low is not None and (v <= self.low if self.low_open else v < self.low):
+            raise bad
+        if self.high is not None and (v >= self.high if self.high_open else v > self.high):
+            raise bad
+        return int(value) if self.kind is int else v
+
+    def parse(self, text: str, label: str):
+        """Command-line text -> the field's value, or InputError(label). A null stays the text
+        "none" (None means "not given" on a command line); ``check`` makes it None."""
+        if self.nullable and text.strip().lower() == "none":
+            return "none"
+        if self.kind in (int, float):
+            try:
+                value = int(text) if self.kind is int else float(text)
+            except ValueError:
+                raise InputError(label, f"must be {self.allowed()}, got {text!r}") from None
+            return self.check(value, label)
+        return self.check(text, label)
+
+
+def _f(default, kind: type, help: str, **spec):
+    return field(default=default, metadata={"spec": Spec(kind, help, **spec)})
+
+
 @dataclass(frozen=True)
 class Model:
-    contact: str = "harmonic"
-    mixing: str = "published"
-    damping_scheme: str = "published"
-    spectral: str = "fft"
-    omega: float = 10.0  # angular drive frequency, rad per time unit
-    amplitude: float = 1e-3
-    phase: float = 0.0  # phase of input 2 against input 1 and the source, radians
-    damping: float = 1.0  # B in -B v
-    mass: float = 1.0
-    dt_ratio: float = 40.0  # dt = D / dt_ratio, unless dt is given
-    dt: float | None = None
-    steps: int = 10_000  # samples of the run, step 0 included (the published 1e4)
-    discard: float = 0.5  # leading fraction of the samples dropped as transient
-    rounding: int | None = 2  # decimals the gains are rounded to before scoring (None: none)
-    fire_ftol: float = 1e-11  # relaxation stops when sum |F components| < fire_ftol (published)
-    warm_start: bool = False  # start the driven run on the linear steady state (granwork.warmstart)
-    linear_correction: bool = False  # add G_linear - G_linear,discrete to MD gains (granwork.discrete)
-    min_periods: float = 0.0  # lengthen the recorded window to this many periods of the lowest omega
+    """The model's fields. The defaults are the published simulator's (the ``published`` preset);
+    the commands start from the preset ``DEFAULT_FIDELITY`` instead (``model_for``).
+
+    The run's length is counted either in steps (``steps`` samples, the leading ``discard``
+    fraction dropped: the published 10,000 and 0.5, the same on every lattice) or in time units
+    (``settle`` dropped, then ``record`` kept, whatever dt the lattice gets): exactly one pair
+    is set. ``resolve(lattice)`` turns durations into steps; the engines work with steps."""
+    contact: str = _f("harmonic", str, "contact law", choices=CONTACTS)
+    mixing: str = _f("published", str, "stiffness of a contact from its two disks'", choices=MIXINGS)
+    damping_scheme: str = _f("published", str, "which velocity the viscous force -B v uses in velocity Verlet",
+                             choices=DAMPING_SCHEMES)
+    spectral: str = _f("fft", str, "amplitude estimator (fft: the published interpolated FFT)", choices=SPECTRAL)
+    omega: float = _f(10.0, float, "angular drive frequency, rad per time unit", low=0, low_open=True)
+    amplitude: float = _f(1e-3, float, "drive amplitude", low=0, low_open=True)
+    phase: float = _f(0.0, float, "phase of input 2 against input 1 and the source, radians")
+    damping: float = _f(1.0, float, "viscous coefficient B in -B v", low=0, low_open=True)
+    mass: float = _f(1.0, float, "disk mass", low=0, low_open=True)
+    dt_ratio: float = _f(40.0, float, "time step D / dt_ratio, unless dt is given", low=0, low_open=True)
+    dt: float | None = _f(None, float, "time step (none: D / dt_ratio)", low=0, low_open=True, nullable=True)
+    steps: int | None = _f(10_000, int, "samples of the run, step 0 included (none: from settle and record)",
+                           low=100, nullable=True)
+    discard: float | None = _f(0.5, float, "leading fraction of the samples dropped as transient",
+                               low=0, high=1, high_open=True, nullable=True)
+    settle: float | None = _f(None, float, "time units dropped as transient (with record: instead of steps)",
+                              low=0, nullable=True)
+    record: float | None = _f(None, float, "time units recorded after settle (with settle: instead of steps)",
+                              low=0, low_open=True, nullable=True)
+    rounding: int | None = _f(2, int, "decimals the gains are rounded to before scoring (none: unrounded)",
+                              low=0, high=12, nullable=True)
+    fire_ftol: float = _f(1e-11, float, "FIRE relaxation stops when sum |F components| < fire_ftol",
+                          low=0, low_open=True)
+    warm_start: bool = _f(False, bool, "start the driven run on the discrete linear steady state")
+    linear_correction: bool = _f(False, bool, "add G_linear - G_linear,discrete to MD gains")
+    min_periods: float = _f(0.0, float, "lengthen the recorded window to this many periods of the lowest omega",
+                            low=0)
 
     def timestep(self, lattice: Lattice) -> float:
         return self.dt if self.dt is not None else lattice.diameter / self.dt_ratio
 
+    def in_time_units(self) -> bool:
+        return self.settle is not None
+
+    def resolve(self, lattice: Lattice) -> "Model":
+        """This model counted in steps on ``lattice``: ``settle`` + ``record`` time units become
+        ``round((settle + record) / dt) + 1`` samples with the first ``round(settle / dt)``
+        discarded (the accuracy study's convention); a model in steps is returned as it is."""
+        if self.settle is None:
+            return self
+        dt = self.timestep(lattice)
+        start = int(round(self.settle / dt))
+        steps = int(round((self.settle + self.record) / dt)) + 1
+        return replace(self, steps=steps, discard=start / steps, settle=None, record=None)
+
     def record_start(self) -> int:
+        if self.steps is None:
+            raise ValueError("a model in time units has no step count: resolve(lattice) it first")
         return int(round(self.steps * self.discard))
 
     def for_omegas(self, lattice: Lattice, omegas) -> "Model":
-        """This model with the run lengthened, if needed, so that the recorded window holds
-        ``min_periods`` periods of the lowest of ``omegas`` (the settle time stays)."""
-        if not self.min_periods or not omegas:
-            return self
-        dt = self.timestep(lattice)
-        start = self.record_start()
-        need = math.ceil(self.min_periods * 2 * math.pi / (min(omegas) * dt))
-        if self.steps - start >= need:
-            return self
+        """This model on ``lattice`` (``resolve``), the run lengthened, if needed, so that the
+        recorded window holds ``min_periods`` periods of the lowest of ``omegas`` (the settle
+        time stays)."""
+        model = self.resolve(lattice)
+        if not model.min_periods or not omegas:
+            return model
+        dt = model.timestep(lattice)
+        start = model.record_start()
+        need = math.ceil(model.min_periods * 2 * math.pi / (min(omegas) * dt))
+        if model.steps - start >= need:
+            return model
         steps = start + need
-        return replace(self, steps=steps, discard=start / steps)
+        return replace(model, steps=steps, discard=start / steps)
 
     def to_dict(self) -> dict:
         return asdict(self)
 
 
+SPECS: dict[str, Spec] = {f.name: f.metadata["spec"] for f in fields(Model)}
+
+
+def option(key: str) -> str:
+    """The command-line option of a Model field: dt_ratio -> --dt-ratio."""
+    return "--" + key.replace("_", "-")
+_STEP_KEYS, _TIME_KEYS = ("steps", "discard"), ("settle", "record")
+
+
+def apply(base: Model, overrides: dict, label=lambda key: key) -> Model:
+    """``base`` with ``overrides`` (field -> value, None included: it sets None), each checked
+    against its ``Spec``; InputError names ``label(field)``.
+
+    Counting in steps and in time units exclude each other: steps or discard given switch a
+    model in time units to steps (discard, if not given, keeps its settle : record split);
+    settle or record given switch a model in steps to time units (then both are needed)."""
+    unknown = sorted(set(overrides) - set(SPECS))
+    if unknown:
+        raise InputError(label(unknown[0]), f"unknown model field (allowed: {', '.join(SPECS)})")
+    o = {k: SPECS[k].check(v, label(k)) for k, v in overrides.items()}
+    steps_given = [k for k in _STEP_KEYS if o.get(k) is not None]
+    time_given = [k for k in _TIME_KEYS if o.get(k) is not None]
+    if steps_given and time_given:
+        raise InputError(label(time_given[0]), f"counts the run in time units; {label(steps_given[0])} counts "
+                                               "it in steps: give one or the other")
+    if steps_given and base.in_time_units():
+        o.setdefault("settle", None)
+        o.setdefault("record", None)
+        if o.get("steps") is None:
+            raise InputError(label("discard"), f"the model counts time units ({label('settle')}, "
+                                               f"{label('record')}): give {label('steps')} too")
+        o.setdefault("discard", base.settle / (base.settle + base.record))
+    if time_given and not base.in_time_units():
+        o.setdefault("steps", None)
+        o.setdefault("discard", None)
+        for k in _TIME_KEYS:
+            if o.get(k) is None:
+                raise InputError(label(k), f"the model counts steps: give both {label('settle')} and "
+                                           f"{label('record')} to count time units")
+    model = replace(base, **o)
+    check_length(model, label)
+    return model
+
+
+def check_length(model: Model, label=lambda key: key) -> None:
+    """Exactly one way of counting the run: (steps, discard) or (settle, record)."""
+    by_steps = [model.steps is not None, model.discard is not None]
+    by_time = [model.settle is not None, model.record is not None]
+    if any(by_steps) and any(by_time):
+        k = _TIME_KEYS[by_time.index(True)]
+        raise InputError(label(k), f"must be none when {label('steps')} and {label('discard')} count the run")
+    if not all(by_steps) and not all(by_time):
+        missing = ([k for k, v in zip(_STEP_KEYS, by_steps) if not v] if any(by_steps) else
+                   [k for k, v in zip(_TIME_KEYS, by_time) if not v] if any(by_time) else ["steps"])
+        raise InputError(label(missing[0]), "is needed: the run is counted by steps and discard, or by "
+                                            "settle and record (time units)")
+
+
 FIDELITIES: dict[str, dict] = {
-    # exactly the published simulator's settings (REFERENCE.md); reproduces its numbers to 1e-6
+    # exactly the published simulator's settings (REFERENCE.md); reproduces its numbers to 1e-6:
+    # dt = D/40, 10,000 samples from rest, the first half discarded, on every lattice
     "published": {},
     # chosen from `granwork bench accuracy` (README, "Accuracy"): worst gain error <= 8e-4 of the
     # converged model over the linear-regime materials at omega 10 and 20, at a quarter of the
     # published steps. Second-order damping at the published dt, a start on the discrete linear
     # steady state, 4 time units settled, 2 fitted over whole periods, the linear part of the
-    # time-step error removed.
+    # time-step error removed. (On the 5 x 6 lattice: 2275 samples, the first 1516 discarded.)
     "accurate": dict(damping_scheme="second-order", dt_ratio=40.0, warm_start=True, linear_correction=True,
-                     steps=2275, discard=1516 / 2275, spectral="projection", min_periods=2.0),
-    # the definition of truth: second-order at D/640 from rest, 40 time units with 28 settled
-    "converged": dict(damping_scheme="second-order", dt_ratio=640.0, steps=242_601, discard=0.7,
-                      spectral="projection"),
+                     steps=None, discard=None, settle=4.0, record=2.0, spectral="projection", min_periods=2.0),
+    # the definition of truth (granwork.accuracy.truth): second-order at D/640 from rest, 40 time
+    # units with 28 settled
+    "converged": dict(damping_scheme="second-order", dt_ratio=640.0, steps=None, discard=None, settle=28.0,
+                      record=12.0, spectral="projection"),
 }
+# The preset every command starts from unless told otherwise (--fidelity, an experiment's
+# `fidelity`, a material file's "model"); the paper's experiment files say "published".
 DEFAULT_FIDELITY = "accurate"
 
 
-def model_for(fidelity: str = DEFAULT_FIDELITY, **overrides) -> Model:
-    """The preset ``fidelity`` with explicit overrides (``None`` values are ignored)."""
+def preset(fidelity: str = DEFAULT_FIDELITY, label: str = "--fidelity") -> Model:
     if fidelity not in FIDELITIES:
-        raise InputError("--fidelity", f"must be one of {', '.join(FIDELITIES)}, got {fidelity!r}")
-    settings = dict(FIDELITIES[fidelity])
-    settings.update({k: v for k, v in overrides.items() if v is not None})
-    return replace(Model(), **settings)
+        raise InputError(label, f"must be one of {', '.join(FIDELITIES)}, got {fidelity!r}")
+    return replace(Model(), **FIDELITIES[fidelity])
+
+
+def model_for(fidelity: str = DEFAULT_FIDELITY, **overrides) -> Model:
+    """The preset ``fidelity`` with explicit overrides (``None`` values are ignored: not given)."""
+    return apply(preset(fidelity), {k: v for k, v in overrides.items() if v is not None})
 
 
 @lru_cache(maxsize=64)
@@ -113,28 +290,18 @@ def stability_limit(lattice: Lattice, mixing: str, contact: str, mass: float) ->
 
 def validate(model: Model, lattice: Lattice, omegas: list[float] | None = None) -> None:
     """Refuse settings the simulation cannot honour, naming the option and the allowed range."""
-    if model.contact not in CONTACTS:
-        raise InputError("--contact", f"must be one of {', '.join(CONTACTS)}")
-    if model.mixing not in MIXINGS:
-        raise InputError("--mixing", f"must be one of {', '.join(MIXINGS)}")
-    if model.damping_scheme not in DAMPING_SCHEMES:
-        raise InputError("--damping-scheme", f"must be one of {', '.join(DAMPING_SCHEMES)}")
-    if model.spectral not in SPECTRAL:
-        raise InputError("--spectral", f"must be one of {', '.join(SPECTRAL)}")
-    for name, value in (("--amplitude", model.amplitude), ("--damping", model.damping),
-                        ("--mass", model.mass), ("--dt-ratio", model.dt_ratio)):
-        if not math.isfinite(value) or value <= 0:
-            raise InputError(name, f"must be a finite number > 0, got {value!r}")
+    given = model
+    for key, spec in SPECS.items():  # a Model built in code gets the checks its file or flags would
+        spec.check(getattr(model, key), option(key))
     if model.amplitude >= lattice.diameter:
         raise InputError("--amplitude", f"must be below the disk diameter {lattice.diameter:.4g}, got {model.amplitude!r}")
-    if model.dt is not None and (not math.isfinite(model.dt) or model.dt <= 0):
-        raise InputError("--dt", f"must be a finite number > 0, got {model.dt!r}")
-    if not math.isfinite(model.phase):
-        raise InputError("--phase", f"must be a finite number, got {model.phase!r}")
+    check_length(model, option)
     if model.linear_correction and model.damping_scheme == "published":
         raise InputError("--damping-scheme", "the linear correction needs half-step or second-order damping")
+    model = model.resolve(lattice)
     if model.steps < 100:
-        raise InputError("--steps", f"must be an integer >= 100, got {model.steps!r}")
+        raise InputError("--steps" if given.steps is not None else "--record",
+                         f"must give a run of at least 100 samples, got {model.steps!r}")
     if not 0 <= model.discard < 1 or model.steps - model.record_start() < 16:
         raise InputError("--discard", "must be in [0, 1) and leave at least 16 recorded samples")
     dt = model.timestep(lattice)

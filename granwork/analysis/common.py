@@ -149,9 +149,14 @@ def material_label(m: Material, path: str) -> Material:
 
 
 def material_and_model(args) -> tuple[Material, Model]:
-    """The command's material (named after its file) and model, from the parsed arguments."""
-    from ..commands.common import model_from_args
-    return material_label(one_material(args.material), args.material), model_from_args(args)
+    """The command's material (named after its file) and model: the options given, else the
+    material file's model and engine, else the defaults (``commands.common.model_from_args``).
+    ``args.engine`` is set to the engine chosen that way; the model is counted in steps on the
+    material's lattice."""
+    from ..commands.common import engine_from_args, model_from_args
+    m = material_label(one_material(args.material), args.material)
+    args.engine = engine_from_args(args, m)
+    return m, model_from_args(args, m).resolve(m.lattice)
 
 
 def material_model_omega(args) -> tuple[Material, Model, float]:

@@ -5,7 +5,7 @@ import argparse
 import math
 
 from ..errors import InputError
-from ..model import CONTACTS, DAMPING_SCHEMES, DEFAULT_FIDELITY, FIDELITIES, MIXINGS, SPECTRAL, model_for
+from ..model import DEFAULT_FIDELITY, FIDELITIES, SPECS, Model, apply, option, preset
 
 ENGINES = ("lammps", "linear")
 
@@ -46,31 +46,87 @@ def positive_int(name: str, minimum: int = 1):
     return parse
 
 
+class _Explicit(argparse.Action):
+    """Stores the value and notes that the option was given: a default of --fidelity or --engine
+    must not outrank a material file's own model (flag > material's model > default)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        setattr(namespace, self.dest, values)
+        given = set(getattr(namespace, "_explicit", set()))
+        setattr(namespace, "_explicit", given | {self.dest})
+
+
+def given(args: argparse.Namespace, dest: str) -> bool:
+    return dest in getattr(args, "_explicit", set())
+
+
+def _field_type(key: str):
+    spec = SPECS[key]
+
+    def parse(text: str):
+        try:
+            return spec.parse(text, option(key))
+        except InputError as err:
+            raise argparse.ArgumentTypeError(str(err)) from None
+    parse.__name__ = spec.kind.__name__  # argparse names the type in its messages
+    return parse
+
+
+def _field_help(key: str) -> str:
+    spec, published = SPECS[key], getattr(Model(), key)
+    shown = "none" if published is None else str(published).lower() if spec.kind is bool else f"{published:g}" \
+        if isinstance(published, float) else str(published)
+    return f"{spec.help}: {spec.allowed()}; the published model's: {shown}"
+
+
+def add_model_fields(g, omega: bool = True) -> None:
+    """One option per granwork.model.Model field, derived from its Spec; not given: None."""
+    for key, spec in SPECS.items():
+        if key == "omega" and not omega:
+            continue
+        flag = option(key)
+        if spec.kind is bool:
+            g.add_argument(flag, action=argparse.BooleanOptionalAction, default=None, help=_field_help(key))
+        elif spec.kind is str:
+            g.add_argument(flag, choices=spec.choices, default=None, help=_field_help(key))
+        else:
+            g.add_argument(flag, type=_field_type(key), default=None, metavar=spec.kind.__name__.upper(),
+                           help=_field_help(key))
+
+
 def add_model_options(p: argparse.ArgumentParser, omega: bool = True) -> None:
     g = p.add_argument_group("model")
-    g.add_argument("--fidelity", default=DEFAULT_FIDELITY, choices=list(FIDELITIES),
-                   help=f"preset of numerical settings (default: {DEFAULT_FIDELITY}; published: exactly the "
-                        "published simulator's; converged: the accuracy study's truth)")
-    g.add_argument("--engine", default="lammps", choices=list(ENGINES),
-                   help="lammps: molecular dynamics (default); linear: frequency-domain steady state")
-    if omega:
-        g.add_argument("--omega", type=positive_float("--omega"), help="angular drive frequency (default 10)")
-    g.add_argument("--amplitude", type=positive_float("--amplitude"), help="drive amplitude (default 1e-3)")
-    g.add_argument("--phase", type=finite_float("--phase"), help="phase of input 2 against input 1, radians (default 0)")
-    g.add_argument("--contact", choices=CONTACTS, help="contact law (default harmonic, as published)")
-    g.add_argument("--mixing", choices=MIXINGS, help="stiffness of a contact (default published)")
-    g.add_argument("--damping-scheme", choices=DAMPING_SCHEMES, help="where -B v enters the integrator")
-    g.add_argument("--spectral", choices=SPECTRAL, help="amplitude estimator (fft: published)")
-    g.add_argument("--dt", type=positive_float("--dt"), help="time step (default D/40)")
-    g.add_argument("--steps", type=positive_int("--steps", 100), help="samples per run (default 10000)")
-    g.add_argument("--damping", type=positive_float("--damping"), help="viscous coefficient B (default 1)")
+    g.add_argument("--fidelity", default=DEFAULT_FIDELITY, choices=list(FIDELITIES), action=_Explicit,
+                   help=f"preset of numerical settings (default: the material file's model, else {DEFAULT_FIDELITY}; "
+                        "published: exactly the published simulator's; converged: the accuracy study's truth)")
+    g.add_argument("--engine", default="lammps", choices=list(ENGINES), action=_Explicit,
+                   help="lammps: molecular dynamics; linear: frequency-domain steady state (default: the "
+                        "material file's engine, else lammps)")
+    add_model_fields(g, omega)
 
 
-def model_from_args(args: argparse.Namespace):
-    return model_for(args.fidelity, omega=getattr(args, "omega", None), amplitude=args.amplitude,
-                     phase=args.phase, contact=args.contact, mixing=args.mixing,
-                     damping_scheme=args.damping_scheme, spectral=args.spectral, dt=args.dt,
-                     steps=args.steps, damping=args.damping)
+def field_overrides(args: argparse.Namespace) -> dict:
+    """The Model fields given on the command line."""
+    return {k: getattr(args, k) for k in SPECS if getattr(args, k, None) is not None}
+
+
+def model_from_args(args: argparse.Namespace, material=None):
+    """The model of a command: ``--fidelity`` if given, else the material file's model, else the
+    default preset; then every field option given on top (flag > material's model > default)."""
+    scoring = getattr(material, "scoring", None)
+    if given(args, "fidelity") or scoring is None or scoring.model is None:
+        base = preset(args.fidelity)
+    else:
+        base = scoring.model
+    return apply(base, field_overrides(args), option)
+
+
+def engine_from_args(args: argparse.Namespace, material=None) -> str:
+    """``--engine`` if given, else the engine the material file says scored it, else lammps."""
+    scoring = getattr(material, "scoring", None)
+    if given(args, "engine") or scoring is None or scoring.engine is None:
+        return args.engine
+    return scoring.engine
 
 
 def require(cond: bool, field: str, message: str) -> None:

@@ -14,7 +14,7 @@ from ..gains import gains_from_signals
 from ..material import from_dict, load_materials, read_json
 from ..model import Model, validate
 from ..score import CASES
-from .common import add_model_options, model_from_args, positive_float
+from .common import add_model_options, engine_from_args, model_from_args, positive_float
 
 EXAMPLES = """examples:
   granwork evaluate ../shared/reference/single_nand_seed1.json --json
@@ -47,7 +47,8 @@ def _print_human(index: int, name: str, rec: dict, out=sys.stdout) -> None:
         return
     g = "  ".join(f"G{c}={rec['gains'][c]:.6f}" for c in CASES)
     m = rec["nandness"]
-    print(f"{label}: {g}  F={rec['fitness']:.2f}  M={'inf' if m is None else f'{m:.4g}'}  "
+    objectives = "".join(f"  {k}={v:.4g}" for k, v in rec.get("objectives", {}).items())
+    print(f"{label}: {g}  F={rec['fitness']:.2f}  M={'inf' if m is None else f'{m:.4g}'}{objectives}  "
           f"omega={rec['omega']:g}  {rec['seconds']:.3f} s", file=out)
 
 
@@ -103,20 +104,29 @@ def run(args) -> int:
     if args.batch and args.material:
         raise InputError("--batch", "give either MATERIAL or --batch FILE, not both")
     materials, _ = load_materials(source)
-    model = model_from_args(args)
     # Every material is checked before the first simulation, so bad input costs nothing.
     if args.omegas and args.omega:
         raise InputError("--omegas", "give either --omega W or --omegas W1 W2 ..., not both")
     if args.simultaneous and len(set(args.omegas or [])) < 2:
         raise InputError("--simultaneous", "needs at least two different frequencies in --omegas")
     plan = []
-    for m in materials:
-        ws = list(dict.fromkeys(args.omegas)) if args.omegas else [args.omega or m.omega or model.omega]
+    for m in materials:  # each with its own model: flags > the material file's model > defaults
+        model = model_from_args(args, m)
+        scoring = m.scoring
+        if args.omegas:
+            ws = list(dict.fromkeys(args.omegas))
+        elif args.omega:
+            ws = [args.omega]
+        elif scoring is not None and scoring.objectives:  # all at once, as the run scored them
+            ws = scoring.omegas(m.omega, model.omega)
+        else:
+            ws = [m.omega or model.omega]
         validate(model, m.lattice, ws)
-        plan.append((m, ws))
-    engine = make_engine(args.engine)
+        plan.append((m, model, ws, engine_from_args(args, m)))
+    engines = {}
     status = 0
-    for i, (m, ws) in enumerate(plan):
+    for i, (m, model, ws, engine_name) in enumerate(plan):
+        engine = engines.setdefault(engine_name, make_engine(engine_name))
         if args.simultaneous:
             from ..analysis.simultaneous import evaluate_simultaneous
             ev = evaluate_simultaneous(m, model, ws, engine)
@@ -126,6 +136,8 @@ def run(args) -> int:
             rec = evaluation_record(ev, w, model.rounding)
             if args.simultaneous:
                 rec["simultaneous"] = True
+            if m.scoring is not None and m.scoring.objectives:
+                rec["objectives"] = objective_values(ev, m, model, w)
             if args.json:
                 print(json.dumps(rec), flush=True)
             else:
@@ -133,3 +145,12 @@ def run(args) -> int:
         if not ev.ok:
             status = 1
     return status
+
+
+def objective_values(ev: Evaluation, m, model: Model, omega: float) -> dict:
+    """The material's own objectives measured at ``omega`` (label -> value), scored as a run
+    scores them (granwork.objectives.score); a failed evaluation scores WORST."""
+    from ..objectives import score
+    mine = [o for o in m.scoring.objectives if o.drive(m.omega, model.omega) == omega]
+    values, _ = score(mine, ev.gains if ev.ok else None, m.omega, model.omega, model.rounding)
+    return {o.label: float(v) for o, v in zip(mine, values)}

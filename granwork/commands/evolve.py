@@ -10,12 +10,12 @@ import sys
 from pathlib import Path
 
 from ..errors import InputError
-from ..experiment import DEFAULT_EXPERIMENT, ENGINES, builtin, load, with_overrides
+from ..experiment import DEFAULT_EXPERIMENT, ENGINES, SELECTION_FILLS, SELECTION_FITNESS, builtin, load, with_overrides
 from ..experiment import from_dict as experiment_from_dict
-from ..model import CONTACTS, DAMPING_SCHEMES, FIDELITIES, MIXINGS, SPECTRAL
+from ..model import DEFAULT_FIDELITY, FIDELITIES, SPECS
 from ..material import from_dict as material_from_dict
 from ..runstore import CHECKPOINT, JOURNAL, LOG, RESULTS, ResumeError, RunFolder, probe_write
-from .common import finite_float, positive_float, positive_int
+from .common import add_model_fields, positive_float, positive_int
 
 EXAMPLES = """examples:
   granwork evolve                                   # experiments/single_nand.toml: runs/single_nand-seed1
@@ -29,11 +29,12 @@ EXAMPLES = """examples:
 Ctrl-C (or SIGTERM) keeps the last completed generation and exits with status 130 (143)."""
 
 # CLI option -> (table, key) of the experiment
-_TOP = {"name": "name", "seed": "seed", "population": "population", "generations": "generations",
-        "objectives": "objectives", "engine": "engine", "fidelity": "fidelity", "workers": "workers"}
+_TOP = {"name": "name", "description": "description", "seed": "seed", "population": "population",
+        "generations": "generations", "objectives": "objectives", "engine": "engine", "fidelity": "fidelity", "workers": "workers"}
 _LATTICE = ("rows", "cols", "source", "output")
-_MODEL = ("omega", "amplitude", "phase", "contact", "mixing", "damping_scheme", "spectral", "dt", "steps",
-          "damping")
+_MODEL = tuple(SPECS)  # every Model field has its option (commands.common.add_model_fields)
+_SELECTION = {"selection_fitness": "fitness", "selection_fill": "fill"}
+_GENES = ("evolve", "omega_range", "omega_sigma", "phase_sigma")
 _RESUMABLE = ("generations", "workers")
 
 
@@ -44,6 +45,7 @@ def add_parser(sub):
     p.add_argument("--resume", metavar="RUN", help="continue the run in folder RUN from its last checkpoint")
     p.add_argument("--out", metavar="DIR", help="run folder (default runs/<name>-seed<seed>)")
     p.add_argument("--name", help="experiment name (names the default run folder)")
+    p.add_argument("--description", help="free text recorded with the run")
     p.add_argument("--seed", type=positive_int("--seed", 0), help="random seed")
     p.add_argument("--population", type=positive_int("--population", 2), help="population size")
     p.add_argument("--generations", type=positive_int("--generations", 1),
@@ -60,20 +62,21 @@ def add_parser(sub):
     g.add_argument("--output", type=positive_int("--output", 0), help="output particle (default the lattice's)")
     g.add_argument("--evolve", metavar="GENES", help="extra evolved genes, comma-separated: omega, phase, output")
     g.add_argument("--omega-range", metavar="LO,HI", help="range of an evolved omega (default 1,54)")
+    g.add_argument("--omega-sigma", type=positive_float("--omega-sigma"),
+                   help="mutation step of an evolved omega (default 1)")
+    g.add_argument("--phase-sigma", type=positive_float("--phase-sigma"),
+                   help="mutation step of an evolved phase, radians (default pi/8)")
     m = p.add_argument_group("model")
     m.add_argument("--engine", choices=ENGINES, help="lammps (MD, default), linear (frequency domain) or "
                    "auto (linear screens, MD confirms each generation's best and the final front)")
-    m.add_argument("--fidelity", choices=list(FIDELITIES), help="preset of numerical settings (default published)")
-    m.add_argument("--omega", type=positive_float("--omega"), help="drive frequency of a GATE without @OMEGA")
-    m.add_argument("--amplitude", type=positive_float("--amplitude"), help="drive amplitude (default 1e-3)")
-    m.add_argument("--phase", type=finite_float("--phase"), help="phase of input 2 against input 1, radians")
-    m.add_argument("--contact", choices=CONTACTS)
-    m.add_argument("--mixing", choices=MIXINGS)
-    m.add_argument("--damping-scheme", choices=DAMPING_SCHEMES)
-    m.add_argument("--spectral", choices=SPECTRAL)
-    m.add_argument("--dt", type=positive_float("--dt"))
-    m.add_argument("--steps", type=positive_int("--steps", 100))
-    m.add_argument("--damping", type=positive_float("--damping"))
+    m.add_argument("--fidelity", choices=list(FIDELITIES), help="preset of numerical settings (default: the "
+                   f"experiment's; an experiment without one: {DEFAULT_FIDELITY})")
+    add_model_fields(m)  # one option per Model field: the experiment's [model] keys
+    s = p.add_argument_group("selection")
+    s.add_argument("--selection-fitness", choices=SELECTION_FITNESS,
+                   help="[selection] fitness: what AFPO's selection compares (default rounded, the published)")
+    s.add_argument("--selection-fill", choices=SELECTION_FILLS,
+                   help="[selection] fill: how the population is refilled (default fronts)")
     return p
 
 
@@ -92,11 +95,14 @@ def _evolve_genes(args) -> dict:
         except ValueError:
             raise InputError("--omega-range", f"must be LO,HI, got {args.omega_range!r}") from None
         out["omega_range"] = [lo, hi]
+    for key in ("omega_sigma", "phase_sigma"):
+        if getattr(args, key) is not None:
+            out[key] = getattr(args, key)
     return out
 
 
 def _given(args) -> list[str]:
-    names = list(_TOP) + list(_LATTICE) + list(_MODEL) + ["evolve", "omega_range"]
+    names = list(_TOP) + list(_LATTICE) + list(_MODEL) + list(_SELECTION) + list(_GENES)
     return [n for n in names if getattr(args, n, None) is not None]
 
 
@@ -110,12 +116,14 @@ def _experiment(args):
         top["objectives"] = args.objectives
     lattice = {k: getattr(args, k) for k in _LATTICE}
     model = {k: getattr(args, k) for k in _MODEL}
+    selection = {key: getattr(args, opt) for opt, key in _SELECTION.items()}
     try:
-        return with_overrides(exp, top, lattice, _evolve_genes(args), model)
+        return with_overrides(exp, top, lattice, _evolve_genes(args), model, selection)
     except InputError as err:  # name the option rather than the key where one was given
-        key = err.field.split(".")[-1]
-        if getattr(args, key, None) is not None and not key.startswith("--"):
-            raise InputError(f"--{key.replace('_', '-')}", str(err).split(": ", 1)[1]) from None
+        table, _, key = err.field.rpartition(".")
+        opt = f"selection_{key}" if table.endswith("selection") else key
+        if getattr(args, opt, None) is not None and not key.startswith("--"):
+            raise InputError(f"--{opt.replace('_', '-')}", str(err).split(": ", 1)[1]) from None
         raise
 
 

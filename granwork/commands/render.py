@@ -11,7 +11,7 @@ from .. import __version__, render
 from ..errors import InputError
 from ..material import load_materials
 from ..model import validate
-from .common import add_model_options, model_from_args, positive_float
+from .common import add_model_options, given, model_from_args, positive_float
 
 EXAMPLES = """examples:
   granwork render best.json --out inputs/
@@ -46,11 +46,16 @@ def run(args) -> int:
     if batch and len(materials) != 1:
         raise InputError(args.material, f"holds {len(materials)} materials; render takes one")
     m = materials[0]
-    model = model_from_args(args)
-    omegas = args.omegas or [args.omega or m.omega or model.omega]
+    model = model_from_args(args, m)  # flags > the material file's model > defaults
+    if args.omegas or args.omega:
+        omegas = list(args.omegas or [args.omega])
+    elif m.scoring is not None and m.scoring.objectives:  # the frequencies the material was scored at
+        omegas = m.scoring.omegas(m.omega, model.omega)
+    else:
+        omegas = [m.omega or model.omega]
     validate(model, m.lattice, omegas)
     model = model.for_omegas(m.lattice, omegas)
-    if args.engine != "lammps":
+    if given(args, "engine") and args.engine != "lammps":
         raise InputError("--engine", "render writes LAMMPS inputs; use --engine lammps")
     out = Path(args.out)
     if out.exists() and not out.is_dir():

@@ -13,6 +13,8 @@ from ..afpo import knee, pareto_front
 from ..errors import InputError
 from ..objectives import parse_objective
 from ..runstore import CHECKPOINT, Run
+from ..model import Model, option
+from ..provenance import model_record
 from ..score import CASES
 from .common import open_run
 
@@ -25,8 +27,6 @@ The knee of a front with several objectives: each objective scaled to [0, 1] ove
 (its best and worst value there), the member nearest the utopia point (0, ..., 0); ties go to
 the lower id. With one objective the front is the single best individual."""
 
-# Model fields `granwork evaluate` has an option for
-_EVALUATE_FLAGS = ("amplitude", "phase", "contact", "mixing", "damping_scheme", "spectral", "dt", "steps", "damping")
 
 
 def add_parser(sub):
@@ -34,7 +34,10 @@ def add_parser(sub):
                        description=__doc__, epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("run", metavar="RUN", help="run folder (or its run.h5)")
     p.add_argument("--json", action="store_true", help="one JSON object")
-    p.add_argument("--best", metavar="FILE", help="write the best material (a granwork evaluate file) to FILE")
+    p.add_argument("--best", metavar="FILE", help="write the best material (a granwork evaluate file, with the "
+                   "run's model and objectives) to FILE")
+    p.add_argument("--front", metavar="FILE", help="write the final Pareto front as a batch of materials, each "
+                   "with the run's model and objectives, to FILE")
     return p
 
 
@@ -42,16 +45,36 @@ def _clean(v):
     return None if isinstance(v, float) and not math.isfinite(v) else v
 
 
+def _flag(key: str, value) -> list[str]:
+    if isinstance(value, bool):
+        return [option(key) if value else "--no-" + option(key)[2:]]
+    return [option(key), "none" if value is None else repr(value) if isinstance(value, float) else str(value)]
+
+
 def _evaluate_args(run: Run, engine: str, omega: float | None) -> list[str]:
+    """Options that make `granwork evaluate` score as the run did even without the file's model."""
     exp = run.experiment
     args = ["--engine", engine]
     args += ["--fidelity", exp.get("fidelity", "published")]  # always: the default may differ
     for key, value in sorted(exp.get("model", {}).items()):
-        if key in _EVALUATE_FLAGS:
-            args += [f"--{key.replace('_', '-')}", format(value, "g") if isinstance(value, float) else str(value)]
+        args += _flag(key, value)
     if omega is not None:
-        args += ["--omega", format(omega, "g")]
+        args += ["--omega", repr(float(omega))]
     return args
+
+
+def run_model(run: Run) -> Model:
+    """The model the run scored with (a run file written before a field existed gets its default)."""
+    return Model(**run.model)
+
+
+def material_file(run: Run, row: int) -> dict:
+    """One individual as a material file that re-evaluates to its record: the material, the run's
+    model with the engine that scored it, and its objectives (label -> recorded value)."""
+    d = run.material(row)
+    d["model"] = model_record(run_model(run), run.experiment.get("fidelity"), str(run.ind["engine"][row]))
+    d["objectives"] = {lab: _clean(float(v)) for lab, v in zip(run.objectives, run.ind["objectives"][row])}
+    return d
 
 
 def _member(run: Run, row: int) -> dict:
@@ -62,7 +85,7 @@ def _member(run: Run, row: int) -> dict:
             "objectives": {lab: _clean(float(v)) for lab, v in zip(run.objectives, ind["objectives"][row])},
             "gains": {lab: ({c: _clean(float(x)) for c, x in zip(CASES, g)}) for lab, g in
                       zip(run.objectives, ind["gains"][row])},
-            "material": run.material(row)}
+            "material": material_file(run, row)}
 
 
 def summarise(run: Run, checkpoint: dict | None = None) -> dict:
@@ -156,11 +179,14 @@ def run(args) -> int:
         except ValueError:
             checkpoint = None
     s = summarise(r, checkpoint)
-    if args.best:
-        try:
-            Path(args.best).write_text(json.dumps(s["best_material"], indent=1) + "\n")
-        except OSError as err:
-            raise InputError("--best", f"cannot write {args.best} ({err.strerror or err})") from None
+    front = {"materials": [m["material"] | {"id": m["id"], "age": m["age"], "gains": m["gains"]}
+                           for m in s["pareto_front"]]}
+    for flag, path, data in (("--best", args.best, s["best_material"]), ("--front", args.front, front)):
+        if path:
+            try:
+                Path(path).write_text(json.dumps(data, indent=1) + "\n")
+            except OSError as err:
+                raise InputError(flag, f"cannot write {path} ({err.strerror or err})") from None
     if args.json:
         print(json.dumps(s))
     else:
