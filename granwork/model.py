@@ -298,17 +298,17 @@ def validate(model: Model, lattice: Lattice, omegas: list[float] | None = None) 
     check_length(model, option)
     if model.linear_correction and model.damping_scheme == "published":
         raise InputError("--damping-scheme", "the linear correction needs half-step or second-order damping")
-    model = model.resolve(lattice)
-    if model.steps < 100:
-        raise InputError("--steps" if given.steps is not None else "--record",
-                         f"must give a run of at least 100 samples, got {model.steps!r}")
-    if not 0 <= model.discard < 1 or model.steps - model.record_start() < 16:
-        raise InputError("--discard", "must be in [0, 1) and leave at least 16 recorded samples")
     dt = model.timestep(lattice)
     limit = stability_limit(lattice, model.mixing, model.contact, model.mass)
     if dt >= limit:
         raise InputError("--dt", f"must be below the velocity-Verlet stability limit {limit:.6g} (2/omega_max of "
                                  f"the stiffest material, all k = 10, on this lattice), got {dt!r}")
+    model = model.resolve(lattice)
+    if model.steps < 100:
+        raise InputError("--steps" if given.steps is not None else "--record",
+                         f"with --settle give a run of at least 100 samples at dt = {dt:.6g}, got {model.steps}")
+    if not 0 <= model.discard < 1 or model.steps - model.record_start() < 16:
+        raise InputError("--discard", "must be in [0, 1) and leave at least 16 recorded samples")
     nyquist = math.pi / dt
     ext = model.for_omegas(lattice, [model.omega] + list(omegas or []))
     window = (ext.steps - ext.record_start()) * dt

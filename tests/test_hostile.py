@@ -671,7 +671,9 @@ def _hostile_files():
         files.append(("name", dict(GOOD, name=s)))  # accepted metadata: must not reach the input
         files.append(("comment", dict(GOOD, comment=s)))
         files.append(("origin", dict(GOOD, origin={"nested": [s, {"deeper": s}]})))
-        files.append(("fitness", dict(GOOD, fitness=s, age=s, gains={"00": s}, id=s, objectives=[s])))
+        files.append(("fitness", dict(GOOD, fitness=s, age=s, gains={"00": s}, id=s)))
+        files.append(("objectives", dict(GOOD, objectives=[s])))  # how it was scored: checked, refused
+        files.append(("model", dict(GOOD, model={"contact": s})))
         for key in ("stiffness", "input1", "input2", "rows", "cols", "source", "output", "omega", "phase"):
             files.append((key, dict(GOOD, **{key: s})))  # refused
         files.append(("stiffness[5]", dict(GOOD, stiffness=K30[:5] + [s] + K30[6:])))

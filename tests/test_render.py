@@ -59,5 +59,6 @@ def test_hostile_material_fields_cannot_inject_commands(tmp_path, best_seed1):
             m = from_dict(h)
         except InputError:
             continue
-        text = "\n".join(render.files(m, model_for(), [10.0]).values())
+        # render.files takes the model of the run (as the render command passes it): counted in steps
+        text = "\n".join(render.files(m, model_for().for_omegas(m.lattice, [10.0]), [10.0]).values())
         assert "shell" not in text and "include" not in text and "pwned" not in text
