@@ -31,7 +31,8 @@ def test_exported_names_resolve():
     for name in granwork.__all__:
         assert getattr(granwork, name) is not None, name
     # the function, not the module of the same stage
-    assert callable(granwork.evaluation) and callable(granwork.evolution)
+    from granwork import evaluation
+    assert granwork.evaluate is evaluation.evaluate and callable(granwork.evolve)
 
 
 def test_api_evaluate_matches_the_cli_path():

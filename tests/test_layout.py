@@ -85,7 +85,9 @@ def test_the_stages_import_downstream_only():
             j = stage(d)
             # one edge up, no cycle: the model's dt check needs the stiffest packing's top
             # frequency, which only the linear model's Hessian gives
-            allowed = (n, d) == ("granwork.system.model", "granwork.linear.packing")
+            # and a material file names the objectives it was scored on (GATE@OMEGA labels)
+            allowed = (n, d) in {("granwork.system.model", "granwork.linear.packing"),
+                                 ("granwork.system.provenance", "granwork.measure.objectives")}
             assert j is None or j <= i or allowed, f"{n} (stage {order[i]}) imports {d} (a later stage)"
             assert j is not None or not d.startswith("granwork.commands"), f"{n} imports the CLI ({d})"
 
