@@ -13,7 +13,7 @@ from . import __version__
 from .errors import InputError
 
 COMMANDS = ["evaluate", "render", "evolve", "summary", "bench", "response", "sweep", "map",
-            "robustness", "modes", "plot"]
+            "robustness", "modes", "plot", "polish"]
 
 
 class _Parser(argparse.ArgumentParser):

@@ -1,0 +1,123 @@
+"""granwork polish: local minimax optimisation of a material's gates with exact linear gradients,
+corrected and checked by MD every round (granwork.polish). Prints MD's scores first."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from ..analysis.common import jsonable, write_json
+from ..errors import InputError
+from ..material import load_materials
+from ..model import validate
+from ..objectives import Objective, parse_objectives
+from ..polish import polish
+from .common import add_model_options, model_from_args, positive_float, positive_int
+
+EXAMPLES = """examples:
+  granwork polish ../shared/reference/single_nand_seed1.json --json
+  granwork polish best.json --objectives nand@10,nand@20 --grid 0.1 --out polished.json
+
+--out writes the continuous result (with --grid: a {"materials": [continuous, grid]} batch), each
+with its MD fitness (the worst objective's published F) and the objective labels."""
+
+
+def add_parser(sub):
+    p = sub.add_parser("polish", help="gradient polish of a material's gates, checked by MD",
+                       description=__doc__, epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("material", metavar="MATERIAL", help="material JSON (from a batch, --index picks one)")
+    p.add_argument("--index", type=positive_int("--index", 0), default=0,
+                   help="which material of a {\"materials\": [...]} file (default 0, the first)")
+    p.add_argument("--objectives", default="nand",
+                   help="comma-separated GATE@OMEGA list as in evolve (default: nand at the material's omega)")
+    p.add_argument("--grid", type=positive_float("--grid"), metavar="STEP",
+                   help="then a grid-aware search on this stiffness grid (the published genome: 0.1)")
+    p.add_argument("--rounds", type=positive_int("--rounds"), default=12,
+                   help="MD-checked rounds of the continuous polish (default 12)")
+    p.add_argument("--iterations", type=positive_int("--iterations"), default=8,
+                   help="SLSQP iterations per round, between MD refreshes of the offset (default 8)")
+    p.add_argument("--out", metavar="FILE", help="write the polished material JSON")
+    p.add_argument("--json", action="store_true", help="one JSON object: before and after, MD first")
+    add_model_options(p)
+    return p
+
+
+def _material(args):
+    materials, batch = load_materials(args.material)
+    if args.index >= len(materials):
+        raise InputError("--index", f"must be below the {len(materials)} material(s) of {args.material}, "
+                                    f"got {args.index}")
+    return materials[args.index]
+
+
+def _summary(res, labels) -> dict:
+    out = {}
+    for engine in ("md", "linear"):  # MD first: it is the result
+        rec = {"before": res.before[engine].to_dict(labels), "after": res.after[engine].to_dict(labels)}
+        if res.grid:
+            rec["grid_rounded"] = res.grid["rounded"][engine].to_dict(labels)
+            rec["grid"] = res.grid["after"][engine].to_dict(labels)
+        out[engine] = rec
+    out["material"] = res.material.to_dict()
+    if res.grid:
+        out["grid_step"] = res.grid["step"]
+        out["grid_material"] = res.grid["material"].to_dict()
+    out.update(seconds=round(res.seconds, 3), md_runs=res.md_runs, linear_runs=res.linear_runs,
+               history=res.history)
+    return out
+
+
+def _print_human(summary: dict, labels, out=sys.stdout) -> None:
+    keys = ["before", "after"] + (["grid_rounded", "grid"] if "grid" in summary["md"] else [])
+    for engine in ("md", "linear"):
+        for key in keys:
+            s = summary[engine][key]
+            if s["status"] != "ok":
+                print(f"{engine:6s} {key:12s} FAILED", file=out)
+                continue
+            per = "  ".join(f"{lab}: F={s['objectives'][lab]['F']:.2f} ({s['objectives'][lab]['minimax']:.4f})"
+                            for lab in labels)
+            print(f"{engine:6s} {key:12s} F={s['F']:.2f}  {per}", file=out)
+    print(f"{summary['seconds']:.1f} s, {summary['md_runs']} MD and {summary['linear_runs']} linear evaluations",
+          file=out)
+
+
+def run(args) -> int:
+    if args.engine != "lammps":
+        raise InputError("--engine", "polish checks every round with MD: only lammps is allowed (the linear "
+                                     "engine is what it optimises)")
+    m = _material(args)
+    model = model_from_args(args)
+    # a spec without @OMEGA is the material's drive frequency: name it (nand -> nand@10)
+    objectives = tuple(Objective(o.gate, o.drive(m.omega, model.omega))
+                       for o in parse_objectives(args.objectives, "--objectives"))
+    if len(set(objectives)) < len(objectives):
+        raise InputError("--objectives", "lists one gate twice at the same frequency")
+    omegas = list(dict.fromkeys(o.omega for o in objectives))
+    validate(model, m.lattice, omegas)
+    if args.grid is not None and not 1e-3 <= args.grid <= 9:
+        raise InputError("--grid", f"must be a step in [0.001, 9], got {args.grid!r}")
+    if args.out:
+        out = Path(args.out)
+        if out.is_dir() or not out.parent.is_dir():
+            raise InputError("--out", f"{out}: must be a file in an existing folder")
+    labels = [o.label for o in objectives]
+    res = polish(m, model, objectives, rounds=args.rounds, steps=args.iterations, grid=args.grid)
+    summary = _summary(res, labels)
+    if args.out:
+        def entry(material, score, name):
+            return material.to_dict() | {"fitness": score.key[0] if score.gains is not None else None,
+                                         "objectives": labels, "origin": "granwork polish", "name": name}
+        main = entry(res.material, res.after["md"], "continuous")
+        if res.grid:
+            data = {"materials": [main, entry(res.grid["material"], res.grid["after"]["md"],
+                                              f"grid {res.grid['step']:g}")]}
+        else:
+            data = main
+        write_json(Path(args.out), data)
+    if args.json:
+        print(json.dumps(summary, default=jsonable))
+    else:
+        _print_human(summary, labels)
+    return 0 if res.after["md"].gains is not None else 1

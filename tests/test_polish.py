@@ -1,0 +1,94 @@
+"""granwork polish: MD-checked gradient polish of real materials, its epigraph, its grid and its CLI."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from granwork import cli
+from granwork import polish as P
+from granwork.material import from_dict
+from granwork.model import model_for
+from granwork.objectives import parse_objectives
+
+SEED1 = "../shared/reference/single_nand_seed1.json"
+
+
+@pytest.fixture(scope="module")
+def polished(best_seed1):
+    """The best published seed-1 NAND (MD F = 0.15), polished briefly with the grid search."""
+    m = from_dict(best_seed1)
+    return P.polish(m, model_for(), parse_objectives("nand@10"), rounds=3, steps=5, grid=0.1)
+
+
+def test_polish_improves_md_fitness(polished):
+    before, after = polished.before["md"], polished.after["md"]
+    assert before.key[0] == pytest.approx(0.15)
+    assert after.key[0] < before.key[0]  # the published (rounded) F, scored by MD
+    assert after.minimax.max() < before.minimax.max() - 0.01
+    k = np.array(polished.material.stiffness)
+    assert np.all((k >= 1) & (k <= 10))
+    # the reported scores are MD's: rescore the result independently
+    from granwork.evaluate import evaluate
+    ev = evaluate(polished.material, model_for(), [10.0])
+    np.testing.assert_allclose(ev.gains[10.0], after.gains[0], rtol=0, atol=1e-12)
+    assert polished.md_runs >= 4  # the start, the split start and every round
+
+
+def test_grid_result_is_on_the_grid_and_no_worse_than_rounding(polished):
+    g = polished.grid
+    k = np.array(g["material"].stiffness)
+    np.testing.assert_array_equal(k, np.round(k, 1))
+    assert g["after"]["md"].key <= g["rounded"]["md"].key
+
+
+def test_epigraph_constraints_hold_at_a_round(best_seed1):
+    m = from_dict(best_seed1)
+    p = P._Problem(m, model_for(rounding=None), parse_objectives("nand@10,nand@20"))
+    k0 = P._split_equal_neighbours(p, m.k)
+    g0 = p.linear_gains(k0, False)[0]
+    offset = np.random.default_rng(2).normal(scale=0.01, size=g0.shape)  # any offset: a shifted target
+    k, t = P._round(p, k0, offset, trust=0.5, steps=30)
+    assert np.all(np.abs(k - k0) <= 0.5 + 1e-12) and np.all((k >= 1) & (k <= 10))
+    g = p.linear_gains(k, False)[0]
+    err = np.abs(p.targets - g - offset)
+    # |target - G - D| <= t for every objective and case, to SLSQP's constraint tolerance
+    assert np.all(err <= t + 1e-5)
+    assert t <= np.abs(p.targets - g0 - offset).max()
+
+
+def test_snap():
+    k = np.array([6.1000000000000005, 0.97, 10.04, 3.449999, 3.45001])
+    np.testing.assert_array_equal(P.snap(k, 0.1), [6.1, 1.0, 10.0, 3.4, 3.5])
+    np.testing.assert_array_equal(P.snap(np.array([1.2, 9.9]), 0.5), [1.0, 10.0])
+
+
+@pytest.mark.parametrize("argv, field", [
+    ([SEED1, "--objectives", "nandd@10"], "--objectives"),
+    ([SEED1, "--objectives", "nand@10,nand@10"], "--objectives"),
+    ([SEED1, "--engine", "linear"], "--engine"),
+    ([SEED1, "--index", "50"], "--index"),
+    ([SEED1, "--grid", "20"], "--grid"),
+    ([SEED1, "--out", "/nonexistent/dir/x.json"], "--out"),
+    (["/nonexistent.json"], "/nonexistent.json"),
+])
+def test_bad_input_is_one_line_exit_2(argv, field, capsys, monkeypatch):
+    from pathlib import Path
+    monkeypatch.chdir(Path(__file__).resolve().parents[1])
+    assert cli.main(["polish", *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("granwork: error: ") and field in err
+
+
+def test_cli_json_md_first_and_out(tmp_path, capsys, monkeypatch):
+    from pathlib import Path
+    monkeypatch.chdir(Path(__file__).resolve().parents[1])
+    out = tmp_path / "polished.json"
+    assert cli.main(["polish", SEED1, "--rounds", "1", "--iterations", "3", "--json", "--out", str(out)]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert list(d)[:2] == ["md", "linear"]
+    assert set(d["md"]) == {"before", "after"} and d["md"]["before"]["objectives"]["nand@10"]["F"] == 0.15
+    written = json.loads(out.read_text())
+    m = from_dict(written)  # a valid material file
+    assert written["fitness"] == d["md"]["after"]["F"] and list(m.stiffness) == d["material"]["stiffness"]
