@@ -12,12 +12,13 @@ import time
 import numpy as np
 import pytest
 
-from granwork import linear as L
-from granwork import lineargrad as LG
-from granwork.geometry import Lattice
-from granwork.linear_engine import LinearEngine
-from granwork.material import from_dict
-from granwork.model import Model
+from granwork.linear import packing as L
+from granwork.evaluation import engine_gains
+from granwork.linear import gradient as LG
+from granwork.system.geometry import Lattice
+from granwork.linear.engine import LinearEngine
+from granwork.system.material import from_dict
+from granwork.system.model import Model
 
 OMEGAS = np.array([10.0, 20.0])
 PHASE = 0.3
@@ -157,7 +158,7 @@ def test_material_wrapper_matches_engine(best_seed1):
     model = Model()
     eng = LinearEngine()
     g, jac = LG.material_gains_and_jacobian(m, model, [10.0, 20.0], engine=eng)
-    maps, _ = eng.gains(m, model, [10.0, 20.0])
+    maps, _ = engine_gains(eng, m, model, [10.0, 20.0])
     np.testing.assert_array_equal(g, np.stack([maps[10.0][:, 0], maps[20.0][:, 0]]))
     assert jac.shape == (2, 4, 30)
 

@@ -8,9 +8,9 @@ import pytest
 
 from granwork import cli
 from granwork import polish as P
-from granwork.material import from_dict
-from granwork.model import model_for
-from granwork.objectives import parse_objectives
+from granwork.system.material import from_dict
+from granwork.system.model import model_for
+from granwork.measure.objectives import parse_objectives
 
 SEED1 = "../shared/reference/single_nand_seed1.json"
 
@@ -30,7 +30,7 @@ def test_polish_improves_md_fitness(polished):
     k = np.array(polished.material.stiffness)
     assert np.all((k >= 1) & (k <= 10))
     # the reported scores are MD's: rescore the result independently
-    from granwork.evaluate import evaluate
+    from granwork.evaluation import evaluate
     ev = evaluate(polished.material, model_for(), [10.0])
     np.testing.assert_allclose(ev.gains[10.0], after.gains[0], rtol=0, atol=1e-12)
     assert polished.md_runs >= 4  # the start, the split start and every round

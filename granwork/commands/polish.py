@@ -1,5 +1,5 @@
 """granwork polish: local minimax optimisation of a material's gates with exact linear gradients,
-corrected and checked by MD every round (granwork.polish). Prints MD's scores first."""
+corrected and checked by MD every round (granwork.design.polish). Prints MD's scores first."""
 from __future__ import annotations
 
 import argparse
@@ -7,13 +7,13 @@ import json
 import sys
 from pathlib import Path
 
-from ..analysis.common import jsonable, write_json
-from ..errors import InputError
-from ..material import load_materials
-from ..model import validate
-from ..objectives import Objective, parse_objectives
-from ..polish import polish
-from .common import add_model_options, model_from_args, positive_float, positive_int
+from granwork.analysis.common import jsonable, write_json
+from granwork.errors import InputError
+from granwork.system.material import load_materials
+from granwork.system.model import validate
+from granwork.measure.objectives import Objective, parse_objectives
+from granwork.design.polish import polish
+from granwork.commands.common import add_model_options, model_from_args, positive_float, positive_int
 
 EXAMPLES = """examples:
   granwork polish ../shared/reference/single_nand_seed1.json --json

@@ -1,6 +1,6 @@
 """Exact gradients of the linear engine's gains: implicit differentiation plus an adjoint.
 
-The linear gains (granwork.linear.linear_gain_maps) are G_c = |z_c| / denom_c with z_c the x
+The linear gains (granwork.linear.packing.linear_gain_maps) are G_c = |z_c| / denom_c with z_c the x
 amplitude of the output in case c, from
 
     A(omega) u_f = -K_fp u_p,    A = K_ff - omega^2 M + i omega B,
@@ -37,7 +37,7 @@ one on the whole diagonal. An optimiser that separates equal disks therefore see
 gradient did not predict; off the diagonal the published law is the series law and the gradient
 is exact.
 
-DOF order as in granwork.linear: ``x0, y0, x1, y1, ...``.
+DOF order as in granwork.linear.packing: ``x0, y0, x1, y1, ...``.
 """
 from __future__ import annotations
 
@@ -46,8 +46,8 @@ import scipy.linalg
 import scipy.sparse
 import scipy.sparse.linalg
 
-from . import linear
-from .linear import CASES
+from granwork.linear import packing as linear
+from granwork.linear.packing import CASES
 
 
 def pair_stiffness_partials(ki: np.ndarray, kj: np.ndarray, mixing: str = "published"):
@@ -94,7 +94,7 @@ def gains_and_jacobian(pos, k, diameter, lx, ly, source, input1, input2, output,
                        contact="harmonic", wrt_omega=False, wrt_phase=False):
     """Gains ``[n_omega, 4]`` at ``output`` and their Jacobian ``[n_omega, 4, n_params]``.
 
-    Same arguments and gains as ``granwork.linear.linear_gains`` (``pos`` ``[n, 2]`` relaxed for
+    Same arguments and gains as ``granwork.linear.packing.linear_gains`` (``pos`` ``[n, 2]`` relaxed for
     ``k`` ``[n]``; ``omegas`` ``[n_omega]``). Parameters, in order: the ``n`` disk stiffnesses,
     then (``wrt_omega``) the drive frequency (row w: dG[w]/d omega at omegas[w]), then
     (``wrt_phase``) the phase of input 2. The relaxed packing moves with k: its derivative is
@@ -212,10 +212,10 @@ def gains_and_jacobian(pos, k, diameter, lx, ly, source, input1, input2, output,
 def material_gains_and_jacobian(m, model, omegas, engine=None, wrt_omega=False, wrt_phase=False):
     """:func:`gains_and_jacobian` for a ``Material`` under a ``Model``, the packing relaxed (and
     cached) by ``engine`` (a ``LinearEngine``; a new one when None). Gains ``[n_omega, 4]``
-    equal ``LinearEngine.gains``; Jacobian ``[n_omega, 4, n (+1 omega) (+1 phase)]``."""
-    from .linear_engine import LinearEngine
+    equal the linear engine's (``granwork.evaluation.engine_gains``); Jacobian ``[n_omega, 4, n (+1 omega) (+1 phase)]``."""
+    from granwork.linear.engine import LinearEngine
     engine = engine or LinearEngine()
-    pos = engine.relax(m, model)
+    pos = engine.relax(m, model).relaxed
     lat = m.lattice
     phase = m.phase if m.phase is not None else model.phase
     return gains_and_jacobian(pos, m.k, lat.diameter, lat.lx, lat.ly, m.source_index, m.input1, m.input2,

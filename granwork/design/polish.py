@@ -5,14 +5,14 @@ use to a gradient. The polish minimises the epigraph form of the minimax on unro
 
     min t  s.t.  -t <= t_jc - (G_jc(k) + D_jc) <= t  for every objective j and case c,  1 <= k <= 10,
 
-with G the linear engine's gains (exact Jacobian from granwork.lineargrad) and D = G_MD - G_linear
+with G the linear engine's gains (exact Jacobian from granwork.linear.gradient) and D = G_MD - G_linear
 at the last point MD scored: the MD-minus-linear offset, refreshed after every round of a few SLSQP
 iterations, so that what improves is the MD gate. Each round is confined to a trust box around its
 start; a round whose end MD scores worse is rejected and the box halved. MD (the caller's engine,
 LAMMPS by default) scores every round: the result is the best material MD has seen.
 
 ``mixing = "published"``: k_ij = k_i for two equal disks in contact, a jump to ~k/2 as soon as they
-differ (granwork.lineargrad). The continuous polish starts with exactly equal neighbours moved
+differ (granwork.linear.gradient). The continuous polish starts with exactly equal neighbours moved
 apart by 1e-6 (the published law is then the series law there, smooth); MD scores that start too,
 and the original stays a candidate, so a polish never reports worse than its input.
 
@@ -29,12 +29,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import minimize
 
-from . import lineargrad
-from .evaluate import evaluate
-from .linear_engine import LinearEngine
-from .material import K_MAX, K_MIN, Material
-from .model import Model
-from .score import GATES, gate_fitness
+from granwork.linear import gradient as lineargrad
+from granwork.evaluation import engine_gains, evaluate
+from granwork.linear.engine import LinearEngine
+from granwork.system.material import K_MAX, K_MIN, Material
+from granwork.system.model import Model
+from granwork.measure.score import GATES, gate_fitness
 
 TRUST0 = 1.0  # first trust box half-width in k; MD decides whether it was too large
 TRUST_MIN = 1e-3
@@ -120,7 +120,7 @@ class _Problem:
             g, jac = lineargrad.material_gains_and_jacobian(m, self.model, self.omegas, self.linear)
             out = g[self.rows], jac[self.rows]
         else:
-            maps, _ = self.linear.gains(m, self.model, self.omegas)
+            maps, _ = engine_gains(self.linear, m, self.model, self.omegas)
             out = np.stack([maps[w][:, 0] for w in self.drives]), None
         self._last = (key, out)
         return out
@@ -139,8 +139,8 @@ def _split_equal_neighbours(problem: _Problem, k: np.ndarray) -> np.ndarray:
     (the published law's jump is taken once, at the start, where MD scores it)."""
     if problem.model.mixing != "published":
         return k
-    from . import linear
-    pos = problem.linear.relax(problem.at(k), problem.model)
+    from granwork.linear import packing as linear
+    pos = problem.linear.relax(problem.at(k), problem.model).relaxed
     lat = problem.material.lattice
     i, j, *_ = linear.contacts(pos, lat.diameter, lat.lx, lat.ly)
     if not np.any(k[i] == k[j]):
@@ -180,11 +180,11 @@ def _round(problem: _Problem, k0: np.ndarray, offset: np.ndarray, trust: float, 
 def polish(material: Material, model: Model, objectives, rounds: int = 12, steps: int = 8,
            grid: float | None = None, md_engine=None, linear_engine=None, max_seconds: float = math.inf,
            log=None) -> PolishResult:
-    """Polish ``material``'s stiffnesses for ``objectives`` (``granwork.objectives.Objective``).
+    """Polish ``material``'s stiffnesses for ``objectives`` (``granwork.measure.objectives.Objective``).
 
     ``rounds`` MD-checked rounds of at most ``steps`` SLSQP iterations each (the offset refreshed
     between rounds); ``grid`` (e.g. 0.1) adds the grid-aware search. ``md_engine``: the checking
-    engine handed to ``granwork.evaluate.evaluate`` (None: the shared LAMMPS engine).
+    engine handed to ``granwork.evaluation.evaluate`` (None: the shared LAMMPS engine).
     ``log(row)`` is called with each history row.
     """
     t_start = time.perf_counter()
