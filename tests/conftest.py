@@ -1,19 +1,15 @@
 import json
-import os
 from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parent.parent
-SHARED = Path(os.environ.get("GRANWORK_SHARED", REPO.parent / "shared"))
-REFERENCE = SHARED / "reference"
+# Everything the tests compare against lives in the repository (tests/data/README.md says where it
+# comes from), so a fresh clone needs nothing beside it.
+DATA = Path(__file__).resolve().parent / "data"
 
 
 def reference(name: str):
-    path = REFERENCE / name
-    if not path.exists():
-        pytest.fail(f"reference data {path} is missing (set GRANWORK_SHARED to the shared/ folder)")
-    return json.loads(path.read_text())
+    return json.loads((DATA / name).read_text())
 
 
 @pytest.fixture(scope="session")

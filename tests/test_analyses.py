@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import re
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,9 +23,9 @@ from granwork.model import model_for
 from granwork.render import Drive
 from granwork.score import CASES
 
-REF = Path(__file__).resolve().parents[2] / "shared" / "reference" / "single_nand_seed1.json"
-if not REF.exists():
-    REF = Path("/work/shared/reference/single_nand_seed1.json")
+from conftest import DATA
+
+REF = DATA / "single_nand_seed1.json"
 SAME = 1e-9
 
 

@@ -5,7 +5,7 @@ import sys
 
 import pytest
 
-from conftest import REFERENCE
+from conftest import DATA
 
 
 def granwork(*args, cwd=None):
@@ -25,10 +25,10 @@ def test_evaluate_json_line(tmp_path, best_seed1):
 
 
 def test_batch_keeps_input_order():
-    r = granwork("evaluate", "--batch", str(REFERENCE / "reference_gains.json"), "--json", "--engine", "linear")
+    r = granwork("evaluate", "--batch", str(DATA / "reference_gains.json"), "--json", "--engine", "linear")
     assert r.returncode == 0, r.stderr
     lines = [json.loads(x) for x in r.stdout.splitlines()]
-    ref = json.loads((REFERENCE / "reference_gains.json").read_text())["materials"]
+    ref = json.loads((DATA / "reference_gains.json").read_text())["materials"]
     assert len(lines) == len(ref)
     assert [round(x["gains"]["00"], 1) for x in lines] == [round(m["gains"]["10"][0], 1) for m in ref]
 

@@ -11,9 +11,9 @@ import pytest
 from granwork import cli, figures
 from granwork.material import from_dict
 
-REF = Path(__file__).resolve().parents[2] / "shared" / "reference" / "single_nand_seed1.json"
-if not REF.exists():
-    REF = Path("/work/shared/reference/single_nand_seed1.json")
+from conftest import DATA
+
+REF = DATA / "single_nand_seed1.json"
 PNG = b"\x89PNG\r\n\x1a\n"
 
 

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,9 +10,9 @@ import pytest
 from granwork import linear as L
 from granwork.geometry import Lattice
 
-REF = Path(__file__).resolve().parents[2] / "shared" / "reference" / "relaxed_positions.json"
-if not REF.exists():  # checkout outside /work/main
-    REF = Path("/work/shared/reference/relaxed_positions.json")
+from conftest import DATA
+
+REF = DATA / "relaxed_positions.json"
 # inputs of the three materials of relaxed_positions.json, from reference_gains.json
 INPUTS = [(29, 2), (0, 16), (10, 23)]
 LAT = Lattice(5, 6)

@@ -83,9 +83,9 @@ def test_batch_errors_name_the_entry(tmp_path):
 
 
 def test_reference_files_load_with_their_metadata():
-    from conftest import REFERENCE
+    from conftest import DATA
     for name in ("single_nand_seed1.json", "single_nand_seed2.json", "reference_gains.json"):
-        mats, batch = load_materials(REFERENCE / name)
+        mats, batch = load_materials(DATA / name)
         assert batch and len(mats) >= 10
 
 
