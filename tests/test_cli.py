@@ -3,9 +3,14 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from conftest import DATA
+from granwork.evaluate import evaluate, make_engine
+from granwork.material import from_dict
+from granwork.model import DEFAULT_FIDELITY, model_for
+from granwork.score import CASES
 
 
 def granwork(*args, cwd=None):
@@ -30,7 +35,17 @@ def test_batch_keeps_input_order():
     lines = [json.loads(x) for x in r.stdout.splitlines()]
     ref = json.loads((DATA / "reference_gains.json").read_text())["materials"]
     assert len(lines) == len(ref)
-    assert [round(x["gains"]["00"], 1) for x in lines] == [round(m["gains"]["10"][0], 1) for m in ref]
+    got = np.array([[x["gains"][c] for c in CASES] for x in lines])
+    eng = make_engine("linear")
+    own = np.array([evaluate(from_dict(m), model_for(DEFAULT_FIDELITY), [10.0], eng).gains[10.0] for m in ref])
+    # every two materials differ (the closest pair, two seed-2 siblings, by 3e-4), so any
+    # reordering breaks the exact equality below
+    apart = np.abs(own[:, None] - own[None]).max(axis=-1) + np.eye(len(own))
+    assert apart.min() > 1e-4
+    np.testing.assert_array_equal(got, own)  # line i is material i
+    # and material i is the published one: the linear engine is within 0.012 of the published
+    # simulator on these (its time step and FFT estimator, not the order)
+    assert np.abs(got - np.array([m["gains"]["10"] for m in ref])).max() < 0.02
 
 
 @pytest.mark.parametrize("args, field", [
