@@ -127,6 +127,24 @@ def test_steady_state_solves_the_equation(ref):
     np.testing.assert_array_equal(u[2 * np.array(ports) + 1], 0)
 
 
+def _dense_gains(H, i1, i2, omega, mass=1.0, b=1.0, amp=1e-3):
+    """The four gains at OUT by one dense complex solve per case, written here from the equation
+    of motion m x'' = -H x - b x' with the ports' x prescribed (A sin(omega t) when on) and their
+    y held: x = Im(u e^{i omega t}) gives (H_ff - omega^2 m + i omega b) u_f = -H_fp u_p."""
+    n2 = H.shape[0]
+    ports = [SRC, i1, i2]
+    fixed = sorted(2 * p + a for p in ports for a in (0, 1))
+    free = [q for q in range(n2) if q not in fixed]
+    a = H[np.ix_(free, free)] + (1j * omega * b - omega**2 * mass) * np.eye(len(free))
+    out = []
+    for bits in ((0, 0), (0, 1), (1, 0), (1, 1)):
+        up = np.zeros(n2, complex)
+        up[2 * SRC], up[2 * i1], up[2 * i2] = amp, amp * bits[0], amp * bits[1]
+        uf = np.linalg.solve(a, -H[free] @ up)
+        out.append(abs(uf[free.index(2 * OUT)]) / (amp * (1 + sum(bits))))
+    return np.array(out)
+
+
 def test_cases_superpose_and_maps_match_gains(ref):
     d, lx, ly, mats = ref
     k, pos = mats[0]
@@ -139,6 +157,7 @@ def test_cases_superpose_and_maps_match_gains(ref):
     gains = L.linear_gains(pos, k, d, lx, ly, SRC, i1, i2, OUT, 10.0)
     assert maps.shape == (4, len(k)) and gains.shape == (4,)
     np.testing.assert_array_equal(maps[:, OUT], gains)
+    np.testing.assert_allclose(gains, _dense_gains(H, i1, i2, 10.0), rtol=1e-12)
     np.testing.assert_allclose(maps[:, SRC], 1 / np.array([1, 2, 2, 3]))  # a port shows its drive
     both = L.linear_gains(pos, k, d, lx, ly, SRC, i1, i2, OUT, [10.0, 20.0])
     np.testing.assert_array_equal(both[0], gains)
