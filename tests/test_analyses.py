@@ -251,12 +251,49 @@ def test_modes_hold_ports_and_gap():
 
 # ----------------------------------------------------------------------------- simultaneous
 
+def _summed_drive_gains_in_time(m, model, relaxed, omegas, t_settle=30.0, periods=10):
+    """Gains at each omega of the linearised packing driven by the SUM of the drives, from a time
+    integration (scipy's DOP853) of m x'' = -H x - B x' with the ports' x prescribed, started at
+    rest; each omega's amplitude is a least-squares fit of [1, cos, sin] at every omega over
+    whole periods of the lowest one after ``t_settle`` (transients decay as e^{-B t / 2m}: 3e-7)."""
+    from scipy.integrate import solve_ivp
+    from granwork import linear
+    lat = m.lattice
+    H = linear.hessian(relaxed, m.k, lat.diameter, lat.lx, lat.ly, model.mixing, model.contact)
+    ports = [m.source_index, m.input1, m.input2]
+    free = np.setdiff1d(np.arange(2 * m.n), [2 * p + a for p in ports for a in (0, 1)])
+    hff, hfp = H[np.ix_(free, free)], H[np.ix_(free, 2 * np.array(ports))]
+    t_end = t_settle + periods * 2 * np.pi / min(omegas)
+    t = np.linspace(t_settle, t_end, 4000)
+    basis = np.column_stack([np.ones_like(t)] + [f(w * t) for w in omegas for f in (np.cos, np.sin)])
+    out = free.tolist().index(2 * m.output_index)
+    gains = {w: [] for w in omegas}
+    for bits in ((0, 0), (0, 1), (1, 0), (1, 1)):
+        amp = model.amplitude * np.array([1.0, *bits])
+
+        def rhs(_, z, amp=amp):
+            x, v = z[:len(free)], z[len(free):]
+            xp = amp * sum(np.sin(w * _) for w in omegas)
+            return np.concatenate([v, (-hff @ x - hfp @ xp - model.damping * v) / model.mass])
+
+        sol = solve_ivp(rhs, (0.0, t_end), np.zeros(2 * len(free)), method="DOP853", rtol=1e-10, atol=1e-16,
+                        t_eval=t)
+        c = np.linalg.lstsq(basis, sol.y[out], rcond=None)[0]
+        for j, w in enumerate(omegas):
+            gains[w].append(np.hypot(c[1 + 2 * j], c[2 + 2 * j]) / amp.sum())
+    return {w: np.array(g) for w, g in gains.items()}
+
+
 def test_simultaneous_linear_is_superposition(best, model):
+    """The linear engine's simultaneous gains (both frequencies in one drive) against a time
+    integration of the linearised packing under the summed drive: superposition, checked."""
     eng = make_engine("linear")
     ev = simultaneous.evaluate_simultaneous(best, model, [10.0, 20.0], eng)
-    sep = evaluate(best, model, [10.0, 20.0], engine=eng)
+    assert ev.ok, ev.reason
+    truth = _summed_drive_gains_in_time(best, model, ev.relaxed, [10.0, 20.0])
     for w in (10.0, 20.0):
-        np.testing.assert_allclose(ev.gains[w], sep.gains[w], atol=1e-14)
+        np.testing.assert_allclose(ev.gains[w], truth[w], rtol=1e-5)
+    assert np.abs(ev.gains[10.0] - ev.gains[20.0]).max() > 0.1  # each gate read at its own omega
 
 
 def test_simultaneous_lammps_close_to_separate(best, model):
