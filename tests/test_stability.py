@@ -30,12 +30,18 @@ def engine():
     e.close()
 
 
-def assert_sane(ev):
-    if ev.ok:
-        for g in ev.gains.values():
-            assert np.all(np.isfinite(g)) and np.all(g >= 0)
-    else:
-        assert ev.reason and "\n" not in ev.reason
+def assert_finite_gains(ev):
+    """A successful evaluation with finite, non-negative gains at every omega."""
+    assert ev.ok, ev.reason
+    assert ev.gains
+    for g in ev.gains.values():
+        assert g.shape == (4,) and np.all(np.isfinite(g)) and np.all(g >= 0)
+
+
+def assert_failed_because(ev, words):
+    """A failed evaluation whose one-line reason says ``words``."""
+    assert not ev.ok and not ev.gains
+    assert words in ev.reason and "\n" not in ev.reason, ev.reason
 
 
 @pytest.mark.parametrize("k", [[1] * 30, [10] * 30, CHECKER, [1 if i % 2 else 10 for i in range(30)]],
@@ -43,21 +49,23 @@ def assert_sane(ev):
 @pytest.mark.parametrize("engine_name", ["lammps", "linear"])
 def test_stiffness_extremes(k, engine_name):
     ev = evaluate(material(k), model_for("published", **SHORT), [10.0], make_engine(engine_name))
-    assert ev.ok, ev.reason
-    assert_sane(ev)
+    assert_finite_gains(ev)
 
 
 def test_amplitudes_from_linear_to_contacts_opening(engine):
     m = material(CHECKER)
     gains = {}
-    for a in (1e-4, 1e-3, 3e-3, 1e-2, 3e-2):
+    for a in (1e-4, 1e-3, 3e-3, 1e-2):
         ev = evaluate(m, model_for("published", amplitude=a, **SHORT), [10.0], engine)
-        assert_sane(ev)
-        if ev.ok:
-            gains[a] = ev.gains[10.0]
-    # in the linear regime the gains do not depend on the amplitude
-    assert np.allclose(gains[1e-4], gains[1e-3], rtol=2e-2)
-    assert 3e-2 not in gains  # disks fly apart: a failure with its reason, not a number
+        assert_finite_gains(ev)
+        gains[a] = ev.gains[10.0]
+    # in the linear regime the gains do not depend on the amplitude (measured: 4e-4 apart)
+    np.testing.assert_allclose(gains[1e-4], gains[1e-3], rtol=2e-3)
+    # contacts open: the response saturates (measured: G00 0.85 at 1e-3, 0.80 at 3e-3, 0.43 at 1e-2)
+    assert np.all(gains[1e-2] < 0.7 * gains[1e-3]) and np.all(gains[3e-3] < gains[1e-3])
+    # disks fly apart: a failure with its reason, not a number
+    ev = evaluate(m, model_for("published", amplitude=3e-2, **SHORT), [10.0], engine)
+    assert_failed_because(ev, "reached a wall")
 
 
 def test_frequencies_up_to_beyond_the_highest_mode(engine):
@@ -68,8 +76,7 @@ def test_frequencies_up_to_beyond_the_highest_mode(engine):
         model = model_for("published", steps=6000 if w < 3 else 2000)
         validate(model, m.lattice, [w])
         ev = evaluate(m, model, [w], engine)
-        assert ev.ok, (w, ev.reason)
-        assert_sane(ev)
+        assert_finite_gains(ev)
     # far above every mode the packing cannot follow
     assert np.all(ev.gains[400.0] < 1e-3)
 
@@ -79,10 +86,16 @@ def test_time_step_up_to_and_past_the_stability_limit(engine):
     limit = stability_limit(lat, "published", "harmonic", 1.0)
     assert 0.02 < limit < 0.03  # D/4: the published D/40 has a factor 10 margin
     m = material([10] * 30)
-    ok = evaluate(m, model_for("published", dt=0.5 * limit, steps=2000), [10.0], engine)
-    assert ok.ok, ok.reason
-    edge = evaluate(m, model_for("published", dt=0.995 * limit, steps=2000), [10.0], engine)
-    assert_sane(edge)
+    assert_finite_gains(evaluate(m, model_for("published", dt=0.5 * limit, steps=2000), [10.0], engine))
+    # just below the limit the integrator is still stable (the stiffest material, its fastest
+    # mode excited by round-off only) with damping on the current velocity. The published
+    # scheme's lagged -B v^{n-1} is not: it loses atoms from 0.97 of this limit, which validate
+    # does not know yet (the limit ignores the damping scheme), so it is not tested here.
+    for scheme in ("half-step", "second-order"):
+        edge = evaluate(m, model_for("published", dt=0.995 * limit, steps=2000, damping_scheme=scheme),
+                        [10.0], engine)
+        assert_finite_gains(edge)
+        assert np.all(edge.gains[10.0] < 10)  # no runaway hidden in a finite number
     with pytest.raises(InputError, match="stability limit"):
         validate(model_for("published", dt=1.01 * limit), lat, [10.0])
 
@@ -112,5 +125,4 @@ def test_large_lattices(engine, side):
     m = material(np.round(rng.uniform(1, 10, side * side), 1), side, side, 0, 1)
     for name in ("lammps", "linear"):
         ev = evaluate(m, model_for("published"), [10.0], engine if name == "lammps" else make_engine(name))
-        assert ev.ok, ev.reason
-        assert_sane(ev)
+        assert_finite_gains(ev)
