@@ -237,12 +237,31 @@ def test_dead_pool_worker_is_replaced_and_the_run_is_identical(reference, tmp_pa
 
 
 def test_pool_that_keeps_dying_stops_with_the_checkpoint_intact(reference, tmp_path):
+    # every worker dies in its first task, in generation 0: nothing to keep, and it says so
     p = evolve(SMALL + ["--out", "run", "--workers", "2"], tmp_path, {"GRANWORK_WORKER_HOOK": "exit@1"},
                check=False, timeout=180)
     assert p.returncode == 1 and "Traceback" not in p.stderr, p.stderr
     assert len(p.stderr.strip().splitlines()) == 1 and "worker processes died" in p.stderr
-    assert not (tmp_path / "run").exists() or not (tmp_path / "run" / "checkpoint.json").exists() or \
-        RunFolder(tmp_path / "run").check_resumable()
+    assert "nothing was checkpointed" in p.stderr and not (tmp_path / "run" / "checkpoint.json").exists()
+    # extending a finished run: the workers die in the first new generation; the checkpoint,
+    # journal and run.h5 stay those of the finished run, which resumes normally afterwards
+    run = tmp_path / "extended"
+    shutil.copytree(reference, run)
+    p = evolve(["--resume", str(run), "--generations", "8", "--workers", "2"], tmp_path,
+               {"GRANWORK_WORKER_HOOK": "exit@1"}, check=False, timeout=180)
+    assert p.returncode == 1 and len(p.stderr.strip().splitlines()) == 1, p.stderr
+    assert "worker processes died" in p.stderr and "generation 6 is checkpointed" in p.stderr
+    for name in ("checkpoint.json", "journal.jsonl"):
+        assert (run / name).read_bytes() == (reference / name).read_bytes(), name
+    # every record the same; only the experiment attribute already carries the new length
+    ref_h5, run_h5 = content(reference / "run.h5"), content(run / "run.h5")
+    ref_exp, run_exp = (json.loads(str(d.pop("parameters@experiment"))) for d in (ref_h5, run_h5))
+    same(ref_h5, run_h5)
+    assert run_exp == ref_exp | {"generations": 8}
+    assert RunFolder(run).check_resumable()["generation"] == RunFolder(reference).check_resumable()["generation"]
+    evolve(["--resume", str(run), "--generations", "8"], tmp_path)
+    with h5py.File(run / "run.h5") as f:
+        assert set(f["individuals/generation"][...].tolist()) == set(range(9))  # 0 and 8 more
 
 
 def test_mpi_worker_rank_dies_then_resume_is_identical(reference, tmp_path):
