@@ -54,6 +54,7 @@ def _cli_json(args, capsys):
 
 # ----------------------------------------------------------------------------- sweep and map
 
+@pytest.mark.lammps
 def test_sweep_rows_equal_evaluate_lammps(best_file, tmp_path, capsys):
     rows = _cli_json(["sweep", str(best_file), "--omegas", "9:11", "--out", str(tmp_path / "s"), "--json",
                       "--no-figure", "--fidelity", "published"], capsys)
@@ -78,6 +79,7 @@ def test_sweep_linear_equals_evaluate_linear(best, model):
         np.testing.assert_allclose(g, evaluate(best, model, [w], engine=eng).gains[w], atol=1e-12)
 
 
+@pytest.mark.lammps
 def test_map_rows_equal_evaluate_with_that_output(best, model):
     """Tracking every particle in one set of runs gives each particle the gains a run with it as
     the output gives (LAMMPS)."""
@@ -146,6 +148,7 @@ def test_noise_and_sum_drives_render_numbers_only(best, model):
         render.case(best, model, (Drive("11", 10.0, noise={best.input1: z[:10]}),), [27])
 
 
+@pytest.mark.lammps
 def test_noise_reaches_lammps_and_y_is_held(best, model):
     eng = shared_engine()
     z = {best.input1: np.random.default_rng(1).normal(size=model.steps) * 1e-4}
@@ -165,6 +168,7 @@ def test_noise_reaches_lammps_and_y_is_held(best, model):
 
 # ----------------------------------------------------------------------------- robustness
 
+@pytest.mark.lammps
 def test_robustness_high_snr_equals_noiseless_lammps(best, model):
     eng = shared_engine()
     rob = robustness.robustness(best, model, 10.0, [300.0], 1, eng, seed=3)
@@ -221,6 +225,7 @@ def test_robustness_bad_input_one_line_exit_2_nothing_written(best_file, tmp_pat
 
 # ----------------------------------------------------------------------------- modes
 
+@pytest.mark.lammps
 def test_lammps_dynamical_matrix_equals_analytic_hessian(best, model):
     eng = shared_engine()
     D, relaxed = modes.lammps_matrix(best, model, eng)
@@ -296,6 +301,7 @@ def test_simultaneous_linear_is_superposition(best, model):
     assert np.abs(ev.gains[10.0] - ev.gains[20.0]).max() > 0.1  # each gate read at its own omega
 
 
+@pytest.mark.lammps
 def test_simultaneous_lammps_close_to_separate(best, model):
     eng = shared_engine()
     ev = simultaneous.evaluate_simultaneous(best, model, [10.0, 20.0], eng)

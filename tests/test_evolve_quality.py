@@ -140,6 +140,7 @@ def test_unrounded_experiment_files():
         assert (e.selection_fitness(), e.selection_fill()) == ("unrounded", "objectives")
 
 
+@pytest.mark.lammps
 def test_auto_final_front_all_md_with_unrounded_selection(tmp_path):
     out = tmp_path / "auto"
     args = ["evolve", str(_toml(tmp_path, "unrounded", "objectives")), "--engine", "auto", "--population", "5",

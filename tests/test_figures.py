@@ -158,17 +158,17 @@ CHECK_DATA = {"response": _check_response, "sweep": _check_sweep, "map": _check_
 
 
 CASES = [
-    ("response", ["--steps", "2000"], ["response.png", "packing.png"],
-     ["response_signals.csv", "response_spectra.csv", "response.json"]),
+    pytest.param("response", ["--steps", "2000"], ["response.png", "packing.png"],
+                 ["response_signals.csv", "response_spectra.csv", "response.json"], marks=pytest.mark.lammps),
     ("sweep", ["--omegas", "2:30:2", "--engine", "linear"], ["sweep.png"], ["sweep.csv", "sweep.json"]),
     ("map", ["--omegas", "10", "20", "--engine", "linear"], ["map.png"], ["map.csv", "map.json"]),
-    ("modes", ["--source", "both"], ["modes.png"], ["modes.csv", "modes.json"]),
+    pytest.param("modes", ["--source", "both"], ["modes.png"], ["modes.csv", "modes.json"], marks=pytest.mark.lammps),
     ("robustness", ["--snr", "0:40:20", "--trials", "2", "--engine", "linear", "--steps", "2000"],
      ["robustness.png"], ["robustness.csv", "robustness.json"]),
 ]
 
 
-@pytest.mark.parametrize("command, extra, images, data", CASES, ids=[c[0] for c in CASES])
+@pytest.mark.parametrize("command, extra, images, data", CASES, ids=[c.values[0] if hasattr(c, "values") else c[0] for c in CASES])
 def test_command_writes_png_and_data(best_file, tmp_path, capsys, command, extra, images, data):
     out = tmp_path / command
     assert cli.main([command, str(best_file), "--out", str(out), *extra]) == 0

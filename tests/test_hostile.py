@@ -567,6 +567,7 @@ def test_case_ids_unique():
     assert len(ids) == len(set(ids))
 
 
+@pytest.mark.subprocess  # the cases run in forked children of two server processes
 @pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
 def test_bad_input_one_line_exit_2_nothing_written(results, case):
     _check_case(results, case)
@@ -751,6 +752,7 @@ def test_hostile_materials_in_process_render_only_benign_commands():
     assert accepted >= 4 * len(HOSTILE_STRINGS)  # the metadata-only files are accepted, and harmless
 
 
+@pytest.mark.lammps
 def test_hostile_materials_through_the_in_process_engine(tmp_path, monkeypatch):
     """The engine's command stream (not just the written files) holds only the benign commands."""
     from granwork import engine as engine_mod
@@ -821,6 +823,7 @@ def _render_all(root: Path, hostile, fresh: bool) -> dict:
                 s.close()
 
 
+@pytest.mark.subprocess
 def test_hostile_files_through_granwork_render(tmp_path):
     _check_rendered(_render_all(tmp_path, list(enumerate(h[1] for h in HOSTILE)), fresh=False))
 
