@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import re
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -25,9 +24,9 @@ from granwork.system.model import model_for
 from granwork.system.drive import Drive, full_scene
 from granwork.measure.score import CASES
 
-REF = Path(__file__).resolve().parents[2] / "shared" / "reference" / "single_nand_seed1.json"
-if not REF.exists():
-    REF = Path("/work/shared/reference/single_nand_seed1.json")
+from conftest import DATA
+
+REF = DATA / "single_nand_seed1.json"
 SAME = 1e-9
 
 
@@ -56,6 +55,7 @@ def _cli_json(args, capsys):
 
 # ----------------------------------------------------------------------------- sweep and map
 
+@pytest.mark.lammps
 def test_sweep_rows_equal_evaluate_lammps(best_file, tmp_path, capsys):
     rows = _cli_json(["sweep", str(best_file), "--omegas", "9:11", "--out", str(tmp_path / "s"), "--json",
                       "--no-figure", "--fidelity", "published"], capsys)
@@ -80,6 +80,7 @@ def test_sweep_linear_equals_evaluate_linear(best, model):
         np.testing.assert_allclose(g, evaluate(best, model, [w], engine=eng).gains[w], atol=1e-12)
 
 
+@pytest.mark.lammps
 def test_map_rows_equal_evaluate_with_that_output(best, model):
     """Tracking every particle in one set of runs gives each particle the gains a run with it as
     the output gives (LAMMPS)."""
@@ -148,6 +149,7 @@ def test_noise_and_sum_drives_render_numbers_only(best, model):
         render.case(best, model, (Drive("11", 10.0, noise={best.input1: z[:10]}),), [27])
 
 
+@pytest.mark.lammps
 def test_noise_reaches_lammps_and_y_is_held(best, model):
     eng = shared_engine()
     z = {best.input1: np.random.default_rng(1).normal(size=model.steps) * 1e-4}
@@ -166,6 +168,7 @@ def test_noise_reaches_lammps_and_y_is_held(best, model):
 
 # ----------------------------------------------------------------------------- robustness
 
+@pytest.mark.lammps
 def test_robustness_high_snr_equals_noiseless_lammps(best, model):
     eng = shared_engine()
     rob = robustness.robustness(best, model, 10.0, [300.0], 1, eng, seed=3)
@@ -222,6 +225,7 @@ def test_robustness_bad_input_one_line_exit_2_nothing_written(best_file, tmp_pat
 
 # ----------------------------------------------------------------------------- modes
 
+@pytest.mark.lammps
 def test_lammps_dynamical_matrix_equals_analytic_hessian(best, model):
     eng = shared_engine()
     D, relaxed = modes.lammps_matrix(best, model, eng)
@@ -252,14 +256,52 @@ def test_modes_hold_ports_and_gap():
 
 # ----------------------------------------------------------------------------- simultaneous
 
+def _summed_drive_gains_in_time(m, model, relaxed, omegas, t_settle=30.0, periods=10):
+    """Gains at each omega of the linearised packing driven by the SUM of the drives, from a time
+    integration (scipy's DOP853) of m x'' = -H x - B x' with the ports' x prescribed, started at
+    rest; each omega's amplitude is a least-squares fit of [1, cos, sin] at every omega over
+    whole periods of the lowest one after ``t_settle`` (transients decay as e^{-B t / 2m}: 3e-7)."""
+    from scipy.integrate import solve_ivp
+    from granwork.linear import packing as linear
+    lat = m.lattice
+    H = linear.hessian(relaxed, m.k, lat.diameter, lat.lx, lat.ly, model.mixing, model.contact)
+    ports = [m.source_index, m.input1, m.input2]
+    free = np.setdiff1d(np.arange(2 * m.n), [2 * p + a for p in ports for a in (0, 1)])
+    hff, hfp = H[np.ix_(free, free)], H[np.ix_(free, 2 * np.array(ports))]
+    t_end = t_settle + periods * 2 * np.pi / min(omegas)
+    t = np.linspace(t_settle, t_end, 4000)
+    basis = np.column_stack([np.ones_like(t)] + [f(w * t) for w in omegas for f in (np.cos, np.sin)])
+    out = free.tolist().index(2 * m.output_index)
+    gains = {w: [] for w in omegas}
+    for bits in ((0, 0), (0, 1), (1, 0), (1, 1)):
+        amp = model.amplitude * np.array([1.0, *bits])
+
+        def rhs(_, z, amp=amp):
+            x, v = z[:len(free)], z[len(free):]
+            xp = amp * sum(np.sin(w * _) for w in omegas)
+            return np.concatenate([v, (-hff @ x - hfp @ xp - model.damping * v) / model.mass])
+
+        sol = solve_ivp(rhs, (0.0, t_end), np.zeros(2 * len(free)), method="DOP853", rtol=1e-10, atol=1e-16,
+                        t_eval=t)
+        c = np.linalg.lstsq(basis, sol.y[out], rcond=None)[0]
+        for j, w in enumerate(omegas):
+            gains[w].append(np.hypot(c[1 + 2 * j], c[2 + 2 * j]) / amp.sum())
+    return {w: np.array(g) for w, g in gains.items()}
+
+
 def test_simultaneous_linear_is_superposition(best, model):
+    """The linear engine's simultaneous gains (both frequencies in one drive) against a time
+    integration of the linearised packing under the summed drive: superposition, checked."""
     eng = make_engine("linear")
     ev = evaluate_simultaneous(best, model, [10.0, 20.0], eng)
-    sep = evaluate(best, model, [10.0, 20.0], engine=eng)
+    assert ev.ok, ev.reason
+    truth = _summed_drive_gains_in_time(best, model, ev.relaxed, [10.0, 20.0])
     for w in (10.0, 20.0):
-        np.testing.assert_allclose(ev.gains[w], sep.gains[w], atol=1e-14)
+        np.testing.assert_allclose(ev.gains[w], truth[w], rtol=1e-5)
+    assert np.abs(ev.gains[10.0] - ev.gains[20.0]).max() > 0.1  # each gate read at its own omega
 
 
+@pytest.mark.lammps
 def test_simultaneous_lammps_close_to_separate(best, model):
     eng = shared_engine()
     ev = evaluate_simultaneous(best, model, [10.0, 20.0], eng)

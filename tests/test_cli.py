@@ -3,9 +3,14 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
-from conftest import REFERENCE
+from conftest import DATA
+from granwork.evaluation import evaluate, make_engine
+from granwork.system.material import from_dict
+from granwork.system.model import DEFAULT_FIDELITY, model_for
+from granwork.measure.score import CASES
 
 
 def granwork(*args, cwd=None):
@@ -25,12 +30,22 @@ def test_evaluate_json_line(tmp_path, best_seed1):
 
 
 def test_batch_keeps_input_order():
-    r = granwork("evaluate", "--batch", str(REFERENCE / "reference_gains.json"), "--json", "--engine", "linear")
+    r = granwork("evaluate", "--batch", str(DATA / "reference_gains.json"), "--json", "--engine", "linear")
     assert r.returncode == 0, r.stderr
     lines = [json.loads(x) for x in r.stdout.splitlines()]
-    ref = json.loads((REFERENCE / "reference_gains.json").read_text())["materials"]
+    ref = json.loads((DATA / "reference_gains.json").read_text())["materials"]
     assert len(lines) == len(ref)
-    assert [round(x["gains"]["00"], 1) for x in lines] == [round(m["gains"]["10"][0], 1) for m in ref]
+    got = np.array([[x["gains"][c] for c in CASES] for x in lines])
+    eng = make_engine("linear")
+    own = np.array([evaluate(from_dict(m), model_for(DEFAULT_FIDELITY), [10.0], eng).gains[10.0] for m in ref])
+    # every two materials differ (the closest pair, two seed-2 siblings, by 3e-4), so any
+    # reordering breaks the exact equality below
+    apart = np.abs(own[:, None] - own[None]).max(axis=-1) + np.eye(len(own))
+    assert apart.min() > 1e-4
+    np.testing.assert_array_equal(got, own)  # line i is material i
+    # and material i is the published one: the linear engine is within 0.012 of the published
+    # simulator on these (its time step and FFT estimator, not the order)
+    assert np.abs(got - np.array([m["gains"]["10"] for m in ref])).max() < 0.02
 
 
 @pytest.mark.parametrize("args, field", [
