@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from granwork import cli
-from granwork import polish as P
+from granwork.design import polish as P
 from granwork.system.material import from_dict
 from granwork.system.model import model_for
 from granwork.measure.objectives import parse_objectives

@@ -20,10 +20,12 @@ PUBLISHED_SECONDS = 15.5  # the published pure-Python simulator, one material (S
 
 
 def shared_reference() -> Path | None:
-    here = Path(__file__).resolve().parent.parent
-    for p in (os.environ.get("GRANWORK_SHARED"), here.parent / "shared", Path.cwd().parent / "shared"):
-        if p and (Path(p) / "reference").is_dir():
-            return Path(p) / "reference"
+    """The published reference data (tests/data of a checkout, or GRANWORK_REFERENCE), if present:
+    a wheel does not ship it, and the benchmarks then use random materials only."""
+    checkout = Path(__file__).resolve().parents[2] / "tests" / "data"
+    for p in (os.environ.get("GRANWORK_REFERENCE"), checkout, Path.cwd() / "tests" / "data"):
+        if p and (Path(p) / "reference_gains.json").is_file():
+            return Path(p)
     return None
 
 
@@ -42,7 +44,7 @@ def random_materials(count: int, rng: np.random.Generator, rows: int = 5, cols: 
 
 
 def reference_materials() -> list[tuple[Material, dict]]:
-    """(material, published gains per omega) from shared/reference/reference_gains.json, if present."""
+    """(material, published gains per omega) from tests/data/reference_gains.json, if present."""
     ref = shared_reference()
     if ref is None:
         return []
@@ -95,7 +97,7 @@ def format_speed(rows: list[dict]) -> str:
         lines.append(f"{r['engine']:8s} {','.join(f'{w:g}' for w in r['omegas']):>8s} {r['materials']:4d} "
                      f"{r['median_s']:10.4f} {r['q25_s']:8.4f}-{r['q75_s']:<8.4f} "
                      f"{r['speedup_vs_published']:11.0f} {err:>33s}")
-    lines.append(f"published simulator: {PUBLISHED_SECONDS} s per material and omega (shared/STACK.md)")
+    lines.append(f"published simulator: {PUBLISHED_SECONDS} s per material and omega (measured on this machine kind)")
     return "\n".join(lines)
 
 

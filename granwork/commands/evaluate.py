@@ -19,7 +19,7 @@ from granwork.measure.score import CASES
 from granwork.commands.common import add_model_options, engine_from_args, model_from_args, positive_float
 
 EXAMPLES = """examples:
-  granwork evaluate ../shared/reference/single_nand_seed1.json --json
+  granwork evaluate tests/data/single_nand_seed1.json --json
   granwork evaluate best.json --omega 20
   granwork evaluate --batch population.json --json
   granwork render best.json --out inputs/ && (cd inputs && for f in case_*.lmp; do lmp -in $f; done)

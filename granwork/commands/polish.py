@@ -16,7 +16,7 @@ from granwork.design.polish import polish
 from granwork.commands.common import add_model_options, model_from_args, positive_float, positive_int
 
 EXAMPLES = """examples:
-  granwork polish ../shared/reference/single_nand_seed1.json --json
+  granwork polish tests/data/single_nand_seed1.json --json
   granwork polish best.json --objectives nand@10,nand@20 --grid 0.1 --out polished.json
 
 --out writes the continuous result (with --grid: a {"materials": [continuous, grid]} batch), each

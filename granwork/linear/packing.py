@@ -243,7 +243,7 @@ def relax(pos0, k, diameter, lx, ly, mixing="published", contact="harmonic", met
       ``auto``: newton, falling back to lbfgs.
     Newton needs 2n <= 4000 DOFs (dense Cholesky); larger systems always use lbfgs.
     From the lattice start all three land on the published FIRE minimum (to ~1e-14 for the
-    materials of shared/reference/relaxed_positions.json).
+    materials of tests/data/relaxed_positions.json).
     """
     pos0 = np.asarray(pos0, float)
     k = np.asarray(k, float)

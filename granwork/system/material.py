@@ -1,6 +1,6 @@
 """A material: per-disk stiffnesses on a lattice and its ports; validated JSON in and out.
 
-File format (the entries of ../shared/reference/*.json)::
+File format (the entries of tests/data/single_nand_seed*.json)::
 
     {"stiffness": [30 numbers in [1, 10]], "input1": i, "input2": j,
      "rows": 5, "cols": 6, "source": 3, "output": 27,      # optional
