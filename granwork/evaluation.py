@@ -28,6 +28,7 @@ class Evaluation:
     gains: dict[float, np.ndarray] = field(default_factory=dict)  # omega -> [4] in CASES order
     seconds: float = 0.0
     relaxed: np.ndarray | None = None
+    correction: dict[float, np.ndarray] | None = None  # omega -> [4] added to the run's own gains
 
     @property
     def ok(self) -> bool:
@@ -68,7 +69,9 @@ def _checked(m: Material, engine, model: Model, omegas, scene: Scene) -> Evaluat
     t0 = time.perf_counter()
     try:
         run = run_scene(engine, m, model, scene)
-        gains = {w: g[:, 0] for w, g in gains_mod.gains(m, run, omegas).items()}
+        raw, corr = gains_mod.gain_parts(m, run, omegas)
+        correction = {w: c[:, 0] for w, c in corr.items()} if corr else None
+        gains = {w: g[:, 0] + (correction[w] if correction else 0.0) for w, g in raw.items()}
         for w, g in gains.items():
             if not np.all(np.isfinite(g)):
                 raise SimulationFailed(f"non-finite gain at omega {w:g}")
@@ -77,7 +80,7 @@ def _checked(m: Material, engine, model: Model, omegas, scene: Scene) -> Evaluat
     except (ValueError, ArithmeticError, np.linalg.LinAlgError) as err:
         # a candidate the estimators cannot score must not stop a batch or an evolution
         return Evaluation("failed", f"scoring failed: {err}", seconds=time.perf_counter() - t0)
-    return Evaluation("ok", None, gains, time.perf_counter() - t0, run.relaxed)
+    return Evaluation("ok", None, gains, time.perf_counter() - t0, run.relaxed, correction)
 
 
 def evaluate(m: Material, model: Model, omegas: list[float] | None = None, engine=None) -> Evaluation:
@@ -118,6 +121,11 @@ def evaluation_record(ev: Evaluation, omega: float, decimals: int | None = 2) ->
     if ev.ok:
         g = ev.gains[omega]
         rec["gains"] = {c: float(v) for c, v in zip(CASES, g)}
+        if ev.correction is not None:
+            # reported = what the run shows + the linear time-step correction (model.linear_correction)
+            dg = ev.correction[omega]
+            rec["md_gains"] = {c: float(v - d) for c, v, d in zip(CASES, g, dg)}
+            rec["correction"] = {c: float(d) for c, d in zip(CASES, dg)}
         rec["fitness"] = clean(ev.fitness(omega, "nand", decimals))
         rec["nandness"] = clean(ev.nandness(omega, decimals))
     else:

@@ -90,3 +90,18 @@ def test_cli_response_and_evaluate_agree_at_the_default_fidelity(tmp_path, capsy
     rec = json.loads(capsys.readouterr().out.splitlines()[-1])
     for c in CASES:
         assert rec["gains"][c] == pytest.approx(ev["gains"][c], abs=SAME)
+
+
+def test_json_reports_the_md_gains_and_the_correction_apart(tmp_path, capsys, best):
+    """The default fidelity adds the linear time-step correction to what MD shows: --json says both,
+    and they add up to the reported gains; the published fidelity has no correction to report."""
+    f = tmp_path / "best.json"
+    f.write_text(json.dumps(best.to_dict()))
+    assert cli.main(["evaluate", str(f), "--json"]) == 0
+    rec = json.loads(capsys.readouterr().out)
+    for c in CASES:
+        assert rec["md_gains"][c] + rec["correction"][c] == pytest.approx(rec["gains"][c], abs=1e-15)
+    assert 1e-6 < max(abs(v) for v in rec["correction"].values()) < 1e-2
+    assert cli.main(["evaluate", str(f), "--json", "--fidelity", "published"]) == 0
+    rec = json.loads(capsys.readouterr().out)
+    assert "correction" not in rec and "md_gains" not in rec

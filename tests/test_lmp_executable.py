@@ -30,7 +30,7 @@ def test_rendered_inputs_with_lmp_equal_in_process(tmp_path, best_seed1, fidelit
         r = subprocess.run([LMP, "-in", f.name, "-log", "none", "-screen", "none"], cwd=out, capture_output=True)
         assert r.returncode == 0, r.stdout.decode()[-2000:]
     assert (out / "relaxed.dump").exists()
-    gains, model, omegas, _ = gains_from_dumps(out)
+    gains, model, omegas, _, _ = gains_from_dumps(out)
     ev = evaluate(from_dict(best_seed1), model_for(fidelity), [10.0, 20.0])
     for w in (10.0, 20.0):
         assert np.max(np.abs(gains[w] / ev.gains[w] - 1)) <= 1e-9

@@ -88,9 +88,7 @@ def test_time_step_up_to_and_past_the_stability_limit(engine):
     m = material([10] * 30)
     assert_finite_gains(evaluate(m, model_for("published", dt=0.5 * limit, steps=2000), [10.0], engine))
     # just below the limit the integrator is still stable (the stiffest material, its fastest
-    # mode excited by round-off only) with damping on the current velocity. The published
-    # scheme's lagged -B v^{n-1} is not: it loses atoms from 0.97 of this limit, which validate
-    # does not know yet (the limit ignores the damping scheme), so it is not tested here.
+    # mode excited by round-off only) with damping on the current velocity
     for scheme in ("half-step", "second-order"):
         edge = evaluate(m, model_for("published", dt=0.995 * limit, steps=2000, damping_scheme=scheme),
                         [10.0], engine)
@@ -98,6 +96,24 @@ def test_time_step_up_to_and_past_the_stability_limit(engine):
         assert np.all(edge.gains[10.0] < 10)  # no runaway hidden in a finite number
     with pytest.raises(InputError, match="stability limit"):
         validate(model_for("published", dt=1.01 * limit), lat, [10.0])
+
+
+def test_the_published_lagged_damping_has_its_own_stability_limit(engine):
+    """The published scheme's -B v^{n-1} amplifies earlier than velocity Verlet's 2/omega_max: the
+    all-10 packing lost atoms from 0.97 of it while validate accepted the step (bug)."""
+    lat = Lattice(5, 6)
+    limit = stability_limit(lat, "published", "harmonic", 1.0)
+    lagged = stability_limit(lat, "published", "harmonic", 1.0, 1.0, "published")
+    assert 0.65 * limit < lagged < 0.75 * limit
+    m = material([10] * 30)
+    edge = evaluate(m, model_for("published", dt=0.995 * lagged, steps=2000), [10.0], engine)
+    assert_finite_gains(edge)
+    assert np.all(edge.gains[10.0] < 10)
+    past = evaluate(m, model_for("published", dt=0.97 * limit, steps=2000), [10.0], engine)
+    assert past.status == "failed"  # what validate must now refuse up front
+    with pytest.raises(InputError, match="published lagged damping"):
+        validate(model_for("published", dt=0.97 * limit), lat, [10.0])
+    validate(model_for("published", dt=0.97 * limit, damping_scheme="half-step"), lat, [10.0])
 
 
 def test_a_failure_does_not_stop_a_batch(engine):

@@ -54,8 +54,9 @@ def _print_human(index: int, name: str, rec: dict, out=sys.stdout) -> None:
           f"omega={rec['omega']:g}  {rec['seconds']:.3f} s", file=out)
 
 
-def gains_from_dumps(folder: Path) -> tuple[dict, Model, list[float], dict]:
-    """Gains per omega from a folder written by ``granwork render`` and run with ``lmp``."""
+def gains_from_dumps(folder: Path) -> tuple[dict, Model, list[float], dict, dict | None]:
+    """Gains per omega from a folder written by ``granwork render`` and run with ``lmp``, and the
+    linear time-step correction they include (None where the model applies none)."""
     from granwork.md.dumps import read_dump
     from granwork.md.render import dump_file_name
     meta = read_json(folder / "granwork.json")
@@ -81,15 +82,18 @@ def gains_from_dumps(folder: Path) -> tuple[dict, Model, list[float], dict]:
     # ports' prescribed signals and the linear correction are taken about it
     packing = LinearEngine().relax(material, model)
     run = Run(packing, scene, [material.output_index], traces, model)
-    gains = {w: g[:, 0] for w, g in gains_mod.gains(material, run, omegas).items()}
-    return gains, model, omegas, meta
+    raw, corr = gains_mod.gain_parts(material, run, omegas)
+    correction = {w: c[:, 0] for w, c in corr.items()} if corr else None
+    gains = {w: g[:, 0] + (correction[w] if correction else 0.0) for w, g in raw.items()}
+    return gains, model, omegas, meta, correction
 
 
 def run(args) -> int:
     if args.from_dumps:
-        gains, model, omegas, _ = gains_from_dumps(Path(args.from_dumps))
+        gains, model, omegas, _, correction = gains_from_dumps(Path(args.from_dumps))
         for w in omegas:
-            rec = evaluation_record(Evaluation("ok", None, {w: gains[w]}), w, model.rounding)
+            ev = Evaluation("ok", None, {w: gains[w]}, correction={w: correction[w]} if correction else None)
+            rec = evaluation_record(ev, w, model.rounding)
             print(json.dumps(rec)) if args.json else _print_human(0, args.from_dumps, rec)
         return 0
     source = args.batch or args.material

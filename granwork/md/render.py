@@ -352,8 +352,14 @@ def _header(m: Material, model: Model, what: str) -> str:
              "# material: " + " ".join(f"{k}={v}" for k, v in m.to_dict().items() if k != "stiffness"),
              "# stiffness: " + " ".join(f"{k:g}" for k in m.stiffness),
              "# model: " + " ".join(f"{k}={v}" for k, v in model.to_dict().items()),
-             ""]
-    return "\n".join(lines)
+             "# The gains granwork reports: run every case_*.lmp of this folder with lmp, then",
+             "#   granwork evaluate --from-dumps <this folder> [--json]"]
+    if model.linear_correction:
+        lines.append("# which adds the linear time-step correction G_linear - G_linear,discrete to the gains "
+                     "the dumps show (--json prints md_gains and correction apart)")
+    if model.warm_start:
+        lines.append("# The driven run starts on the discrete linear steady state (the set atom lines), not at rest")
+    return "\n".join(lines + [""])
 
 
 def warm_start(m: Material, positions: np.ndarray, scene: Scene, states: np.ndarray) -> str:

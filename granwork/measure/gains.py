@@ -42,8 +42,16 @@ def _item_for(scene, case: str, omega: float) -> int:
 
 def gains(m: Material, run: Run, omegas=None) -> dict[float, np.ndarray]:
     """Gains ``{omega: [4, k]}`` (CASES order, k tracked particles) read from ``run`` at each of
-    ``omegas`` (default: every driven frequency). Case ab at omega is read from the first copy of
-    the scene that drives case ab at omega (alone or with other frequencies)."""
+    ``omegas`` (default: every driven frequency): the run's own gains plus the model's correction
+    (``gain_parts``)."""
+    raw, correction = gain_parts(m, run, omegas)
+    return {w: raw[w] + correction[w] if correction else raw[w] for w in raw}
+
+
+def gain_parts(m: Material, run: Run, omegas=None) -> tuple[dict[float, np.ndarray], dict | None]:
+    """(the gains as the run shows them ``{omega: [4, k]}``, the linear time-step correction to add
+    ``{omega: [4, k]}`` or None where the model applies none). Case ab at omega is read from the
+    first copy of the scene that drives case ab at omega (alone or with other frequencies)."""
     model = run.model
     lat = m.lattice
     dt, start, stop = model.timestep(lat), model.record_start(), model.steps
@@ -63,8 +71,7 @@ def gains(m: Material, run: Run, omegas=None) -> dict[float, np.ndarray]:
             rows.append(gains_from_signals(trace.x[:, start:stop], ports, model, dt, w, start))
             corrected |= trace.discrete
         out[w] = np.array(rows)
-    if model.linear_correction and corrected:
-        # linear in the drive: by superposition the separate-drive correction applies to every copy
-        for w, dg in discrete.correction(m, model, run.relaxed, ws, run.tracked).items():
-            out[w] = out[w] + dg
-    return out
+    if not (model.linear_correction and corrected):
+        return out, None
+    # linear in the drive: by superposition the separate-drive correction applies to every copy
+    return out, discrete.correction(m, model, run.relaxed, ws, run.tracked)

@@ -272,9 +272,9 @@ def model_for(fidelity: str = DEFAULT_FIDELITY, **overrides) -> Model:
 
 
 @lru_cache(maxsize=64)
-def stability_limit(lattice: Lattice, mixing: str, contact: str, mass: float) -> float:
-    """2/omega_max of the all-10 material on ``lattice``: no material of the model has a stiffer
-    contact, so a time step below this is stable for every one (the ports held, as when driven)."""
+def top_frequency(lattice: Lattice, mixing: str, contact: str, mass: float) -> float:
+    """omega_max of the all-10 material on ``lattice``: no material of the model has a stiffer
+    contact (the ports held, as when driven)."""
     import numpy as np
     import scipy.sparse.linalg
     from granwork.linear import packing as linear
@@ -285,7 +285,50 @@ def stability_limit(lattice: Lattice, mixing: str, contact: str, mass: float) ->
         lam = float(np.linalg.eigvalsh(H.toarray())[-1])
     else:
         lam = float(scipy.sparse.linalg.eigsh(H, k=1, which="LA", return_eigenvectors=False, tol=1e-6)[0])
-    return 2.0 / math.sqrt(lam / mass)
+    return math.sqrt(lam / mass)
+
+
+def lagged_damping_radius(dt: float, omegas, damping: float, mass: float):
+    """Spectral radius ``[len(omegas)]`` of one step of velocity Verlet whose viscous force uses the
+    previous step's velocity (the published scheme), for modes of angular frequency ``omegas``:
+    x' = x + v dt + a dt^2/2, a' = (-m w^2 x' - B v)/m, v' = v + (a + a') dt/2 on (x, v, a)."""
+    import numpy as np
+    w2 = np.asarray(omegas, float) ** 2
+    b = damping / mass
+    A = np.zeros((len(w2), 3, 3))
+    A[:, 0] = [1.0, dt, dt * dt / 2]
+    A[:, 2, 0] = -w2
+    A[:, 2, 1] = -w2 * dt - b
+    A[:, 2, 2] = -w2 * dt * dt / 2
+    A[:, 1] = np.array([0.0, 1.0, dt / 2]) + A[:, 2] * dt / 2
+    return np.max(np.abs(np.linalg.eigvals(A)), axis=-1)
+
+
+@lru_cache(maxsize=64)
+def stability_limit(lattice: Lattice, mixing: str, contact: str, mass: float, damping: float = 1.0,
+                    scheme: str = "half-step") -> float:
+    """The largest stable time step for every material of the model on ``lattice``.
+
+    ``half-step`` and ``second-order`` (LAMMPS's fix viscous): 2/omega_max, velocity Verlet's
+    undamped limit (damping only shrinks the motion there). ``published``: the lagged viscous force
+    makes the step unstable earlier, at about 0.7 of 2/omega_max for B = 1 (measured: the all-10
+    packing loses atoms from 0.97 of 2/omega_max): the dt at which some mode in (0, omega_max]
+    first amplifies, by bisection on the step's spectral radius.
+    """
+    import numpy as np
+    w_max = top_frequency(lattice, mixing, contact, mass)
+    limit = 2.0 / w_max
+    if scheme != "published":
+        return limit
+    modes = w_max * np.linspace(0.005, 1.0, 400)
+    lo, hi = 0.0, limit
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if np.max(lagged_damping_radius(mid, modes, damping, mass)) <= 1.0 + 1e-12:
+            lo = mid
+        else:
+            hi = mid
+    return lo
 
 
 def validate(model: Model, lattice: Lattice, omegas: list[float] | None = None) -> None:
@@ -299,9 +342,11 @@ def validate(model: Model, lattice: Lattice, omegas: list[float] | None = None) 
     if model.linear_correction and model.damping_scheme == "published":
         raise InputError("--damping-scheme", "the linear correction needs half-step or second-order damping")
     dt = model.timestep(lattice)
-    limit = stability_limit(lattice, model.mixing, model.contact, model.mass)
+    limit = stability_limit(lattice, model.mixing, model.contact, model.mass, model.damping, model.damping_scheme)
     if dt >= limit:
-        raise InputError("--dt", f"must be below the velocity-Verlet stability limit {limit:.6g} (2/omega_max of "
+        why = ("2/omega_max" if model.damping_scheme != "published" else
+               "where the published lagged damping amplifies a mode")
+        raise InputError("--dt", f"must be below the velocity-Verlet stability limit {limit:.6g} ({why} of "
                                  f"the stiffest material, all k = 10, on this lattice), got {dt!r}")
     model = model.resolve(lattice)
     if model.steps < 100:
