@@ -143,7 +143,7 @@ class LammpsEngine:
         if model.warm_start:
             states = initial_states(m, model, packing.native, scene)
             start = render.warm_start(m, packing.native, scene, states) + "\n"
-        self._commands("clear\n" + render.system(m, model, scene, packing.native) + "\n" + start
+        self._commands("clear\n" + render.system(m, model, scene, packing.native, minimize=False) + "\n" + start
                        + f"reset_timestep {self._clock}\n" + render.case(m, model, scene, tracked))
         cols = render.record_columns(m, scene, tracked)
         try:

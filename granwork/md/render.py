@@ -168,9 +168,19 @@ def _other_groups(m: Material, model: Model, scene: Scene) -> int:
     return 3 + len(drives) + bool(held)  # all, mobile, tracked (dumps), ports
 
 
+# Per step, each fix wall/region loops over every atom (its group mask), and the per-atom wall is
+# one addforce whose formula LAMMPS parses again every step. Measured (CPU time of the driven run,
+# accurate fidelity, best of 5): 5 x 6 in 4 copies 78 ns per atom-step grouped against
+# 114 per-atom, 10 x 10 in 4 copies 60 against 67, in 8 copies 87 against 67; per-atom 49 at
+# 40 x 40. So one fix per class only while classes x atoms is small, else the per-atom wall.
+GROUPED_WALL_WORK = 10_000  # wall classes x atoms of the scene
+
+
 def grouped_walls(m: Material, model: Model, scene: Scene) -> bool:
-    """One fix wall per stiffness class if the classes fit LAMMPS's 32 groups, else per-atom walls."""
-    return _other_groups(m, model, scene) + len(Layout.of(m).wall_classes) <= MAX_GROUPS
+    """One fix wall per stiffness class (if they fit the groups and are cheaper), else per-atom walls."""
+    classes = len(Layout.of(m).wall_classes)
+    return (_other_groups(m, model, scene) + classes <= MAX_GROUPS
+            and classes * m.n * len(scene) <= GROUPED_WALL_WORK)
 
 
 def group_count(m: Material, model: Model, scene: Scene) -> int:
@@ -178,18 +188,18 @@ def group_count(m: Material, model: Model, scene: Scene) -> int:
     return _other_groups(m, model, scene) + walls
 
 
-def _walls(m: Material, model: Model, scene: Scene, layout: Layout) -> tuple[str, str]:
+def _walls(m: Material, model: Model, scene: Scene, layout: Layout, minimize: bool = True) -> tuple[str, str]:
     lat = m.lattice
     r = lat.diameter / 2
     h = pitch(m)
     slabs = [f"region          slab{c + 1} block INF INF {_num(c * h)} {_num(c * h + lat.ly)} INF INF"
              for c in range(len(scene))]
+    if not grouped_walls(m, model, scene):
+        return "\n".join(slabs), _per_atom_walls(m, model, scene, layout, minimize)
     if len(scene) > 1:
         slabs.append(f"region          slabs union {len(scene)} " + " ".join(f"slab{c + 1}" for c in range(len(scene))))
     region = "slabs" if len(scene) > 1 else "slab1"
     lines = []
-    if not grouped_walls(m, model, scene):
-        return "\n".join(slabs), _per_atom_walls(m, model, scene, layout)
     for j, (k, members) in enumerate(layout.wall_classes, start=1):
         ids = [atom_id(m, c, i) for c in range(len(scene)) for i in members]
         lines.append(f"group           wall{j} id {_ids(ids)}")
@@ -202,39 +212,53 @@ def _walls(m: Material, model: Model, scene: Scene, layout: Layout) -> tuple[str
     return "\n".join(slabs), "\n".join(lines)
 
 
-def _per_atom_walls(m: Material, model: Model, scene: Scene, layout: Layout) -> str:
-    """Walls as one fix addforce whose per-atom expression carries each disk's stiffness and its
-    copy's slab: slower than fix wall (an expression per atom and step), used when the stiffness
-    classes of the wall rows outnumber the groups LAMMPS allows."""
+def _per_atom_walls(m: Material, model: Model, scene: Scene, layout: Layout, minimize: bool = True) -> str:
+    """Walls as one fix addforce on the wall rows of every copy, its formula reading each disk's
+    stiffness (set per atom type: a type is one stiffness) and its copy's slab (set per slab
+    region) from per-atom properties: a fixed number of commands and one fix at any size.
+
+    The energy is given only where a minimisation needs it (LAMMPS requires it there); the
+    driven run never reads it, and evaluating it would double the wall's per-step cost.
+    """
     lat = m.lattice
     h = pitch(m)
-    R, ly = _num(lat.diameter / 2), _num(lat.ly)
+    R = _num(lat.diameter / 2)
     members = [int(i) for i in lat.wall_rows()]
-    lines = ["fix             wallprop all property/atom d_stiff d_ylo"]
+    lines = ["fix             wallprop all property/atom d_stiff d_ylo d_yhi"]
+    for t, k in enumerate(layout.type_k, start=1):
+        lines.append(f"set             type {t} d_stiff {_num(k)}")
     for c in range(len(scene)):
-        for i in members:
-            lines.append(f"set             atom {atom_id(m, c, i)} d_stiff {_num(m.stiffness[i])} d_ylo {_num(c * h)}")
+        lines.append(f"set             region slab{c + 1} d_ylo {_num(c * h)} d_yhi {_num(c * h + lat.ly)}")
     lines.append(f"group           wallrows id {_ids(atom_id(m, c, i) for c in range(len(scene)) for i in members)}")
-    lines.append("variable        wb atom y-d_ylo")
-    lines.append(f"variable        wt atom {ly}-(y-d_ylo)")
+    # distances to the copy's bottom and top walls, written out in the formula (a referenced
+    # atom-style variable would be parsed again too)
+    b, t = "(y-d_ylo)", "(d_yhi-y)"
     if model.contact == "harmonic":
-        # E = 1/2 k (1 - d/R)^2 for d < R, d the distance to the bottom (wb) or top (wt) wall
-        lines.append(f"variable        wallfy atom d_stiff/{R}*((v_wb<{R})*(1-v_wb/{R})-(v_wt<{R})*(1-v_wt/{R}))")
-        lines.append(f"variable        wallpe atom 0.5*d_stiff*((v_wb<{R})*(1-v_wb/{R})^2+(v_wt<{R})*(1-v_wt/{R})^2)")
+        # E = 1/2 k (1 - d/R)^2 for d < R, d the distance to the bottom (b) or top (t) wall
+        fy = f"d_stiff/{R}*(({b}<{R})*(1-{b}/{R})-({t}<{R})*(1-{t}/{R}))"
+        pe = f"0.5*d_stiff*(({b}<{R})*(1-{b}/{R})^2+({t}<{R})*(1-{t}/{R})^2)"
     else:
         # WCA with epsilon = k/72, sigma = R/2^(1/6): F = 24 eps/d (2 (s/d)^12 - (s/d)^6), shifted E
         sg = _num(lat.diameter / 2 / LJ_MIN)
         f = lambda d: f"(d_stiff/72)*24/{d}*(2*({sg}/{d})^12-({sg}/{d})^6)"
         e = lambda d: f"(d_stiff/72)*(4*(({sg}/{d})^12-({sg}/{d})^6)+1)"
-        lines.append(f"variable        wallfy atom (v_wb<{R})*{f('v_wb')}-(v_wt<{R})*{f('v_wt')}")
-        lines.append(f"variable        wallpe atom (v_wb<{R})*{e('v_wb')}+(v_wt<{R})*{e('v_wt')}")
-    lines.append("fix             walls wallrows addforce 0.0 v_wallfy 0.0 energy v_wallpe")
-    lines.append("fix_modify      walls energy yes")
+        fy = f"({b}<{R})*{f(b)}-({t}<{R})*{f(t)}"
+        pe = f"({b}<{R})*{e(b)}+({t}<{R})*{e(t)}"
+    lines.append(f"variable        wallfy atom {fy}")
+    if minimize:
+        lines.append(f"variable        wallpe atom {pe}")
+        lines.append("fix             walls wallrows addforce 0.0 v_wallfy 0.0 energy v_wallpe")
+        lines.append("fix_modify      walls energy yes")
+    else:
+        lines.append("fix             walls wallrows addforce 0.0 v_wallfy 0.0")
     return "\n".join(lines)
 
 
-def system(m: Material, model: Model, scene: Scene, positions: np.ndarray | None = None) -> str:
-    """The packing in ``len(scene)`` copies; at ``positions`` [n, 2] (relaxed) or on the lattice."""
+def system(m: Material, model: Model, scene: Scene, positions: np.ndarray | None = None,
+           minimize: bool = True) -> str:
+    """The packing in ``len(scene)`` copies; at ``positions`` [n, 2] (relaxed) or on the lattice.
+
+    minimize: False for a text that only runs dynamics (the walls then skip their energy)."""
     lat = m.lattice
     layout = Layout.of(m)
     if group_count(m, model, scene) > MAX_GROUPS:
@@ -263,7 +287,7 @@ def system(m: Material, model: Model, scene: Scene, positions: np.ndarray | None
         comment = ("WCA, epsilon = k_ij/72 and sigma = D/2^(1/6): cut at its minimum r = D, "
                    "where its curvature is the harmonic k_ij/D^2")
         wall_comment = "WCA with epsilon = k_i/72, sigma = R/2^(1/6), cut at R = D/2"
-    slabs, walls = _walls(m, model, scene, layout)
+    slabs, walls = _walls(m, model, scene, layout, minimize)
     drives, held = _drive_groups(m, model, scene)
     ports = [f"group           {name} id {_ids(ids)}" for name, ids in drives]
     if held:

@@ -1,0 +1,74 @@
+"""The two wall renderings (one fix wall/region per stiffness class, or one per-atom addforce) are
+the same physics: the same relaxed packing and gains to 1e-9, and the per-atom one needs a fixed
+number of commands and groups at any size."""
+import numpy as np
+import pytest
+
+from granwork.bench.speed import random_materials
+from granwork.evaluation import evaluate
+from granwork.md import render
+from granwork.md.engine import LammpsEngine
+from granwork.system.drive import full_scene
+from granwork.system.material import from_dict
+from granwork.system.model import model_for
+
+
+def _evaluate_with(monkeypatch, grouped: bool, m, model, omegas):
+    monkeypatch.setattr(render, "grouped_walls", lambda *a: grouped)
+    eng = LammpsEngine()
+    try:
+        return evaluate(m, model, omegas, eng)
+    finally:
+        eng.close()
+        monkeypatch.undo()
+
+
+@pytest.mark.parametrize("fidelity", ["published", "accurate"])
+def test_per_atom_walls_give_the_grouped_gains_on_5x6(monkeypatch, best_seed1, fidelity):
+    m = from_dict(best_seed1)
+    model = model_for(fidelity)
+    a = _evaluate_with(monkeypatch, True, m, model, [10.0])
+    b = _evaluate_with(monkeypatch, False, m, model, [10.0])
+    assert a.ok and b.ok, (a.reason, b.reason)
+    np.testing.assert_allclose(b.relaxed, a.relaxed, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(b.gains[10.0], a.gains[10.0], rtol=1e-9, atol=0)
+
+
+def test_per_atom_walls_give_the_grouped_gains_on_10x10(monkeypatch):
+    m = random_materials(1, np.random.default_rng(5), 10, 10)[0]
+    model = model_for("accurate")
+    a = _evaluate_with(monkeypatch, True, m, model, [10.0, 20.0])
+    b = _evaluate_with(monkeypatch, False, m, model, [10.0, 20.0])
+    assert a.ok and b.ok, (a.reason, b.reason)
+    for w in (10.0, 20.0):
+        np.testing.assert_allclose(b.gains[w], a.gains[w], rtol=1e-9, atol=0)
+
+
+def test_lj_walls_agree_too(monkeypatch, best_seed1):
+    m = from_dict(best_seed1)
+    model = model_for("accurate", contact="lj")
+    a = _evaluate_with(monkeypatch, True, m, model, [10.0])
+    b = _evaluate_with(monkeypatch, False, m, model, [10.0])
+    assert a.ok and b.ok, (a.reason, b.reason)
+    np.testing.assert_allclose(b.gains[10.0], a.gains[10.0], rtol=1e-9, atol=0)
+
+
+def test_large_scenes_use_one_wall_fix_and_few_commands():
+    model = model_for()
+    for side in (20, 40):
+        m = random_materials(1, np.random.default_rng(side), side, side)[0]
+        scene = full_scene([10.0, 20.0])
+        classes = len(render.Layout.of(m).wall_classes)
+        assert render._other_groups(m, model, scene) + classes > render.MAX_GROUPS  # no room for classes
+        assert not render.grouped_walls(m, model, scene)
+        assert render.group_count(m, model, scene) <= render.MAX_GROUPS  # one run, no split
+        text = render.system(m, model, scene, minimize=False)
+        sets = [ln for ln in text.splitlines() if ln.startswith("set ")]
+        assert len(sets) == len(render.Layout.of(m).type_k) + len(scene)  # not one per atom
+        assert text.count("addforce") == 1 and "wall/region" not in text and "energy" not in text
+        assert "energy v_wallpe" in render.system(m, model, scene)  # the minimiser needs it
+
+
+def test_small_scenes_keep_the_class_fixes(best_seed1):
+    m = from_dict(best_seed1)
+    assert render.grouped_walls(m, model_for(), full_scene([10.0]))
