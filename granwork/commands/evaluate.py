@@ -16,14 +16,15 @@ from granwork.system.state import Run, Trace
 from granwork.system.material import from_dict, load_materials, read_json
 from granwork.system.model import Model, validate
 from granwork.measure.score import CASES
-from granwork.commands.common import add_model_options, model_from_args, positive_float
+from granwork.commands.common import add_model_options, model_from_args, positive_float, positive_int
 
 EXAMPLES = """examples:
   granwork evaluate ../shared/reference/single_nand_seed1.json --json
   granwork evaluate best.json --omega 20
   granwork evaluate --batch population.json --json
   granwork render best.json --out inputs/ && (cd inputs && for f in case_*.lmp; do lmp -in $f; done)
-  granwork evaluate --from-dumps inputs/"""
+  granwork evaluate --from-dumps inputs/
+  mpiexec -n 4 granwork evaluate --batch big.json --ranks-per-evaluation 2 --json   # 2 materials at a time"""
 
 
 def add_parser(sub):
@@ -38,6 +39,9 @@ def add_parser(sub):
     p.add_argument("--simultaneous", action="store_true",
                    help="with --omegas: drive all frequencies at once (summed drives, one run per case), "
                         "each gate read at its own frequency")
+    p.add_argument("--ranks-per-evaluation", type=positive_int("--ranks-per-evaluation", 1), default=1,
+                   metavar="K", help="under mpiexec: groups of K ranks, each evaluating one material with one "
+                   "LAMMPS spread over its K ranks (for large lattices); world rank 0 prints")
     add_model_options(p)
     return p
 
@@ -108,6 +112,8 @@ def run(args) -> int:
         ws = list(dict.fromkeys(args.omegas)) if args.omegas else [args.omega or m.omega or model.omega]
         validate(model, m.lattice, ws)
         plan.append((m, ws))
+    if args.ranks_per_evaluation > 1:
+        return _run_groups(args, plan, model)
     engine = make_engine(args.engine)
     status = 0
     for i, (m, ws) in enumerate(plan):
@@ -125,4 +131,33 @@ def run(args) -> int:
                 _print_human(i, m.name, rec)
         if not ev.ok:
             status = 1
+    return status
+
+
+def _records(args, m, ws, model, engine) -> list[dict]:
+    ev = evaluate_simultaneous(m, model, ws, engine) if args.simultaneous else evaluate(m, model, ws, engine=engine)
+    recs = []
+    for w in ws:
+        rec = evaluation_record(ev, w, model.rounding)
+        if args.simultaneous:
+            rec["simultaneous"] = True
+        recs.append(rec)
+    return recs
+
+
+def _run_groups(args, plan, model) -> int:
+    """``--ranks-per-evaluation K``: as many materials at a time as there are groups of K ranks,
+    printed by world rank 0 in input order."""
+    from granwork.evolution.parallel import group_map, split_world
+    groups = split_world(args.ranks_per_evaluation)
+    status = 0
+    for start in range(0, len(plan), groups.count):
+        batch = plan[start:start + groups.count]
+        out = group_map(groups, batch, lambda item, g: _records(args, *item, model, g.engine(args.engine)))
+        if out is None:
+            continue
+        for i, recs in enumerate(out, start=start):
+            for rec in recs:
+                print(json.dumps(rec), flush=True) if args.json else _print_human(i, plan[i][0].name, rec)
+                status |= rec["status"] != "ok"
     return status

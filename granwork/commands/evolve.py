@@ -23,6 +23,7 @@ EXAMPLES = """examples:
   granwork evolve --objectives nand@10,xor@20 --population 30 --generations 100 --engine linear
   granwork evolve --evolve omega,phase --objectives nand --engine linear --out runs/free-drive
   mpiexec -n 8 granwork evolve experiments/polycomputation.toml   # rank 0 master, 7 workers
+  mpiexec -n 8 granwork evolve big.toml --ranks-per-evaluation 4  # 2 groups of 4 ranks, one LAMMPS each
   granwork evolve --resume runs/single_nand-seed1                   # after a kill or Ctrl-C
   granwork evolve --resume runs/single_nand-seed1 --generations 1000 # extend a finished run
 
@@ -52,6 +53,9 @@ def add_parser(sub):
                    "nand and or nor xor xnor; a GATE alone is scored at the evolved omega)")
     p.add_argument("--workers", type=positive_int("--workers", 1),
                    help="local worker processes (under mpiexec the MPI ranks are the workers)")
+    p.add_argument("--ranks-per-evaluation", type=positive_int("--ranks-per-evaluation", 1), default=1,
+                   metavar="K", help="under mpiexec: groups of K ranks, each running one LAMMPS spread over its "
+                   "K ranks (large lattices); rank 0's group evaluates too and rank 0 alone writes")
     p.add_argument("--quiet", action="store_true", help="no progress line (the log still gets one)")
     g = p.add_argument_group("genome")
     g.add_argument("--rows", type=positive_int("--rows", 2), help="lattice rows (default 5)")
@@ -258,6 +262,8 @@ def _evolve(args, exp, folder: RunFolder, mpi_runner=None) -> int:
         runner = SerialRunner()
     execution = {"runner": runner.kind, "workers": runner.workers, "folder": str(folder.path),
                  "host": socket.gethostname()}
+    if hasattr(runner, "ranks_per_evaluation"):
+        execution["ranks_per_evaluation"] = runner.ranks_per_evaluation
     interrupts = Interrupts().install()
     started = folder.exists()
     evo = Evolution(exp, folder, runner, stream=out, interrupts=interrupts, execution=execution)
@@ -321,6 +327,8 @@ def _evolve(args, exp, folder: RunFolder, mpi_runner=None) -> int:
 def run(args) -> int:
     from granwork.evolution.parallel import ExecutorRunner, mpi_world_size
     size = mpi_world_size()
+    if args.ranks_per_evaluation > 1:
+        return _run_groups(args, size)
     if size == 1:
         return _master(args)
     from mpi4py import MPI
@@ -329,3 +337,21 @@ def run(args) -> int:
         if executor is None:  # a worker rank: served evaluations until the master finished
             return 0
         return _master(args, ExecutorRunner(executor, size - 1))
+
+
+def _run_groups(args, size: int) -> int:
+    """``--ranks-per-evaluation K``: every rank in a group of K; rank 0 is the master."""
+    from granwork.evolution.parallel import GroupRunner, serve, split_world
+    k = args.ranks_per_evaluation
+    if size % k:
+        raise InputError("--ranks-per-evaluation", f"must divide the number of MPI ranks ({size}; run under "
+                         f"mpiexec -n <a multiple of {k}>), got {k}")
+    groups = split_world(k)
+    if groups.world.Get_rank() != 0:
+        serve(groups)
+        return 0
+    runner = GroupRunner(groups)
+    try:
+        return _master(args, runner)
+    finally:
+        runner.close()  # releases the serving ranks, also after an error on the master

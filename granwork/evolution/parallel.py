@@ -164,3 +164,87 @@ def mpi_world_size() -> int:
         return 1
     from mpi4py import MPI
     return MPI.COMM_WORLD.Get_size()
+
+
+@dataclass
+class RankGroups:
+    """``MPI.COMM_WORLD`` split into groups of K consecutive ranks, one LAMMPS instance each."""
+    world: object  # MPI.COMM_WORLD
+    comm: object  # this rank's group
+    index: int  # this rank's group
+    count: int  # groups
+
+    @property
+    def leader(self) -> bool:
+        """Rank 0 of its group: the one that keeps (and, for world rank 0, reports) results."""
+        return self.comm.Get_rank() == 0
+
+    def engine(self, name: str):
+        """The engine a task names: LAMMPS on the group, the linear engine (serial) per rank."""
+        if name != "lammps":
+            return _engine(name)
+        if "lammps@group" not in _ENGINES:
+            from granwork.md.engine import LammpsEngine
+            _ENGINES["lammps@group"] = LammpsEngine(self.comm)
+        return _ENGINES["lammps@group"]
+
+
+def split_world(ranks_per_evaluation: int) -> RankGroups:
+    """Groups of ``ranks_per_evaluation`` ranks; the count must divide the world's size."""
+    from mpi4py import MPI
+    from granwork.errors import InputError
+    world = MPI.COMM_WORLD
+    size, k = world.Get_size(), int(ranks_per_evaluation)
+    if k < 1 or size % k:
+        raise InputError("--ranks-per-evaluation", f"must divide the number of MPI ranks ({size}), got {k}")
+    color = world.Get_rank() // k
+    return RankGroups(world, world.Split(color, world.Get_rank()), color, size // k)
+
+
+def group_map(groups: RankGroups, items, evaluate_one) -> list:
+    """``evaluate_one(item, groups)`` for every item, item j on group j % count (every rank of the
+    group makes the call); on world rank 0 the leaders' results in item order, elsewhere None."""
+    mine = {j: evaluate_one(item, groups) for j, item in enumerate(items) if j % groups.count == groups.index}
+    sent = mine if groups.leader else {}
+    parts = groups.world.gather(sent, root=0)
+    if parts is None:
+        return None
+    merged = {j: r for part in parts for j, r in part.items()}
+    return [merged[j] for j in range(len(items))]
+
+
+def _group_task(task: Task, groups: RankGroups) -> dict:
+    return evaluate_task(task, groups.engine(task.engine))
+
+
+class GroupRunner:
+    """``--ranks-per-evaluation K`` under mpiexec: world rank 0 (the master, leader of group 0)
+    hands every rank the generation's tasks, each group of K ranks evaluates its share with one
+    LAMMPS instance on the group's communicator (LAMMPS's own domain decomposition), and the
+    group leaders' results come back to rank 0 in submission order. The master's group evaluates
+    too, so no rank idles; the other ranks run ``serve`` until ``close``."""
+    kind = "mpi-groups"
+
+    def __init__(self, groups: RankGroups):
+        self.groups = groups
+        self.workers = groups.count
+        self.ranks_per_evaluation = groups.comm.Get_size()
+        self._closed = False
+
+    def map(self, tasks):
+        tasks = self.groups.world.bcast(list(tasks), root=0)
+        return group_map(self.groups, tasks, _group_task)
+
+    def close(self, cancel: bool = False):
+        if not self._closed:
+            self._closed = True
+            self.groups.world.bcast(None, root=0)
+
+
+def serve(groups: RankGroups) -> None:
+    """A rank other than world rank 0: evaluate each batch rank 0 sends, until it sends None."""
+    while True:
+        tasks = groups.world.bcast(None, root=0)
+        if tasks is None:
+            return
+        group_map(groups, tasks, _group_task)

@@ -37,12 +37,15 @@ def near_site(x: np.ndarray, site: np.ndarray, period: float) -> np.ndarray:
 
 
 class LammpsEngine:
-    """Reusable LAMMPS instance (``-screen none -log none``) on ``MPI.COMM_SELF``."""
+    """Reusable LAMMPS instance (``-screen none -log none``) on ``MPI.COMM_SELF``, or on ``comm``:
+    a group of ranks that all make the same calls (``--ranks-per-evaluation``), LAMMPS splitting
+    the box among them. Every rank of the group gets the same results (atoms gathered by id)."""
 
     name = "lammps"
 
-    def __init__(self):
+    def __init__(self, comm=None):
         self._lmp = None
+        self._comm = comm  # None: MPI.COMM_SELF
         # LAMMPS caches a vector variable's value by timestep, even across a delete and a
         # redefinition, so each read must happen on a step no earlier read used: the clock keeps
         # timesteps increasing over the life of the instance.
@@ -53,7 +56,8 @@ class LammpsEngine:
         if self._lmp is None:
             from mpi4py import MPI  # loads libmpi for the lammps wheel (STACK.md)
             import lammps
-            self._lmp = lammps.lammps(cmdargs=["-screen", "none", "-log", "none", "-nocite"], comm=MPI.COMM_SELF)
+            comm = MPI.COMM_SELF if self._comm is None else self._comm
+            self._lmp = lammps.lammps(cmdargs=["-screen", "none", "-log", "none", "-nocite"], comm=comm)
         return self._lmp
 
     def version(self) -> int:
@@ -71,7 +75,14 @@ class LammpsEngine:
             self.close()  # a half-run instance is not trusted again
             raise SimulationFailed(_lammps_message(err)) from None
 
+    @property
+    def ranks(self) -> int:
+        return 1 if self._comm is None else self._comm.Get_size()
+
     def _atoms(self, name: str, n: int, width: int | None = 2) -> np.ndarray:
+        """Per-atom ``name`` of all n atoms ``[n, width]``, in id order."""
+        if self.ranks > 1:
+            return self._gathered(name, n, width)
         lmp = self.lmp
         nlocal = lmp.extract_setting("nlocal")
         if nlocal != n:
@@ -79,6 +90,16 @@ class LammpsEngine:
         ids = np.array(lmp.numpy.extract_atom("id")[:n])
         data = np.array(lmp.numpy.extract_atom(name)[:n])
         data = data[np.argsort(ids)]
+        return data[:, :width] if width else data
+
+    def _gathered(self, name: str, n: int, width: int | None) -> np.ndarray:
+        # extract_atom holds a rank's own atoms only; gather_atoms collects all of them by id
+        # (atom_modify map array) onto every rank of the group, so every rank checks alike
+        lmp = self.lmp
+        natoms = int(lmp.extract_global("natoms"))
+        if natoms != n:
+            raise SimulationFailed(f"lost atoms: {n - natoms} of {n}")
+        data = np.ctypeslib.as_array(lmp.gather_atoms(name, 1, 3)).reshape(n, 3).copy()
         return data[:, :width] if width else data
 
     def _vector(self, name: str) -> np.ndarray:
