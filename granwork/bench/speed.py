@@ -100,44 +100,59 @@ def format_speed(rows: list[dict]) -> str:
 
 
 SCALE_SIDES = ((5, 6), (10, 10), (20, 20), (40, 40))
+FIT_FROM = 100  # disks: the exponent is fitted from 10 x 10 up (the issue's range); 5 x 6 is shown
 
 
-def scale(model: Model, omegas: list[float], seed: int = 0, sides=SCALE_SIDES, repeats: int = 3) -> list[dict]:
-    """Time per material against the number of disks N, both engines, with the fitted exponent."""
+def scale(model: Model, omegas: list[float], seed: int = 0, sides=SCALE_SIDES, repeats: int = 3,
+          engines=("lammps", "linear")) -> list[dict]:
+    """Time per material against the number of disks N, with the fitted exponents.
+
+    Wall and CPU time (this process's, all its threads) are both kept: on a shared machine the
+    wall time carries other people's load, the CPU time much less of it."""
     rng = np.random.default_rng(seed)
     rows = []
-    for engine_name in ("lammps", "linear"):
+    for engine_name in engines:
         engine = make_engine(engine_name)
-        ns, ts = [], []
+        ns, ts, cs = [], [], []
         for rows_, cols in sides:
             mats = random_materials(repeats + 1, rng, rows_, cols)
-            times = []
+            times, cpus = [], []
             for i, m in enumerate(mats):
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 ev = evaluate(m, model, omegas, engine)
                 if i > 0:
                     times.append(time.perf_counter() - t0)
+                    cpus.append(time.process_time() - c0)
             n = rows_ * cols
             ns.append(n)
             ts.append(float(np.median(times)))
+            cs.append(float(np.median(cpus)))
             rows.append({"engine": engine_name, "rows": rows_, "cols": cols, "n": n, "median_s": ts[-1],
-                         "status": ev.status, "reason": ev.reason})
-        slope = float(np.polyfit(np.log(ns), np.log(ts), 1)[0])
+                         "median_cpu_s": cs[-1], "status": ev.status, "reason": ev.reason})
+        fit = np.array(ns) >= FIT_FROM
+        if fit.sum() < 2:
+            fit[:] = True
+        slope = float(np.polyfit(np.log(np.array(ns)[fit]), np.log(np.array(ts)[fit]), 1)[0])
+        cpu_slope = float(np.polyfit(np.log(np.array(ns)[fit]), np.log(np.array(cs)[fit]), 1)[0])
         for r in rows:
             if r["engine"] == engine_name:
                 r["exponent"] = slope
+                r["cpu_exponent"] = cpu_slope
+                r["fit_from_n"] = int(np.array(ns)[fit].min())
     return rows
 
 
 def format_scale(rows: list[dict]) -> str:
-    head = f"{'engine':8s} {'lattice':>8s} {'N':>6s} {'median s':>10s}  status"
+    head = f"{'engine':8s} {'lattice':>8s} {'N':>6s} {'median s':>10s} {'cpu s':>9s}  status"
     lines = [head, "-" * len(head)]
     for r in rows:
-        lines.append(f"{r['engine']:8s} {r['rows']:>3d} x {r['cols']:<3d} {r['n']:6d} {r['median_s']:10.4f}  "
+        lines.append(f"{r['engine']:8s} {r['rows']:>3d} x {r['cols']:<3d} {r['n']:6d} {r['median_s']:10.4f} "
+                     f"{r['median_cpu_s']:9.4f}  "
                      f"{r['status']}{'' if r['reason'] is None else ' (' + r['reason'] + ')'}")
     for e in dict.fromkeys(r["engine"] for r in rows):
-        exp = next(r["exponent"] for r in rows if r["engine"] == e)
-        lines.append(f"{e}: time ~ N^{exp:.2f} (least-squares fit of log time on log N)")
+        r = next(r for r in rows if r["engine"] == e)
+        lines.append(f"{e}: time ~ N^{r['exponent']:.2f}, cpu time ~ N^{r['cpu_exponent']:.2f} "
+                     f"(least-squares fit of log time on log N, N >= {r['fit_from_n']})")
     return "\n".join(lines)
 
 

@@ -12,6 +12,7 @@ EXAMPLES = """examples:
   granwork bench accuracy                    # run time against error, 10 materials (about 10 min)
   granwork bench accuracy --materials 3 --omegas 10
   granwork bench scale                       # time against N = 30 ... 1600, both engines
+  granwork bench scale --engine lammps        # one engine
   granwork bench memory --materials 1000     # resident memory of one process over a long batch
   granwork bench speed --materials 100 --omegas 10 20
   granwork bench speed --engine lammps --json"""
@@ -96,7 +97,8 @@ def run(args) -> int:
 
 
 def run_scale(args) -> int:
-    rows = bench.scale(model_from_args(args), args.omegas, args.seed)
+    engines = [args.engine] if args.engine else ["lammps", "linear"]
+    rows = bench.scale(model_from_args(args), args.omegas, args.seed, engines=engines)
     if args.json:
         for r in rows:
             print(json.dumps(r))
