@@ -16,14 +16,15 @@ from granwork.system.state import Run, Trace
 from granwork.system.material import from_dict, load_materials, read_json
 from granwork.system.model import Model, validate
 from granwork.measure.score import CASES
-from granwork.commands.common import add_model_options, engine_from_args, model_from_args, positive_float
+from granwork.commands.common import add_model_options, engine_from_args, model_from_args, positive_float, positive_int
 
 EXAMPLES = """examples:
   granwork evaluate tests/data/single_nand_seed1.json --json
   granwork evaluate best.json --omega 20
   granwork evaluate --batch population.json --json
   granwork render best.json --out inputs/ && (cd inputs && for f in case_*.lmp; do lmp -in $f; done)
-  granwork evaluate --from-dumps inputs/"""
+  granwork evaluate --from-dumps inputs/
+  mpiexec -n 4 granwork evaluate --batch big.json --ranks-per-evaluation 2 --json   # 2 materials at a time"""
 
 
 def add_parser(sub):
@@ -38,6 +39,9 @@ def add_parser(sub):
     p.add_argument("--simultaneous", action="store_true",
                    help="with --omegas: drive all frequencies at once (summed drives, one run per case), "
                         "each gate read at its own frequency")
+    p.add_argument("--ranks-per-evaluation", type=positive_int("--ranks-per-evaluation", 1), default=1,
+                   metavar="K", help="under mpiexec: groups of K ranks, each evaluating one material with one "
+                   "LAMMPS spread over its K ranks (for large lattices); world rank 0 prints")
     add_model_options(p)
     return p
 
@@ -121,25 +125,15 @@ def run(args) -> int:
             ws = [m.omega or model.omega]
         validate(model, m.lattice, ws)
         plan.append((m, model, ws, engine_from_args(args, m)))
+    if args.ranks_per_evaluation > 1:
+        return _run_groups(args, plan)
     engines = {}
     status = 0
     for i, (m, model, ws, engine_name) in enumerate(plan):
         engine = engines.setdefault(engine_name, make_engine(engine_name))
-        if args.simultaneous:
-            ev = evaluate_simultaneous(m, model, ws, engine)
-        else:
-            ev = evaluate(m, model, ws, engine=engine)
-        for w in ws:
-            rec = evaluation_record(ev, w, model.rounding)
-            if args.simultaneous:
-                rec["simultaneous"] = True
-            if m.scoring is not None and m.scoring.objectives:
-                rec["objectives"] = objective_values(ev, m, model, w)
-            if args.json:
-                print(json.dumps(rec), flush=True)
-            else:
-                _print_human(i, m.name, rec)
-        if not ev.ok:
+        recs, ok = _records(args, m, model, ws, engine)
+        _print(args, i, m, recs)
+        if not ok:
             status = 1
     return status
 
@@ -151,3 +145,39 @@ def objective_values(ev: Evaluation, m, model: Model, omega: float) -> dict:
     mine = [o for o in m.scoring.objectives if o.drive(m.omega, model.omega) == omega]
     values, _ = score(mine, ev.gains if ev.ok else None, m.omega, model.omega, model.rounding)
     return {o.label: float(v) for o, v in zip(mine, values)}
+
+
+def _records(args, m, model, ws, engine) -> tuple[list[dict], bool]:
+    """The JSON records of one material (one per omega) and whether it evaluated."""
+    ev = evaluate_simultaneous(m, model, ws, engine) if args.simultaneous else evaluate(m, model, ws, engine=engine)
+    recs = []
+    for w in ws:
+        rec = evaluation_record(ev, w, model.rounding)
+        if args.simultaneous:
+            rec["simultaneous"] = True
+        if m.scoring is not None and m.scoring.objectives:
+            rec["objectives"] = objective_values(ev, m, model, w)
+        recs.append(rec)
+    return recs, ev.ok
+
+
+def _print(args, index: int, m, recs) -> None:
+    for rec in recs:
+        print(json.dumps(rec), flush=True) if args.json else _print_human(index, m.name, rec)
+
+
+def _run_groups(args, plan) -> int:
+    """``--ranks-per-evaluation K``: as many materials at a time as there are groups of K ranks,
+    printed by world rank 0 in input order."""
+    from granwork.evolution.parallel import group_map, split_world
+    groups = split_world(args.ranks_per_evaluation)
+    status = 0
+    for start in range(0, len(plan), groups.count):
+        batch = plan[start:start + groups.count]
+        out = group_map(groups, batch, lambda item, g: _records(args, *item[:3], g.engine(item[3]))[0])
+        if out is None:
+            continue
+        for i, recs in enumerate(out, start=start):
+            _print(args, i, plan[i][0], recs)
+            status |= any(rec["status"] != "ok" for rec in recs)
+    return int(status)
