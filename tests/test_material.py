@@ -39,6 +39,7 @@ def bad(**changes):
     (bad(rows=10), "stiffness"),  # 10 x 6 needs 60 values
     (bad(rows=1), "rows"),
     (bad(cols=2.5), "cols"),
+    (bad(cols=2), "cols"),  # narrower than the minimum image: LAMMPS would count both images
     (bad(source=27), "output"),
     (bad(output=16), "input2"),
     (bad(omega=0), "omega"),
