@@ -204,35 +204,166 @@ def dominates(a: np.ndarray, b: np.ndarray, id_a: int, id_b: int, tie_a=None, ti
     return bool(id_a < id_b)
 
 
+# Dominance matrices of up to this many distinct vectors are kept (36 MB of booleans); above it
+# their rows are recomputed when needed, so memory stays O(block x classes) however big the pool.
+_STORE_MAX_CLASSES = 6000
+_BLOCK = 512
+
+
+def _classes(vectors: np.ndarray):
+    """Distinct rows in lexicographic order (a linear extension of Pareto dominance: a row that
+    dominates another comes first), and the class of every row.
+
+    vectors ``[p, d]`` -> (distinct ``[u, d]``, class ``[p]`` int).
+    """
+    p = len(vectors)
+    order = np.lexsort(vectors.T[::-1]) if vectors.shape[1] else np.arange(p)
+    w = vectors[order]
+    new = np.ones(p, dtype=bool)
+    if p > 1:
+        new[1:] = np.any(w[1:] != w[:-1], axis=1)
+    cls = np.empty(p, dtype=np.intp)
+    cls[order] = np.cumsum(new) - 1
+    return w[new], cls
+
+
+def _dominance_rows(w: np.ndarray, rows: np.ndarray) -> tuple[int, np.ndarray]:
+    """Which distinct vectors each of ``rows`` (sorted indices into ``w [u, d]``) Pareto-dominates:
+    (lo, ``[len(rows), u - lo]`` bool over the columns ``lo:``). Distinct vectors make a <= b
+    everywhere strict somewhere, and lexicographic order puts the dominated after ``lo = rows[0]``."""
+    lo = int(rows[0])
+    a, b = w[rows], w[lo:]
+    out = a[:, None, 0] <= b[None, :, 0]
+    for c in range(1, w.shape[1]):
+        out &= a[:, None, c] <= b[None, :, c]
+    out[np.arange(len(rows)), rows - lo] = False
+    return lo, out
+
+
+def _class_layers(w: np.ndarray, height: np.ndarray) -> np.ndarray:
+    """First front of every class ``[u]`` when class c occupies ``height[c] + 1`` consecutive
+    fronts: the longest path to it through Pareto dominance, each class weighted by its height.
+
+    Event order: a class starts at the front where its last dominating class has finished, so
+    the loop runs once per distinct finishing front, each pass one block of dominance rows.
+    """
+    u = len(w)
+    store = u <= _STORE_MAX_CLASSES
+    full = np.zeros((u, u), dtype=bool) if store else None
+    count = np.zeros(u, dtype=np.int64)  # classes dominating each class, not yet finished
+    for a in range(0, u, _BLOCK):
+        lo, blk = _dominance_rows(w, np.arange(a, min(u, a + _BLOCK)))
+        count[lo:] += blk.sum(axis=0)
+        if store:
+            full[a:a + len(blk), lo:] = blk
+    start = np.full(u, -1, dtype=np.int64)
+    start[count == 0] = 0
+    finish = np.where(start >= 0, height + 1, np.iinfo(np.int64).max)
+    done = np.zeros(u, dtype=bool)
+    while True:
+        live = (start >= 0) & ~done
+        if not live.any():
+            break
+        t = finish[live].min()
+        now = np.flatnonzero(live & (finish == t))
+        done[now] = True
+        if store:
+            count -= full[now].sum(axis=0)
+        else:
+            for a in range(0, len(now), _BLOCK):
+                lo, blk = _dominance_rows(w, now[a:a + _BLOCK])
+                count[lo:] -= blk.sum(axis=0)
+        fresh = np.flatnonzero((count == 0) & (start < 0))
+        start[fresh] = t
+        finish[fresh] = t + height[fresh] + 1
+    return start
+
+
+def _pareto_less_pairs(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Row-wise ``x < y`` in the Pareto sense, ``[m, e]`` x2 -> ``[m]`` bool."""
+    return np.all(x <= y, axis=1) & np.any(x < y, axis=1)
+
+
+def _tie_layers(cls: np.ndarray, ids: np.ndarray, tiebreak: np.ndarray | None) -> np.ndarray:
+    """Front offset of every row inside its class of equal vectors ``[p]``.
+
+    The tie rule orders every pair of a class (a tournament); when it is a total order a row's
+    offset is the number of its class that beat it. Without tiebreak or with one finite column it
+    is the lexicographic order (tie value, id). With several columns the rule "tie vector
+    Pareto-less, else lower id" can be cyclic (a beats b and b beats c by id, c beats a on the
+    ties); the pairwise rule then leaves a cycle in no front at all, and here the members of a
+    class are instead ranked by how many of it beat them (equal counts share a front).
+    """
+    p = len(cls)
+    if tiebreak is None or (tiebreak.shape[1] == 1 and not np.isnan(tiebreak).any()):
+        keys = (ids, cls) if tiebreak is None else (ids, tiebreak[:, 0], cls)
+        order = np.lexsort(keys)
+        c = cls[order]
+        first = np.searchsorted(c, c)  # index of the first row of each row's class in ``order``
+        out = np.empty(p, dtype=np.int64)
+        out[order] = np.arange(p) - first
+        return out
+    order = np.lexsort((ids, cls))
+    c = cls[order]
+    first = np.searchsorted(c, c)
+    size = np.searchsorted(c, c, side="right") - first
+    # every ordered pair (i, j), i != j, of each class: row i of ``order`` against the rows of its class
+    reps = size
+    i = np.repeat(np.arange(p), reps)
+    j = np.repeat(first, reps) + (np.arange(len(i)) - np.repeat(np.cumsum(reps) - reps, reps))
+    pair = i != j
+    i, j = order[i[pair]], order[j[pair]]
+    ti, tj = tiebreak[i], tiebreak[j]
+    i_wins = _pareto_less_pairs(ti, tj) | (~_pareto_less_pairs(tj, ti) & (ids[i] < ids[j]))
+    beaten = np.bincount(j[i_wins], minlength=p)
+    sorted_beaten = np.sort(beaten[order] + c * p)  # within each class, ascending
+    if np.array_equal(sorted_beaten - c * p, np.arange(p) - first):
+        return beaten
+    # a cyclic class: dense rank of the counts within the class
+    key = cls * (p + 1) + beaten
+    u, inv = np.unique(key, return_inverse=True)
+    cls_of_u = u // (p + 1)
+    first_u = np.searchsorted(cls_of_u, cls_of_u)
+    return (np.arange(len(u)) - first_u)[inv.ravel()]
+
+
+def _front_index(vectors: np.ndarray, ids: np.ndarray, tiebreak: np.ndarray | None) -> np.ndarray:
+    """Front of every row ``[p]`` (0: non-dominated) under ``dominates``."""
+    w, cls = _classes(vectors)
+    tie = _tie_layers(cls, ids, tiebreak)
+    height = np.zeros(len(w), dtype=np.int64)
+    np.maximum.at(height, cls, tie)
+    return _class_layers(w, height)[cls] + tie
+
+
+def _check(vectors: np.ndarray, ids: np.ndarray) -> None:
+    if len(np.unique(ids)) != len(ids):
+        raise ValueError("ids must be distinct")
+    if not np.all(np.isfinite(vectors)):
+        raise ValueError("the vectors must be finite (a failure scores a large finite value)")
+
+
 def fronts(vectors: np.ndarray, ids: np.ndarray, tiebreak: np.ndarray | None = None) -> list[list[int]]:
     """Non-dominated sorting: lists of row indices, front 0 first, each sorted by id.
 
-    vectors ``[p, d]`` minimised; ids ``[p]`` distinct; tiebreak ``[p, e]`` or None (see ``dominates``).
+    vectors ``[p, d]`` minimised, finite; ids ``[p]`` distinct; tiebreak ``[p, e]`` or None (see
+    ``dominates``). The fronts are those of peeling the ``dominates`` relation (a row's front is
+    the longest chain of rows dominating it), computed over the distinct vectors at once: O(u^2 d)
+    numpy comparisons for u distinct vectors plus one pass per front.
     """
-    p = len(vectors)
-    tb = (lambda i: None) if tiebreak is None else (lambda i: tiebreak[i])
-    dominated_by = [0] * p
-    dominating: list[list[int]] = [[] for _ in range(p)]
-    for i in range(p):
-        for j in range(i + 1, p):
-            if dominates(vectors[i], vectors[j], ids[i], ids[j], tb(i), tb(j)):
-                dominating[i].append(j)
-                dominated_by[j] += 1
-            elif dominates(vectors[j], vectors[i], ids[j], ids[i], tb(j), tb(i)):
-                dominating[j].append(i)
-                dominated_by[i] += 1
-    out = []
-    current = [i for i in range(p) if dominated_by[i] == 0]
-    while current:
-        out.append(sorted(current, key=lambda i: ids[i]))
-        nxt = []
-        for i in current:
-            for j in dominating[i]:
-                dominated_by[j] -= 1
-                if dominated_by[j] == 0:
-                    nxt.append(j)
-        current = nxt
-    return out
+    vectors = np.asarray(vectors, dtype=float) + 0.0  # -0.0 becomes 0.0 (they compare equal)
+    if vectors.ndim == 1:
+        vectors = vectors[:, None]
+    ids = np.asarray(ids)
+    if tiebreak is not None:
+        tiebreak = np.asarray(tiebreak, dtype=float).reshape(len(ids), -1)
+    _check(vectors, ids)
+    if len(vectors) == 0:
+        return []
+    front = _front_index(vectors, ids, tiebreak)
+    order = np.lexsort((ids, front))
+    cuts = np.flatnonzero(np.diff(front[order])) + 1
+    return [part.tolist() for part in np.split(order, cuts)]
 
 
 def crowding(vectors: np.ndarray) -> np.ndarray:
@@ -270,8 +401,8 @@ def _fill(fs: list[list[int]], vectors: np.ndarray, ids: np.ndarray, size: int, 
         room = size - len(keep)
         if room > 0:
             cd = crowding(vectors[f])
-            order = sorted(range(len(f)), key=lambda j: (-cd[j], ids[f[j]]))
-            keep.extend(f[j] for j in order[:room])
+            order = np.lexsort((ids[f], -cd))  # larger distance first, ties by lower id
+            keep.extend(f[j] for j in order[:room].tolist())
         break
 
 
@@ -285,8 +416,6 @@ def select(ages: np.ndarray, objectives: np.ndarray, ids: np.ndarray, size: int,
     ages = np.asarray(ages, dtype=float)
     vectors = np.column_stack([ages, np.asarray(objectives, dtype=float)])
     ids = np.asarray(ids)
-    if len(set(ids.tolist())) != len(ids):
-        raise ValueError("ids must be distinct")
     if tiebreak is not None:
         tiebreak = np.asarray(tiebreak, dtype=float).reshape(len(ids), -1)
     fs = fronts(vectors, ids, tiebreak)
@@ -298,7 +427,9 @@ def select(ages: np.ndarray, objectives: np.ndarray, ids: np.ndarray, size: int,
         _fill(fs, vectors, ids, size, keep)
     elif fill == "objectives":
         _fill(fs[:1], vectors, ids, size, keep)
-        rest = np.array(sorted(set(range(len(ids))) - set(keep)), dtype=int)
+        out = np.ones(len(ids), dtype=bool)
+        out[keep] = False
+        rest = np.flatnonzero(out)
         if len(keep) < size and len(rest):
             objs = vectors[rest, 1:]
             sub = fronts(objs, ids[rest], None if tiebreak is None else tiebreak[rest])
