@@ -169,3 +169,147 @@ def memory(model: Model, engine_name: str, count: int, omegas: list[float], seed
             done += 1
         rows.append({"materials": done, "rss_mb": rss_mb(), "peak_rss_mb": peak_rss_mb(), "failed": failed})
     return rows
+
+
+# --- the evolution master's own cost (granwork bench loop) -----------------------------------
+
+LOOP_POPULATIONS = (50, 200, 500, 2000)
+LOOP_OBJECTIVES = (1, 2, 3)
+
+
+class SyntheticRunner:
+    """A runner with no physics: gains are a fixed random smooth function of the genome, so
+    selection sees a landscape (ties after the published rounding included) and a run is
+    deterministic. ``seconds_in_map`` adds up the time the master spent waiting on it."""
+    kind = "synthetic"
+    workers = 1
+
+    def __init__(self, n: int, seed: int = 0):
+        rng = np.random.default_rng(seed)
+        self._w = rng.normal(0.0, 1.0, (8, 4, n)) / np.sqrt(n)  # [omega slot, case, disk]
+        self._ports = rng.normal(0.0, 0.3, (8, 4, n))
+        self.seconds_in_map = 0.0
+
+    def map(self, tasks):
+        t0 = time.perf_counter()
+        out = []
+        for t in tasks:
+            k = (np.asarray(t.material["stiffness"]) - 5.5) / 4.5
+            gains = {}
+            for s, w in enumerate(t.omegas):
+                x = self._w[s % 8] @ k + self._ports[s % 8][:, t.material["input1"]] - self._ports[s % 8][:, t.material["input2"]]
+                gains[w] = (0.6 + 0.5 * np.tanh(x)).tolist()
+            out.append({"status": "ok", "reason": None, "gains": gains, "seconds": 0.0, "engine": "linear"})
+        self.seconds_in_map += time.perf_counter() - t0
+        return out
+
+    def close(self, cancel: bool = False):
+        pass
+
+
+def loop(populations=LOOP_POPULATIONS, objectives=LOOP_OBJECTIVES, generations: int = 5, seed: int = 0,
+         fitness: str = "rounded", fill: str = "fronts") -> list[dict]:
+    """The master's time per generation (mutation, selection, scoring, journal, run.h5 append,
+    checkpoint) against population size and number of objectives, synthetic evaluations.
+
+    For each (population, k) a run of ``generations`` generations after generation 0 is made in a
+    temporary folder; a generation's master time is its wall time less the time in the runner.
+    Returns one dict per configuration with medians (and quartiles) over the generations, and
+    the selection's share (``afpo.select`` alone).
+    """
+    import tempfile
+
+    from .evolution import Evolution
+    from .experiment import from_dict as experiment_from_dict
+    from .runstore import RunFolder
+
+    class _TimedEvolution(Evolution):
+        def _select(self, pool):
+            t0 = time.perf_counter()
+            try:
+                return super()._select(pool)
+            finally:
+                self.select_seconds.append(time.perf_counter() - t0)
+
+        select_seconds: list[float]
+
+        def start(self):
+            self.select_seconds = []
+            super().start()
+
+        def _finish_generation(self, pool, t0):
+            self.last_pool = pool
+            super()._finish_generation(pool, t0)
+
+    def parts(evo, folder) -> dict:
+        """The pieces of the last generation's bookkeeping timed again one by one (CPU seconds)."""
+        from .runstore import append_results, dumps
+
+        def cpu(fn):
+            t0 = time.process_time()
+            out = fn()
+            return time.process_time() - t0, out
+
+        pool = evo.last_pool
+        t_rec, recs = cpu(lambda: [ind.record() for ind in pool])
+        record = {"generation": evo.generation, "pool": recs, "seconds": 0.0, **evo.counters}
+        t_json, _ = cpu(lambda: dumps(record))
+        t_h5, _ = cpu(lambda: append_results(folder.path / "again.h5", record, evo.k, evo.n))
+        t_ck, _ = cpu(lambda: dumps(evo.state()))
+        return {"records_s": t_rec, "journal_json_s": t_json, "h5_append_s": t_h5, "checkpoint_json_s": t_ck}
+
+    rows = []
+    labels = ("nand@10", "nand@20", "xor@30")
+    for k in objectives:
+        for pop in populations:
+            exp = experiment_from_dict({"name": "bench-loop", "seed": seed, "population": pop,
+                                        "generations": generations, "objectives": list(labels[:k]),
+                                        "engine": "linear", "selection": {"fitness": fitness, "fill": fill}})
+            runner = SyntheticRunner(exp.genome_space().lattice.n, seed)
+            with tempfile.TemporaryDirectory(prefix="granwork-bench-loop-") as tmp:
+                folder = RunFolder(Path(tmp) / "run")
+                folder.create()
+                evo = _TimedEvolution(exp, folder, runner, stream=None)
+                evo.start()
+                master, cpu = [], []
+                for _ in range(generations):
+                    waited = runner.seconds_in_map
+                    t0, c0 = time.perf_counter(), time.process_time()
+                    evo.step()
+                    inside = runner.seconds_in_map - waited
+                    master.append(time.perf_counter() - t0 - inside)
+                    cpu.append(time.process_time() - c0 - inside)
+                from .runstore import init_results
+                init_results(folder.path / "again.h5", evo.header())
+                evo.generation -= 1  # the re-timed append is the run's last generation again
+                append_once = parts(evo, folder)  # the first append creates the datasets
+                evo.generation += 1
+                detail = parts(evo, folder)
+                del append_once
+            select_times = evo.select_seconds[1:]  # generation 0's selection is not in a step
+            m = np.array(master)
+            rows.append({"population": pop, "objectives": k, "generations": generations,
+                         "fitness": fitness, "fill": fill,
+                         "median_s": float(np.median(m)), "q25_s": float(np.percentile(m, 25)),
+                         "q75_s": float(np.percentile(m, 75)), "cpu_median_s": float(np.median(cpu)),
+                         "select_median_s": float(np.median(select_times)), **detail})
+    return rows
+
+
+def format_loop(rows: list[dict]) -> str:
+    head = (f"{'population':>10s} {'objectives':>10s} {'master ms/gen':>13s} {'q25-q75 ms':>15s} "
+            f"{'cpu ms/gen':>10s} {'selection':>9s} {'records':>7s} {'journal':>7s} {'run.h5':>6s} "
+            f"{'checkpt':>7s}")
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        lines.append(f"{r['population']:10d} {r['objectives']:10d} {r['median_s'] * 1e3:13.1f} "
+                     f"{r['q25_s'] * 1e3:7.1f}-{r['q75_s'] * 1e3:<7.1f} {r['cpu_median_s'] * 1e3:10.1f} "
+                     f"{r['select_median_s'] * 1e3:9.1f} {r['records_s'] * 1e3:7.1f} "
+                     f"{r['journal_json_s'] * 1e3:7.1f} {r['h5_append_s'] * 1e3:6.1f} {r['checkpoint_json_s'] * 1e3:7.1f}")
+    r0 = rows[0]
+    lines.append(f"median over {r0['generations']} generations each; selection fitness {r0['fitness']}, "
+                 f"fill {r0['fill']}; synthetic evaluations (their time excluded); master = wall clock "
+                 f"(the fsyncs of journal and checkpoint included), cpu = this process's CPU time; "
+                 f"selection (wall) and, re-timed once on the last generation (CPU ms): the records, "
+                 f"the journal line's JSON, the run.h5 append, the checkpoint's JSON")
+    return "\n".join(lines)

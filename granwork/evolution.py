@@ -20,11 +20,12 @@ Every result is cached by genome and engine; an unchanged genome is never simula
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import signal
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import metadata
 
 import numpy as np
@@ -56,6 +57,15 @@ class Individual:
     rank: int = 0
     selected: bool = False
     pareto: bool = False
+    _material_dict: dict | None = field(default=None, repr=False, compare=False)
+
+    def material_dict(self) -> dict:
+        """``material.to_dict()`` plus rows and cols, made once (a member is recorded every
+        generation it lives; the material never changes). Callers must not modify it."""
+        if self._material_dict is None:
+            m = self.material
+            self._material_dict = m.to_dict() | {"rows": m.rows, "cols": m.cols}
+        return self._material_dict
 
     def record(self) -> dict:
         g = [[None if math.isnan(v) else float(v) for v in row] for row in self.gains]
@@ -70,8 +80,7 @@ class Individual:
     def state(self) -> dict:
         """What the checkpoint keeps of a population member."""
         return {"id": self.id, "parent": self.parent, "clade": self.clade, "age": self.age,
-                "material": self.material.to_dict() | {"rows": self.material.rows, "cols": self.material.cols},
-                "result": result_to_json(self.result)}
+                "material": self.material_dict(), "result": result_to_json(self.result)}
 
 
 def result_to_json(r: dict) -> dict:
@@ -88,6 +97,12 @@ def result_from_json(r: dict) -> dict:
 
 
 def versions() -> dict:
+    return dict(_versions())
+
+
+@functools.lru_cache(maxsize=1)
+def _versions() -> dict:
+    # the metadata lookup scans every installed distribution (~6 ms); it is written every generation
     try:
         lmp = metadata.version("lammps")
     except metadata.PackageNotFoundError:
@@ -255,15 +270,18 @@ class Evolution:
         gains = None if r["status"] != "ok" else {w: np.asarray(g) for w, g in r["gains"].items()}
         ind.objectives, ind.gains = objmod.score(self.objectives, gains, ind.material.omega,
                                                  self.model.omega, self.model.rounding)
-        ind.raw, _ = objmod.score(self.objectives, gains, ind.material.omega, self.model.omega, None)
+        if self.exp.selection_fitness() == "rounded":
+            ind.raw = None  # selection and the generation's best use the rounded values only
+        else:
+            ind.raw, _ = objmod.score(self.objectives, gains, ind.material.omega, self.model.omega, None)
 
     def _select(self, pool: list[Individual]) -> afpo.Selection:
         """AFPO selection on (age, objectives) as ``[selection] fitness`` says (experiment.py)."""
         ages = np.array([i.age for i in pool])
         ids = np.array([i.id for i in pool])
-        rounded = np.array([i.objectives for i in pool])
-        raw = np.array([i.raw for i in pool])
         mode, fill = self.exp.selection_fitness(), self.exp.selection_fill()
+        rounded = None if mode == "unrounded" else np.array([i.objectives for i in pool])
+        raw = None if mode == "rounded" else np.array([i.raw for i in pool])
         if mode == "unrounded":
             return afpo.select(ages, raw, ids, self.exp.population, fill=fill)
         if mode == "tiebreak":
@@ -274,13 +292,16 @@ class Evolution:
         """Results for ``inds`` from the cache or from one batch of evaluations on ``engine``."""
         todo: dict[str, Task] = {}
         keys = []
+        model = self.model.to_dict()  # one dict shared by the batch's tasks (nobody modifies it)
+        drives: dict = {}  # material omega -> the frequencies to run
         for ind in inds:
             key = afpo.genome_key(ind.material)
             keys.append(key)
             if self._cached(key, use_cache) is None and key not in todo:
-                omegas = objmod.drive_frequencies(self.objectives, ind.material.omega, self.model.omega)
-                mdict = ind.material.to_dict() | {"rows": ind.material.rows, "cols": ind.material.cols}
-                todo[key] = Task(mdict, self.model.to_dict(), tuple(omegas), engine)
+                w_m = ind.material.omega
+                if w_m not in drives:
+                    drives[w_m] = tuple(objmod.drive_frequencies(self.objectives, w_m, self.model.omega))
+                todo[key] = Task(ind.material_dict(), model, drives[w_m], engine)
         fresh = {}
         if todo:
             hook("evaluating", self.generation)

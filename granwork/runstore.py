@@ -303,10 +303,6 @@ class RunFolder:
 
 # --- run.h5 -----------------------------------------------------------------------------------
 
-def _nan(v):
-    return float("nan") if v is None else float(v)
-
-
 def _columns(gen: dict, k: int, n: int) -> dict[str, np.ndarray]:
     pool = gen["pool"]
     m = len(pool)
@@ -326,10 +322,11 @@ def _columns(gen: dict, k: int, n: int) -> dict[str, np.ndarray]:
         "input1": np.array([r["material"]["input1"] for r in pool], dtype=np.int32),
         "input2": np.array([r["material"]["input2"] for r in pool], dtype=np.int32),
         "output": np.array([r["output"] for r in pool], dtype=np.int32),
-        "omega": np.array([_nan(r["material"].get("omega")) for r in pool]),
-        "phase": np.array([_nan(r["material"].get("phase")) for r in pool]),
+        # dtype=float turns None (not evolved; a failure's gains) into NaN without a Python call per number
+        "omega": np.array([r["material"].get("omega") for r in pool], dtype=float).reshape(m),
+        "phase": np.array([r["material"].get("phase") for r in pool], dtype=float).reshape(m),
         "objectives": np.array([r["objectives"] for r in pool], dtype=float).reshape(m, k),
-        "gains": np.array([[[_nan(v) for v in g] for g in r["gains"]] for r in pool]).reshape(m, k, 4),
+        "gains": np.array([r["gains"] for r in pool], dtype=float).reshape(m, k, 4),
     }
     return cols
 

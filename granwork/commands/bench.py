@@ -13,6 +13,8 @@ EXAMPLES = """examples:
   granwork bench accuracy --materials 3 --omegas 10
   granwork bench scale                       # time against N = 30 ... 1600, both engines
   granwork bench memory --materials 1000     # resident memory of one process over a long batch
+  granwork bench loop                        # the evolution master's time per generation (no physics)
+  granwork bench loop --populations 50 2000 --objectives 2 --fill objectives
   granwork bench speed --materials 100 --omegas 10 20
   granwork bench speed --engine lammps --json"""
 
@@ -20,12 +22,23 @@ EXAMPLES = """examples:
 def add_parser(sub):
     p = sub.add_parser("bench", help="benchmarks: speed (time per material) and accuracy",
                        description=__doc__, epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("what", choices=["speed", "accuracy", "scale", "memory"], help="which benchmark")
+    p.add_argument("what", choices=["speed", "accuracy", "scale", "memory", "loop"], help="which benchmark")
     p.add_argument("--materials", type=positive_int("--materials", 2), default=None,
                    help="materials (published ones first, then random; default 50 for speed, 10 for accuracy)")
     p.add_argument("--omegas", type=positive_float("--omegas"), nargs="+", default=None,
                    help="drive frequencies (default 10; accuracy: 10 20)")
     p.add_argument("--seed", type=int, default=0)
+    lp = p.add_argument_group("loop (the master's time per generation, synthetic evaluations)")
+    lp.add_argument("--populations", type=positive_int("--populations", 2), nargs="+", default=None,
+                    help=f"population sizes (default {' '.join(map(str, bench.LOOP_POPULATIONS))})")
+    lp.add_argument("--objectives", type=positive_int("--objectives", 1), nargs="+", default=None,
+                    choices=range(1, 4), metavar="K", help="numbers of objectives, 1 to 3 (default 1 2 3)")
+    lp.add_argument("--generations", type=positive_int("--generations", 2), default=5,
+                    help="generations timed per configuration (default 5)")
+    lp.add_argument("--fitness", choices=["rounded", "tiebreak", "unrounded"], default="rounded",
+                    help="[selection] fitness (default rounded)")
+    lp.add_argument("--fill", choices=["fronts", "objectives"], default="fronts",
+                    help="[selection] fill (default fronts)")
     p.add_argument("--json", action="store_true")
     add_model_options(p, omega=False)
     p.set_defaults(engine=None)
@@ -76,6 +89,8 @@ def run(args) -> int:
         return run_accuracy(args)
     if args.what == "scale":
         return run_scale(args)
+    if args.what == "loop":
+        return run_loop(args)
     if args.what == "memory":
         rows = bench.memory(model_from_args(args), args.engine or "lammps", args.materials, args.omegas, args.seed)
         for r in rows:
@@ -102,4 +117,17 @@ def run_scale(args) -> int:
             print(json.dumps(r))
         return 0
     print(bench.format_scale(rows))
+    return 0
+
+
+def run_loop(args) -> int:
+    rows = bench.loop(tuple(args.populations or bench.LOOP_POPULATIONS),
+                      tuple(args.objectives or bench.LOOP_OBJECTIVES), args.generations, args.seed,
+                      args.fitness, args.fill)
+    if args.json:
+        for r in rows:
+            print(json.dumps(r))
+        return 0
+    print("the evolution master's time per generation: mutation, selection, scoring, journal, run.h5, checkpoint")
+    print(bench.format_loop(rows))
     return 0
