@@ -41,6 +41,21 @@ def random_materials(count: int, rng: np.random.Generator, rows: int = 5, cols: 
     return out
 
 
+def mutation_chain(count: int, rng: np.random.Generator, space=None, pool_size: int = 50) -> list[Material]:
+    """Materials in the order an evolution evaluates them: ``pool_size`` random ones, then each
+    new one a mutation (afpo.mutate) of a random member of the pool, which it replaces. Port
+    mutations (a quarter) keep the stiffnesses, so some relaxations repeat, as in a run."""
+    from . import afpo
+    space = space or afpo.GenomeSpace()
+    pool = [afpo.random_genome(space, rng) for _ in range(min(pool_size, count))]
+    out = list(pool)
+    while len(out) < count:
+        child = afpo.mutate(pool[int(rng.integers(len(pool)))], space, rng)
+        pool[int(rng.integers(len(pool)))] = child
+        out.append(child)
+    return out
+
+
 def reference_materials() -> list[tuple[Material, dict]]:
     """(material, published gains per omega) from shared/reference/reference_gains.json, if present."""
     ref = shared_reference()
@@ -62,16 +77,32 @@ def batch_materials(count: int, seed: int) -> list[Material]:
     return mats
 
 
-def speed(model: Model, engine_name: str, count: int, omegas: list[float], seed: int = 0) -> dict:
-    engine = make_engine(engine_name)
-    mats = batch_materials(count + 1, seed)
+def speed(model: Model, engine_name: str, count: int, omegas: list[float], seed: int = 0,
+          in_evolution: bool = False, warm_start: bool = False) -> dict:
+    """Time per material of one engine. ``in_evolution``: the materials are a mutation chain
+    (``mutation_chain``, after its random start) instead of independent ones, which is what an
+    evolution feeds the engine; ``warm_start`` (linear only) relaxes from the nearest cached packing."""
+    if warm_start:
+        from .linear_engine import LinearEngine
+        if engine_name != "linear":
+            raise ValueError("warm_start is a linear engine option")
+        engine = LinearEngine(warm_start=True)
+    else:
+        engine = make_engine(engine_name)
+    if in_evolution:
+        start = 50
+        mats = mutation_chain(start + count, np.random.default_rng(seed), pool_size=start)
+        skip = start
+    else:
+        mats = batch_materials(count + 1, seed)
+        skip = 1  # the first pays for the LAMMPS start-up
     times, failed = [], 0
     for i, m in enumerate(mats):
         t0 = time.perf_counter()
         ev = evaluate(m, model, omegas, engine)
         dt = time.perf_counter() - t0
         failed += not ev.ok
-        if i > 0:
+        if i >= skip:
             times.append(dt)
     errors = []
     for m, ref in reference_materials():
@@ -79,7 +110,9 @@ def speed(model: Model, engine_name: str, count: int, omegas: list[float], seed:
         for w in ev.gains:
             errors.append(np.max(np.abs(ev.gains[w] / ref[w] - 1)))
     t = np.array(times)
-    return {"engine": engine_name, "materials": len(times), "omegas": omegas, "failed": failed,
+    label = engine_name + (" (evolution" + (", warm start)" if warm_start else ")") if in_evolution else "")
+    return {"engine": engine_name, "label": label, "in_evolution": in_evolution, "warm_start": warm_start,
+            "materials": len(times), "omegas": omegas, "failed": failed, "mean_s": float(np.mean(t)),
             "median_s": float(np.median(t)), "q25_s": float(np.percentile(t, 25)),
             "q75_s": float(np.percentile(t, 75)),
             "max_rel_error_vs_published": float(max(errors)) if errors else None,
@@ -87,15 +120,18 @@ def speed(model: Model, engine_name: str, count: int, omegas: list[float], seed:
 
 
 def format_speed(rows: list[dict]) -> str:
-    head = (f"{'engine':8s} {'omegas':>8s} {'n':>4s} {'median s':>10s} {'q25-q75 s':>17s} "
+    head = (f"{'engine':30s} {'omegas':>8s} {'n':>4s} {'median s':>10s} {'q25-q75 s':>17s} {'mean s':>8s} "
             f"{'x published':>11s} {'max |rel err| vs published gains':>33s}")
     lines = [head, "-" * len(head)]
     for r in rows:
         err = "n/a" if r["max_rel_error_vs_published"] is None else f"{r['max_rel_error_vs_published']:.2e}"
-        lines.append(f"{r['engine']:8s} {','.join(f'{w:g}' for w in r['omegas']):>8s} {r['materials']:4d} "
-                     f"{r['median_s']:10.4f} {r['q25_s']:8.4f}-{r['q75_s']:<8.4f} "
+        lines.append(f"{r.get('label', r['engine']):30s} {','.join(f'{w:g}' for w in r['omegas']):>8s} "
+                     f"{r['materials']:4d} {r['median_s']:10.4f} {r['q25_s']:8.4f}-{r['q75_s']:<8.4f} {r['mean_s']:8.4f} "
                      f"{r['speedup_vs_published']:11.0f} {err:>33s}")
     lines.append(f"published simulator: {PUBLISHED_SECONDS} s per material and omega (shared/STACK.md)")
+    if any(r.get("in_evolution") for r in rows):
+        lines.append("(evolution): a mutation chain (each material a mutation of one of the last 50, as in a run; "
+                     "the 50 random ones first are not timed); warm start: Newton from the nearest cached packing")
     return "\n".join(lines)
 
 

@@ -126,13 +126,16 @@ def _wall_contacts(pos: np.ndarray, diameter: float, ly: float):
     return idx, d, sign
 
 
-def energy_and_forces(pos, k, diameter, lx, ly, mixing="published", contact="harmonic"):
-    """Potential energy (float) and forces ``[n, 2]`` (= -dE/dpos) of the packing."""
+def energy_and_forces(pos, k, diameter, lx, ly, mixing="published", contact="harmonic", pairs=None):
+    """Potential energy (float) and forces ``[n, 2]`` (= -dE/dpos) of the packing.
+
+    ``pairs``: ``contacts(pos, diameter, lx, ly)`` when the caller has it already.
+    """
     _check(mixing, contact)
     pos = np.asarray(pos, float)
     k = np.asarray(k, float)
     n = len(pos)
-    i, j, dx, dy, r = contacts(pos, diameter, lx, ly)
+    i, j, dx, dy, r = contacts(pos, diameter, lx, ly) if pairs is None else pairs
     e, de, _ = _radial(r, diameter, pair_stiffness(k[i], k[j], mixing), contact)
     # dE/dp_j = E'(r) n_ij, dE/dp_i = -E'(r) n_ij
     gx, gy = de * dx / r, de * dy / r
@@ -144,12 +147,12 @@ def energy_and_forces(pos, k, diameter, lx, ly, mixing="published", contact="har
     return float(e.sum() + ew.sum()), np.column_stack([fx, fy])
 
 
-def _hessian_coo(pos, k, diameter, lx, ly, mixing, contact):
+def _hessian_coo(pos, k, diameter, lx, ly, mixing, contact, pairs=None):
     """(rows, cols, values) of the Hessian, duplicates to be summed."""
     _check(mixing, contact)
     pos = np.asarray(pos, float)
     k = np.asarray(k, float)
-    i, j, dx, dy, r = contacts(pos, diameter, lx, ly)
+    i, j, dx, dy, r = contacts(pos, diameter, lx, ly) if pairs is None else pairs
     _, de, d2e = _radial(r, diameter, pair_stiffness(k[i], k[j], mixing), contact)
     nx, ny = dx / r, dy / r
     # block = E'' n n^T + (E'/r)(1 - n n^T); E'/r < 0 when compressed: the tangential softening
@@ -174,13 +177,14 @@ def _hessian_coo(pos, k, diameter, lx, ly, mixing, contact):
     return rows, cols, vals
 
 
-def hessian(pos, k, diameter, lx, ly, mixing="published", contact="harmonic") -> np.ndarray:
+def hessian(pos, k, diameter, lx, ly, mixing="published", contact="harmonic", pairs=None) -> np.ndarray:
     """Dense Hessian d2E/dq dq, ``[2n, 2n]`` (q = x0, y0, x1, y1, ...); symmetric.
 
-    Args: pos ``[n, 2]``; k ``[n]`` disk stiffnesses; diameter, lx, ly floats.
+    Args: pos ``[n, 2]``; k ``[n]`` disk stiffnesses; diameter, lx, ly floats; ``pairs`` as in
+    :func:`energy_and_forces`.
     """
     n2 = 2 * len(pos)
-    rows, cols, vals = _hessian_coo(pos, k, diameter, lx, ly, mixing, contact)
+    rows, cols, vals = _hessian_coo(pos, k, diameter, lx, ly, mixing, contact, pairs)
     return np.bincount(rows * n2 + cols, vals, n2 * n2).reshape(n2, n2)
 
 
@@ -202,16 +206,18 @@ def _newton(q, fun, hess, n, maxiter=60):
     """
     t = np.zeros(2 * n)
     t[0::2] = 1.0 / math.sqrt(n)
+    tt = np.outer(t, t)
     e, g = fun(q)
     converged = False
     for _ in range(maxiter):
         h = hess(q)
         scale = np.abs(np.diag(h)).max()
-        h += scale * np.outer(t, t)
+        h += scale * tt
         shift = 0.0
         while True:
             try:
-                cho = scipy.linalg.cho_factor(h + shift * np.eye(2 * n) if shift else h)
+                # the matrices are finite by construction: skip scipy's finiteness scans
+                cho = scipy.linalg.cho_factor(h + shift * np.eye(2 * n) if shift else h, check_finite=False)
                 break
             except np.linalg.LinAlgError:
                 if converged:
@@ -219,7 +225,7 @@ def _newton(q, fun, hess, n, maxiter=60):
                 shift = 1e-3 * scale if shift == 0.0 else 10 * shift
                 if shift > 1e3 * scale:
                     return None
-        step = scipy.linalg.cho_solve(cho, -g)
+        step = scipy.linalg.cho_solve(cho, -g, check_finite=False)
         if converged:  # one step past the tolerance lands on round-off
             g2 = fun(q + step)[1]
             return q + step if np.abs(g2).sum() <= np.abs(g).sum() else q
@@ -258,12 +264,19 @@ def relax(pos0, k, diameter, lx, ly, mixing="published", contact="harmonic", met
     if method not in ("auto", "newton", "lbfgs"):
         raise ValueError(f"method must be auto, newton or lbfgs, got {method!r}")
 
+    last = [None, None]  # the contacts of the last point: Newton takes the Hessian where the line search stopped
+
+    def pairs_at(q):
+        if last[0] is None or not np.array_equal(last[0], q):
+            last[0], last[1] = q.copy(), contacts(q.reshape(n, 2), diameter, lx, ly)
+        return last[1]
+
     def fun(q):
-        e, f = energy_and_forces(q.reshape(n, 2), k, diameter, lx, ly, mixing, contact)
+        e, f = energy_and_forces(q.reshape(n, 2), k, diameter, lx, ly, mixing, contact, pairs_at(q))
         return e, -f.ravel()
 
     def hess(q):
-        return hessian(q.reshape(n, 2), k, diameter, lx, ly, mixing, contact)
+        return hessian(q.reshape(n, 2), k, diameter, lx, ly, mixing, contact, pairs_at(q))
 
     dense_ok = 2 * n <= 4000  # Newton uses dense Cholesky (its convexity test): 40x40 takes ~2 s
     if method in ("auto", "newton") and dense_ok:

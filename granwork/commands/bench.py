@@ -101,6 +101,9 @@ def run(args) -> int:
     model = model_from_args(args)
     engines = [args.engine] if args.engine else ["lammps", "linear"]
     rows = [bench.speed(model, e, args.materials, args.omegas, args.seed) for e in engines]
+    if "linear" in engines:  # what an evolution feeds the linear engine: a mutation chain
+        rows += [bench.speed(model, "linear", args.materials, args.omegas, args.seed, in_evolution=True,
+                             warm_start=warm) for warm in (False, True)]
     if args.json:
         for r in rows:
             print(json.dumps(r))
