@@ -126,34 +126,49 @@ def _wall_contacts(pos: np.ndarray, diameter: float, ly: float):
     return idx, d, sign
 
 
-def energy_and_forces(pos, k, diameter, lx, ly, mixing="published", contact="harmonic", pairs=None):
-    """Potential energy (float) and forces ``[n, 2]`` (= -dE/dpos) of the packing.
+def contact_terms(pos, k, diameter, lx, ly, mixing="published", contact="harmonic") -> tuple:
+    """Everything energy, forces and Hessian need at one point, computed once for all three.
 
-    ``pairs``: ``contacts(pos, diameter, lx, ly)`` when the caller has it already.
+    Returns ``(i, j, dx, dy, r, e, de, d2e, w, d, sign, ew, dew, d2w)``: the pairs of
+    :func:`contacts` with their energies and first and second radial derivatives ``[m]``, and
+    the wall contacts of ``_wall_contacts`` with theirs ``[w]``.
     """
     _check(mixing, contact)
     pos = np.asarray(pos, float)
     k = np.asarray(k, float)
+    i, j, dx, dy, r = contacts(pos, diameter, lx, ly)
+    e, de, d2e = _radial(r, diameter, pair_stiffness(k[i], k[j], mixing), contact)
+    w, d, sign = _wall_contacts(pos, diameter, ly)
+    ew, dew, d2w = _radial(d, diameter / 2, k[w], contact)
+    return i, j, dx, dy, r, e, de, d2e, w, d, sign, ew, dew, d2w
+
+
+def energy_and_forces(pos, k, diameter, lx, ly, mixing="published", contact="harmonic", terms=None):
+    """Potential energy (float) and forces ``[n, 2]`` (= -dE/dpos) of the packing.
+
+    ``terms``: :func:`contact_terms` at ``pos`` when the caller has them already.
+    """
     n = len(pos)
-    i, j, dx, dy, r = contacts(pos, diameter, lx, ly) if pairs is None else pairs
-    e, de, _ = _radial(r, diameter, pair_stiffness(k[i], k[j], mixing), contact)
+    if terms is None:
+        terms = contact_terms(pos, k, diameter, lx, ly, mixing, contact)
+    i, j, dx, dy, r, e, de, _, w, _, sign, ew, dew, _ = terms
     # dE/dp_j = E'(r) n_ij, dE/dp_i = -E'(r) n_ij
     gx, gy = de * dx / r, de * dy / r
     fx = np.bincount(i, gx, n) - np.bincount(j, gx, n)
     fy = np.bincount(i, gy, n) - np.bincount(j, gy, n)
-    w, d, sign = _wall_contacts(pos, diameter, ly)
-    ew, dew, _ = _radial(d, diameter / 2, k[w], contact)
     fy -= np.bincount(w, dew * sign, n)
     return float(e.sum() + ew.sum()), np.column_stack([fx, fy])
 
 
-def _hessian_coo(pos, k, diameter, lx, ly, mixing, contact, pairs=None):
+_BLOCK_A = np.array([0, 0, 1, 1])  # (xx, xy, yx, yy): row offset
+_BLOCK_B = np.array([0, 1, 0, 1])  # and column offset of each entry of a 2x2 block
+
+
+def _hessian_coo(pos, k, diameter, lx, ly, mixing, contact, terms=None):
     """(rows, cols, values) of the Hessian, duplicates to be summed."""
-    _check(mixing, contact)
-    pos = np.asarray(pos, float)
-    k = np.asarray(k, float)
-    i, j, dx, dy, r = contacts(pos, diameter, lx, ly) if pairs is None else pairs
-    _, de, d2e = _radial(r, diameter, pair_stiffness(k[i], k[j], mixing), contact)
+    if terms is None:
+        terms = contact_terms(pos, k, diameter, lx, ly, mixing, contact)
+    i, j, dx, dy, r, _, de, d2e, w, _, _, _, _, d2w = terms
     nx, ny = dx / r, dy / r
     # block = E'' n n^T + (E'/r)(1 - n n^T); E'/r < 0 when compressed: the tangential softening
     t = de / r
@@ -161,30 +176,27 @@ def _hessian_coo(pos, k, diameter, lx, ly, mixing, contact, pairs=None):
     kyy = d2e * ny * ny + t * (1 - ny * ny)
     kxy = (d2e - t) * nx * ny
     blk = np.stack([kxx, kxy, kxy, kyy], axis=1)  # [m, 4] in (xx, xy, yx, yy) order
-    a = np.array([0, 0, 1, 1])
-    b = np.array([0, 1, 0, 1])
+    a, b = _BLOCK_A, _BLOCK_B
     ii, jj = 2 * i[:, None], 2 * j[:, None]
     rows = np.concatenate([ii + a, jj + a, ii + a, jj + a], axis=None)
     cols = np.concatenate([ii + b, jj + b, jj + b, ii + b], axis=None)
     vals = np.concatenate([blk, blk, -blk, -blk], axis=None)
-    w, d, _ = _wall_contacts(pos, diameter, ly)
     if len(w):
         # a flat wall's normal is fixed, so it has no tangential term: yy only
-        _, _, d2w = _radial(d, diameter / 2, k[w], contact)
         rows = np.concatenate([rows, 2 * w + 1])
         cols = np.concatenate([cols, 2 * w + 1])
         vals = np.concatenate([vals, d2w])
     return rows, cols, vals
 
 
-def hessian(pos, k, diameter, lx, ly, mixing="published", contact="harmonic", pairs=None) -> np.ndarray:
+def hessian(pos, k, diameter, lx, ly, mixing="published", contact="harmonic", terms=None) -> np.ndarray:
     """Dense Hessian d2E/dq dq, ``[2n, 2n]`` (q = x0, y0, x1, y1, ...); symmetric.
 
-    Args: pos ``[n, 2]``; k ``[n]`` disk stiffnesses; diameter, lx, ly floats; ``pairs`` as in
+    Args: pos ``[n, 2]``; k ``[n]`` disk stiffnesses; diameter, lx, ly floats; ``terms`` as in
     :func:`energy_and_forces`.
     """
     n2 = 2 * len(pos)
-    rows, cols, vals = _hessian_coo(pos, k, diameter, lx, ly, mixing, contact, pairs)
+    rows, cols, vals = _hessian_coo(pos, k, diameter, lx, ly, mixing, contact, terms)
     return np.bincount(rows * n2 + cols, vals, n2 * n2).reshape(n2, n2)
 
 
@@ -264,19 +276,19 @@ def relax(pos0, k, diameter, lx, ly, mixing="published", contact="harmonic", met
     if method not in ("auto", "newton", "lbfgs"):
         raise ValueError(f"method must be auto, newton or lbfgs, got {method!r}")
 
-    last = [None, None]  # the contacts of the last point: Newton takes the Hessian where the line search stopped
+    last = [None, None]  # the terms of the last point: Newton takes the Hessian where the line search stopped
 
-    def pairs_at(q):
+    def terms_at(q):
         if last[0] is None or not np.array_equal(last[0], q):
-            last[0], last[1] = q.copy(), contacts(q.reshape(n, 2), diameter, lx, ly)
+            last[0], last[1] = q.copy(), contact_terms(q.reshape(n, 2), k, diameter, lx, ly, mixing, contact)
         return last[1]
 
     def fun(q):
-        e, f = energy_and_forces(q.reshape(n, 2), k, diameter, lx, ly, mixing, contact, pairs_at(q))
+        e, f = energy_and_forces(q.reshape(n, 2), k, diameter, lx, ly, mixing, contact, terms_at(q))
         return e, -f.ravel()
 
     def hess(q):
-        return hessian(q.reshape(n, 2), k, diameter, lx, ly, mixing, contact, pairs_at(q))
+        return hessian(q.reshape(n, 2), k, diameter, lx, ly, mixing, contact, terms_at(q))
 
     dense_ok = 2 * n <= 4000  # Newton uses dense Cholesky (its convexity test): 40x40 takes ~2 s
     if method in ("auto", "newton") and dense_ok:
