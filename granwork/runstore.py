@@ -333,7 +333,8 @@ def _columns(gen: dict, k: int, n: int) -> dict[str, np.ndarray]:
 
 def _append(group, name: str, values: np.ndarray) -> int:
     import h5py
-    if name not in group:
+    ds = group.get(name)  # one lookup (``in`` and then ``[]`` would be two)
+    if ds is None:
         kwargs = {}
         if values.dtype == object:
             kwargs["dtype"] = h5py.string_dtype()
@@ -342,10 +343,21 @@ def _append(group, name: str, values: np.ndarray) -> int:
                              compression="gzip" if values.ndim > 1 else None, shuffle=values.ndim > 1,
                              **kwargs)
         return 0
-    ds = group[name]
-    start = ds.shape[0]
-    ds.resize(start + len(values), axis=0)
-    ds[start:] = values
+    if values.dtype == object:
+        start = ds.shape[0]
+        ds.resize(start + len(values), axis=0)
+        ds[start:] = values
+        return start
+    # numeric columns through the low-level API: h5py's slicing machinery costs more than the
+    # write itself for a generation's few hundred rows (run.h5 has ~45 datasets)
+    dsid = ds.id
+    shape = dsid.shape
+    start = shape[0]
+    dsid.set_extent((start + len(values),) + shape[1:])
+    data = np.ascontiguousarray(values, dtype=ds.dtype)
+    file_space = dsid.get_space()
+    file_space.select_hyperslab((start,) + (0,) * (data.ndim - 1), data.shape)
+    dsid.write(h5py.h5s.create_simple(data.shape), file_space, data)
     return start
 
 

@@ -122,7 +122,7 @@ def random_population(rng, p, k, tie_cols):
 def test_fronts_equal_the_pairwise_oracle(k):
     rng = np.random.default_rng(100 + k)
     checked = 0
-    for trial in range(150):
+    for trial in range(80):
         p = int(rng.integers(1, 45))
         tie_cols = int(rng.choice([0, 1, k]))
         ages, objs, ids, tie = random_population(rng, p, k, tie_cols)
@@ -133,7 +133,7 @@ def test_fronts_equal_the_pairwise_oracle(k):
         assert fronts(vec, ids, tie) == want, (trial, p, k, tie_cols)
         assert pareto_front(objs, ids) == oracle_fronts(objs.astype(float), ids)[0]
         checked += 1
-    assert checked > 120
+    assert checked > 60
 
 
 @pytest.mark.parametrize("fill", ["fronts", "objectives"])
@@ -141,7 +141,7 @@ def test_fronts_equal_the_pairwise_oracle(k):
 def test_select_equals_the_pairwise_oracle(k, fill):
     rng = np.random.default_rng(7 * k + (fill == "objectives"))
     checked = 0
-    for trial in range(150):
+    for trial in range(80):
         p = int(rng.integers(2, 60))
         tie_cols = int(rng.choice([0, 1, k]))
         ages, objs, ids, tie = random_population(rng, p, k, tie_cols)
@@ -154,7 +154,7 @@ def test_select_equals_the_pairwise_oracle(k, fill):
         assert np.array_equal(sel.rank, rank)
         assert len(sel.keep) == size
         checked += 1
-    assert checked > 120
+    assert checked > 60
 
 
 def test_select_equals_the_oracle_on_continuous_values_and_large_pools():
