@@ -1,0 +1,36 @@
+"""granwork bench loop: the evolution master's time per generation, synthetic evaluations."""
+import json
+
+import numpy as np
+import pytest
+
+from granwork import bench, cli
+
+
+def test_loop_rows_for_every_configuration(capsys):
+    assert cli.main(["bench", "loop", "--populations", "6", "12", "--objectives", "1", "3",
+                     "--generations", "2", "--json"]) == 0
+    rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert [(r["population"], r["objectives"]) for r in rows] == [(6, 1), (12, 1), (6, 3), (12, 3)]
+    for r in rows:
+        assert 0 < r["select_median_s"] < r["median_s"]
+        assert r["q25_s"] <= r["median_s"] <= r["q75_s"]
+        assert all(r[key] > 0 for key in ("records_s", "journal_json_s", "h5_append_s", "checkpoint_json_s"))
+
+
+def test_synthetic_runner_is_deterministic_and_gives_gains_for_every_omega():
+    from granwork.parallel import Task
+    task = Task({"stiffness": [float(v) for v in np.linspace(1, 10, 30)], "input1": 0, "input2": 1,
+                 "rows": 5, "cols": 6}, {}, (10.0, 20.0), "linear")
+    a = bench.SyntheticRunner(30, seed=4).map([task])[0]
+    b = bench.SyntheticRunner(30, seed=4).map([task])[0]
+    assert a == b and a["status"] == "ok" and set(a["gains"]) == {10.0, 20.0}
+    assert all(len(g) == 4 and all(0.0 < v < 1.2 for v in g) for g in a["gains"].values())
+
+
+@pytest.mark.parametrize("args", [["--objectives", "4"], ["--populations", "1"], ["--generations", "1"],
+                                  ["--fill", "best"]])
+def test_loop_bad_options_refused(args, capsys):
+    with pytest.raises(SystemExit) as err:
+        cli.main(["bench", "loop", *args])
+    assert err.value.code == 2
