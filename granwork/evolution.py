@@ -67,14 +67,26 @@ class Individual:
             self._material_dict = m.to_dict() | {"rows": m.rows, "cols": m.cols}
         return self._material_dict
 
+    _scored: tuple | None = field(default=None, repr=False, compare=False)
+
+    def _scored_parts(self) -> tuple:
+        """The record's JSON-ready material, objectives and gains, made again only when the
+        result or the scores were replaced (``auto`` confirms some with MD); a member is recorded
+        every generation it lives."""
+        src = (self.result, self.objectives, self.gains)
+        if self._scored is None or any(a is not b for a, b in zip(self._scored[0], src)):
+            g = [[None if math.isnan(v) else float(v) for v in row] for row in self.gains]
+            self._scored = (src, self.material.to_dict(), [float(v) for v in self.objectives], g)
+        return self._scored[1:]
+
     def record(self) -> dict:
-        g = [[None if math.isnan(v) else float(v) for v in row] for row in self.gains]
+        material, objectives, gains = self._scored_parts()
         return {"id": self.id, "parent": self.parent, "clade": self.clade, "age": self.age,
-                "material": self.material.to_dict(), "output": self.material.output_index,
+                "material": material, "output": self.material.output_index,
                 "selected": self.selected, "rank": self.rank, "pareto": self.pareto,
                 "evaluated": self.evaluated, "status": self.result["status"],
                 "reason": self.result["reason"], "engine": self.result["engine"],
-                "objectives": [float(v) for v in self.objectives], "gains": g,
+                "objectives": objectives, "gains": gains,
                 "seconds": round(self.seconds, 6)}
 
     def state(self) -> dict:
