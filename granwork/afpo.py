@@ -97,7 +97,7 @@ def _grid(v: float, decimals: int) -> float:
 
 
 def _make(space: GenomeSpace, k, in1: int, in2: int, output: int | None, omega, phase) -> Material:
-    return Material(tuple(float(v) for v in k), int(in1), int(in2), space.rows, space.cols,
+    return Material(tuple(map(float, k)), int(in1), int(in2), space.rows, space.cols,
                     space.source, output if space.evolve_output else space.output,
                     omega if space.evolve_omega else None, phase if space.evolve_phase else None)
 
