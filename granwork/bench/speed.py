@@ -43,6 +43,21 @@ def random_materials(count: int, rng: np.random.Generator, rows: int = 5, cols: 
     return out
 
 
+def mutation_chain(count: int, rng: np.random.Generator, space=None, pool_size: int = 50) -> list[Material]:
+    """Materials in the order an evolution evaluates them: ``pool_size`` random ones, then each
+    new one a mutation (afpo.mutate) of a random member of the pool, which it replaces. Port
+    mutations (a quarter) keep the stiffnesses, so some relaxations repeat, as in a run."""
+    from . import afpo
+    space = space or afpo.GenomeSpace()
+    pool = [afpo.random_genome(space, rng) for _ in range(min(pool_size, count))]
+    out = list(pool)
+    while len(out) < count:
+        child = afpo.mutate(pool[int(rng.integers(len(pool)))], space, rng)
+        pool[int(rng.integers(len(pool)))] = child
+        out.append(child)
+    return out
+
+
 def reference_materials() -> list[tuple[Material, dict]]:
     """(material, published gains per omega) from tests/data/reference_gains.json, if present."""
     ref = shared_reference()
@@ -64,16 +79,26 @@ def batch_materials(count: int, seed: int) -> list[Material]:
     return mats
 
 
-def speed(model: Model, engine_name: str, count: int, omegas: list[float], seed: int = 0) -> dict:
+def speed(model: Model, engine_name: str, count: int, omegas: list[float], seed: int = 0,
+          in_evolution: bool = False) -> dict:
+    """Time per material of one engine. ``in_evolution``: the materials are a mutation chain
+    (``mutation_chain``, after its random start) instead of independent ones, which is what an
+    evolution feeds the engine."""
     engine = make_engine(engine_name)
-    mats = batch_materials(count + 1, seed)
+    if in_evolution:
+        start = 50
+        mats = mutation_chain(start + count, np.random.default_rng(seed), pool_size=start)
+        skip = start
+    else:
+        mats = batch_materials(count + 1, seed)
+        skip = 1  # the first pays for the LAMMPS start-up
     times, failed = [], 0
     for i, m in enumerate(mats):
         t0 = time.perf_counter()
         ev = evaluate(m, model, omegas, engine)
         dt = time.perf_counter() - t0
         failed += not ev.ok
-        if i > 0:
+        if i >= skip:
             times.append(dt)
     errors = []
     for m, ref in reference_materials():
@@ -81,7 +106,9 @@ def speed(model: Model, engine_name: str, count: int, omegas: list[float], seed:
         for w in ev.gains:
             errors.append(np.max(np.abs(ev.gains[w] / ref[w] - 1)))
     t = np.array(times)
-    return {"engine": engine_name, "materials": len(times), "omegas": omegas, "failed": failed,
+    label = engine_name + (" (evolution)" if in_evolution else "")
+    return {"engine": engine_name, "label": label, "in_evolution": in_evolution,
+            "materials": len(times), "omegas": omegas, "failed": failed, "mean_s": float(np.mean(t)),
             "median_s": float(np.median(t)), "q25_s": float(np.percentile(t, 25)),
             "q75_s": float(np.percentile(t, 75)),
             "max_rel_error_vs_published": float(max(errors)) if errors else None,
@@ -89,15 +116,18 @@ def speed(model: Model, engine_name: str, count: int, omegas: list[float], seed:
 
 
 def format_speed(rows: list[dict]) -> str:
-    head = (f"{'engine':8s} {'omegas':>8s} {'n':>4s} {'median s':>10s} {'q25-q75 s':>17s} "
+    head = (f"{'engine':30s} {'omegas':>8s} {'n':>4s} {'median s':>10s} {'q25-q75 s':>17s} {'mean s':>8s} "
             f"{'x published':>11s} {'max |rel err| vs published gains':>33s}")
     lines = [head, "-" * len(head)]
     for r in rows:
         err = "n/a" if r["max_rel_error_vs_published"] is None else f"{r['max_rel_error_vs_published']:.2e}"
-        lines.append(f"{r['engine']:8s} {','.join(f'{w:g}' for w in r['omegas']):>8s} {r['materials']:4d} "
-                     f"{r['median_s']:10.4f} {r['q25_s']:8.4f}-{r['q75_s']:<8.4f} "
+        lines.append(f"{r.get('label', r['engine']):30s} {','.join(f'{w:g}' for w in r['omegas']):>8s} "
+                     f"{r['materials']:4d} {r['median_s']:10.4f} {r['q25_s']:8.4f}-{r['q75_s']:<8.4f} {r['mean_s']:8.4f} "
                      f"{r['speedup_vs_published']:11.0f} {err:>33s}")
     lines.append(f"published simulator: {PUBLISHED_SECONDS} s per material and omega (measured on this machine kind)")
+    if any(r.get("in_evolution") for r in rows):
+        lines.append("(evolution): a mutation chain (each material a mutation of one of the last 50, as in a run; "
+                     "the 50 random ones first are not timed)")
     return "\n".join(lines)
 
 
@@ -186,3 +216,147 @@ def memory(model: Model, engine_name: str, count: int, omegas: list[float], seed
             done += 1
         rows.append({"materials": done, "rss_mb": rss_mb(), "peak_rss_mb": peak_rss_mb(), "failed": failed})
     return rows
+
+
+# --- the evolution master's own cost (granwork bench loop) -----------------------------------
+
+LOOP_POPULATIONS = (50, 200, 500, 2000)
+LOOP_OBJECTIVES = (1, 2, 3)
+
+
+class SyntheticRunner:
+    """A runner with no physics: gains are a fixed random smooth function of the genome, so
+    selection sees a landscape (ties after the published rounding included) and a run is
+    deterministic. ``seconds_in_map`` adds up the time the master spent waiting on it."""
+    kind = "synthetic"
+    workers = 1
+
+    def __init__(self, n: int, seed: int = 0):
+        rng = np.random.default_rng(seed)
+        self._w = rng.normal(0.0, 1.0, (8, 4, n)) / np.sqrt(n)  # [omega slot, case, disk]
+        self._ports = rng.normal(0.0, 0.3, (8, 4, n))
+        self.seconds_in_map = 0.0
+
+    def map(self, tasks):
+        t0 = time.perf_counter()
+        out = []
+        for t in tasks:
+            k = (np.asarray(t.material["stiffness"]) - 5.5) / 4.5
+            gains = {}
+            for s, w in enumerate(t.omegas):
+                x = self._w[s % 8] @ k + self._ports[s % 8][:, t.material["input1"]] - self._ports[s % 8][:, t.material["input2"]]
+                gains[w] = (0.6 + 0.5 * np.tanh(x)).tolist()
+            out.append({"status": "ok", "reason": None, "gains": gains, "seconds": 0.0, "engine": "linear"})
+        self.seconds_in_map += time.perf_counter() - t0
+        return out
+
+    def close(self, cancel: bool = False):
+        pass
+
+
+def loop(populations=LOOP_POPULATIONS, objectives=LOOP_OBJECTIVES, generations: int = 5, seed: int = 0,
+         fitness: str = "rounded", fill: str = "fronts") -> list[dict]:
+    """The master's time per generation (mutation, selection, scoring, journal, run.h5 append,
+    checkpoint) against population size and number of objectives, synthetic evaluations.
+
+    For each (population, k) a run of ``generations`` generations after generation 0 is made in a
+    temporary folder; a generation's master time is its wall time less the time in the runner.
+    Returns one dict per configuration with medians (and quartiles) over the generations, and
+    the selection's share (``afpo.select`` alone).
+    """
+    import tempfile
+
+    from granwork.evolution.loop import Evolution
+    from granwork.evolution.experiment import from_dict as experiment_from_dict
+    from granwork.evolution.runstore import RunFolder
+
+    class _TimedEvolution(Evolution):
+        def _select(self, pool):
+            t0 = time.perf_counter()
+            try:
+                return super()._select(pool)
+            finally:
+                self.select_seconds.append(time.perf_counter() - t0)
+
+        select_seconds: list[float]
+
+        def start(self):
+            self.select_seconds = []
+            super().start()
+
+        def _finish_generation(self, pool, t0):
+            self.last_pool = pool
+            super()._finish_generation(pool, t0)
+
+    def parts(evo, folder) -> dict:
+        """The pieces of the last generation's bookkeeping timed again one by one (CPU seconds)."""
+        from granwork.evolution.runstore import append_results, dumps
+
+        def cpu(fn):
+            t0 = time.process_time()
+            out = fn()
+            return time.process_time() - t0, out
+
+        pool = evo.last_pool
+        t_rec, recs = cpu(lambda: [ind.record() for ind in pool])
+        record = {"generation": evo.generation, "pool": recs, "seconds": 0.0, **evo.counters}
+        t_json, _ = cpu(lambda: dumps(record))
+        t_h5, _ = cpu(lambda: append_results(folder.path / "again.h5", record, evo.k, evo.n))
+        t_ck, _ = cpu(lambda: dumps(evo.state()))
+        return {"records_s": t_rec, "journal_json_s": t_json, "h5_append_s": t_h5, "checkpoint_json_s": t_ck}
+
+    rows = []
+    labels = ("nand@10", "nand@20", "xor@30")
+    for k in objectives:
+        for pop in populations:
+            exp = experiment_from_dict({"name": "bench-loop", "seed": seed, "population": pop,
+                                        "generations": generations, "objectives": list(labels[:k]),
+                                        "engine": "linear", "selection": {"fitness": fitness, "fill": fill}})
+            runner = SyntheticRunner(exp.genome_space().lattice.n, seed)
+            with tempfile.TemporaryDirectory(prefix="granwork-bench-loop-") as tmp:
+                folder = RunFolder(Path(tmp) / "run")
+                folder.create()
+                evo = _TimedEvolution(exp, folder, runner, stream=None)
+                evo.start()
+                master, cpu = [], []
+                for _ in range(generations):
+                    waited = runner.seconds_in_map
+                    t0, c0 = time.perf_counter(), time.process_time()
+                    evo.step()
+                    inside = runner.seconds_in_map - waited
+                    master.append(time.perf_counter() - t0 - inside)
+                    cpu.append(time.process_time() - c0 - inside)
+                from granwork.evolution.runstore import init_results
+                init_results(folder.path / "again.h5", evo.header())
+                evo.generation -= 1  # the re-timed append is the run's last generation again
+                append_once = parts(evo, folder)  # the first append creates the datasets
+                evo.generation += 1
+                detail = parts(evo, folder)
+                del append_once
+            select_times = evo.select_seconds[1:]  # generation 0's selection is not in a step
+            m = np.array(master)
+            rows.append({"population": pop, "objectives": k, "generations": generations,
+                         "fitness": fitness, "fill": fill,
+                         "median_s": float(np.median(m)), "q25_s": float(np.percentile(m, 25)),
+                         "q75_s": float(np.percentile(m, 75)), "cpu_median_s": float(np.median(cpu)),
+                         "select_median_s": float(np.median(select_times)), **detail})
+    return rows
+
+
+def format_loop(rows: list[dict]) -> str:
+    head = (f"{'population':>10s} {'objectives':>10s} {'master ms/gen':>13s} {'q25-q75 ms':>15s} "
+            f"{'cpu ms/gen':>10s} {'selection':>9s} {'records':>7s} {'journal':>7s} {'run.h5':>6s} "
+            f"{'checkpt':>7s}")
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        lines.append(f"{r['population']:10d} {r['objectives']:10d} {r['median_s'] * 1e3:13.1f} "
+                     f"{r['q25_s'] * 1e3:7.1f}-{r['q75_s'] * 1e3:<7.1f} {r['cpu_median_s'] * 1e3:10.1f} "
+                     f"{r['select_median_s'] * 1e3:9.1f} {r['records_s'] * 1e3:7.1f} "
+                     f"{r['journal_json_s'] * 1e3:7.1f} {r['h5_append_s'] * 1e3:6.1f} {r['checkpoint_json_s'] * 1e3:7.1f}")
+    r0 = rows[0]
+    lines.append(f"median over {r0['generations']} generations each; selection fitness {r0['fitness']}, "
+                 f"fill {r0['fill']}; synthetic evaluations (their time excluded); master = wall clock "
+                 f"(the fsyncs of journal and checkpoint included), cpu = this process's CPU time; "
+                 f"selection (wall) and, re-timed once on the last generation (CPU ms): the records, "
+                 f"the journal line's JSON, the run.h5 append, the checkpoint's JSON")
+    return "\n".join(lines)

@@ -388,10 +388,6 @@ class RunFolder:
 
 # --- run.h5 -----------------------------------------------------------------------------------
 
-def _nan(v):
-    return float("nan") if v is None else float(v)
-
-
 def _columns(gen: dict, k: int, n: int) -> dict[str, np.ndarray]:
     pool = gen["pool"]
     m = len(pool)
@@ -411,17 +407,19 @@ def _columns(gen: dict, k: int, n: int) -> dict[str, np.ndarray]:
         "input1": np.array([r["material"]["input1"] for r in pool], dtype=np.int32),
         "input2": np.array([r["material"]["input2"] for r in pool], dtype=np.int32),
         "output": np.array([r["output"] for r in pool], dtype=np.int32),
-        "omega": np.array([_nan(r["material"].get("omega")) for r in pool]),
-        "phase": np.array([_nan(r["material"].get("phase")) for r in pool]),
+        # dtype=float turns None (not evolved; a failure's gains) into NaN without a Python call per number
+        "omega": np.array([r["material"].get("omega") for r in pool], dtype=float).reshape(m),
+        "phase": np.array([r["material"].get("phase") for r in pool], dtype=float).reshape(m),
         "objectives": np.array([r["objectives"] for r in pool], dtype=float).reshape(m, k),
-        "gains": np.array([[[_nan(v) for v in g] for g in r["gains"]] for r in pool]).reshape(m, k, 4),
+        "gains": np.array([r["gains"] for r in pool], dtype=float).reshape(m, k, 4),
     }
     return cols
 
 
 def _append(group, name: str, values: np.ndarray) -> int:
     import h5py
-    if name not in group:
+    ds = group.get(name)  # one lookup (``in`` and then ``[]`` would be two)
+    if ds is None:
         kwargs = {}
         if values.dtype == object:
             kwargs["dtype"] = h5py.string_dtype()
@@ -430,10 +428,21 @@ def _append(group, name: str, values: np.ndarray) -> int:
                              compression="gzip" if values.ndim > 1 else None, shuffle=values.ndim > 1,
                              **kwargs)
         return 0
-    ds = group[name]
-    start = ds.shape[0]
-    ds.resize(start + len(values), axis=0)
-    ds[start:] = values
+    if values.dtype == object:
+        start = ds.shape[0]
+        ds.resize(start + len(values), axis=0)
+        ds[start:] = values
+        return start
+    # numeric columns through the low-level API: h5py's slicing machinery costs more than the
+    # write itself for a generation's few hundred rows (run.h5 has ~45 datasets)
+    dsid = ds.id
+    shape = dsid.shape
+    start = shape[0]
+    dsid.set_extent((start + len(values),) + shape[1:])
+    data = np.ascontiguousarray(values, dtype=ds.dtype)
+    file_space = dsid.get_space()
+    file_space.select_hyperslab((start,) + (0,) * (data.ndim - 1), data.shape)
+    dsid.write(h5py.h5s.create_simple(data.shape), file_space, data)
     return start
 
 
