@@ -41,6 +41,7 @@ _MODULE_TIERS = {
     "test_polish": ("lammps", "subprocess"),
     "test_runlock": ("subprocess", "lammps"),
     "test_material_model": ("subprocess", "lammps"),
+    "test_bench_loop": ("subprocess",),  # platform.processor() runs uname
 }
 
 
