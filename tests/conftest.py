@@ -42,6 +42,8 @@ _MODULE_TIERS = {
     "test_runlock": ("subprocess", "lammps"),
     "test_material_model": ("subprocess", "lammps"),
     "test_bench_loop": ("subprocess",),  # platform.processor() runs uname
+    "test_ranks": ("subprocess", "lammps"),
+    "test_walls": ("lammps",),
 }
 
 

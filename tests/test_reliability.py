@@ -253,7 +253,7 @@ def test_pool_that_keeps_dying_stops_with_the_checkpoint_intact(reference, tmp_p
     run = tmp_path / "extended"
     shutil.copytree(reference, run)
     p = evolve(["--resume", str(run), "--generations", "8", "--workers", "2"], tmp_path,
-               {"GRANWORK_WORKER_HOOK": "exit@1"}, check=False, timeout=180)
+               {"GRANWORK_FAULT_WORKER": "exit@1"}, check=False, timeout=180)
     assert p.returncode == 1 and len(p.stderr.strip().splitlines()) == 1, p.stderr
     assert "worker processes died" in p.stderr and "generation 6 is checkpointed" in p.stderr
     for name in ("checkpoint.json", "journal.jsonl"):
