@@ -44,3 +44,26 @@ def test_lbfgs_result_is_checked_too(best):
     lat = best.lattice
     with pytest.raises(packing.RelaxationFailed, match="did not converge"):
         packing.relax(lat.positions(), best.k, lat.diameter, lat.lx, lat.ly, method="lbfgs", tol=1e-40)
+
+
+@pytest.mark.parametrize("rows, cols", [(5, 6), (10, 10)])
+def test_sparse_newton_lands_on_the_dense_minimum(rows, cols):
+    """Above the crossover relax() factors with a sparse LU; it must be the same minimum (the
+    centre of mass held, as the dense step's rank-one lift holds it) and pass the same criterion."""
+    from granwork.system.geometry import Lattice
+    lat = Lattice(rows, cols)
+    k = np.round(np.random.default_rng(rows).uniform(1, 10, lat.n), 1)
+    n, tol = lat.n, 1e-11 * max(1, lat.n / 30)
+
+    def fun(q):
+        e, f = packing.energy_and_forces(q.reshape(n, 2), k, lat.diameter, lat.lx, lat.ly)
+        return e, -f.ravel()
+
+    q0 = lat.positions().ravel()
+    dense = packing._newton(q0.copy(), fun, lambda q: packing.hessian(q.reshape(n, 2), k, lat.diameter, lat.lx,
+                                                                      lat.ly), n, tol)
+    sparse = packing._newton_sparse(q0.copy(), fun, lambda q: packing.hessian_sparse(
+        q.reshape(n, 2), k, lat.diameter, lat.lx, lat.ly), n, tol)
+    assert np.max(np.abs(dense - sparse)) < 1e-12
+    assert np.abs(fun(sparse)[1]).sum() < tol
+    assert abs(np.mean(sparse[0::2] - q0[0::2])) < 1e-15  # no drift along the zero mode

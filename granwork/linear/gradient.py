@@ -85,7 +85,7 @@ def _solve(a, rhs):
     """``a^-1 rhs``: one factorisation per call (sparse: SuperLU; dense: LAPACK gesv, which on
     small systems is faster than a kept LU whose getrs threads badly on a shared machine)."""
     if scipy.sparse.issparse(a):
-        return scipy.sparse.linalg.splu(a.tocsc()).solve(rhs)
+        return scipy.sparse.linalg.splu(a.tocsc(), permc_spec=linear._ORDERING).solve(rhs)
     return np.linalg.solve(a, rhs)
 
 

@@ -34,6 +34,13 @@ MIXINGS = ("published", "series")
 CASES = ((0, 0), (0, 1), (1, 0), (1, 1))  # (input1, input2) bits, the published case order
 _ALL_PAIRS_MAX_N = 100  # measured crossover: above it the k-d tree beats the O(n^2) pair list
 _DENSE_MAX_DOF = 200  # measured crossover (10x10): above it sparse LU beats dense LAPACK
+# measured (CPU, one relaxation from the lattice): 5x6 dense 2.2 ms / sparse 6.8 ms; 10x10 dense
+# 138 ms / sparse 34 ms; 40x40 dense 11.3 s / sparse 0.18 s
+_DENSE_NEWTON_MAX_DOF = 120
+# The DOFs are numbered row by row, so the packing's matrices are banded already: SuperLU's
+# natural order fills in about as little as COLAMD (520,800 against 465,760 nonzeros at 40 x 40)
+# and skips the ordering, which dominated (0.05 s against 0.43 s per complex factorisation)
+_ORDERING = "NATURAL"
 _WCA_SIGMA_FACTOR = 2.0 ** (-1.0 / 6.0)  # sigma = cutoff / 2^(1/6): the cutoff is the LJ minimum
 
 
@@ -246,6 +253,59 @@ def _newton(q, fun, hess, n, tol, maxiter=60):
     return None
 
 
+def _newton_sparse(q, fun, hess, n, tol, maxiter=60):
+    """``_newton`` for large packings: a sparse LU in place of the dense Cholesky.
+
+    The x-translation zero mode is removed by holding particle 0's x in the solve, then moving the
+    step so its mean x is zero (what the dense version's rank-one lift gives: the centre of mass
+    stays where FIRE keeps it). An indefinite Hessian gets a Levenberg shift until the step
+    descends; the final point's reduced Hessian must be positive definite (its eigenvalue nearest
+    zero, by shift-invert), so a saddle or a rattler is rejected (None), as by the dense version.
+    """
+    keep = np.arange(1, 2 * n)
+    eye = scipy.sparse.identity(2 * n - 1, format="csc")
+    e, g = fun(q)
+    converged = False
+    for _ in range(maxiter):
+        h = hess(q)[keep][:, keep].tocsc()
+        scale = float(np.abs(h.diagonal()).max())
+        if converged:
+            lam = scipy.sparse.linalg.eigsh(h, k=1, sigma=-1e-9 * scale, which="LM", return_eigenvectors=False)[0]
+            if not lam > 1e-12 * scale:
+                return None
+        shift = 0.0
+        while True:
+            try:
+                d = scipy.sparse.linalg.splu(h + shift * eye if shift else h, permc_spec=_ORDERING).solve(-g[keep])
+                if converged or g[keep] @ d < 0:
+                    break
+            except RuntimeError:  # exactly singular
+                pass
+            if converged:
+                return None
+            shift = 1e-3 * scale if shift == 0.0 else 10 * shift
+            if shift > 1e3 * scale:
+                return None
+        step = np.zeros(2 * n)
+        step[keep] = d
+        step[0::2] -= step[0::2].mean()
+        if converged:  # one step past the tolerance lands on round-off
+            g2 = fun(q + step)[1]
+            return q + step if np.abs(g2).sum() <= np.abs(g).sum() else q
+        a = 1.0
+        while True:
+            e2, g2 = fun(q + a * step)
+            if e2 <= e + 1e-4 * a * (g @ step) or (
+                    abs(e2 - e) <= 1e-10 * abs(e) and np.abs(g2).sum() < np.abs(g).sum()):
+                break
+            a *= 0.5
+            if a < 1e-8:
+                return None
+        q, e, g = q + a * step, e2, g2
+        converged = np.abs(g).sum() < tol
+    return None
+
+
 def relax(pos0, k, diameter, lx, ly, mixing="published", contact="harmonic", method="auto", tol=None):
     """Minimise the energy from ``pos0`` ``[n, 2]``; returns relaxed positions ``[n, 2]``.
 
@@ -259,7 +319,8 @@ def relax(pos0, k, diameter, lx, ly, mixing="published", contact="harmonic", met
       ``lbfgs``: L-BFGS-B with tight tolerances, then Newton polish when possible (L-BFGS alone
           stalls near sum |F| ~ 1e-12 and the linear gains inherit the residual as an error).
       ``auto``: newton, falling back to lbfgs.
-    Newton needs 2n <= 4000 DOFs (dense Cholesky); larger systems always use lbfgs.
+    Newton factors the Hessian densely up to ``_DENSE_NEWTON_MAX_DOF`` DOFs and with a sparse LU
+    above (``_newton_sparse``: the same minimum to 4e-16, 0.18 s against 11 s at 40 x 40).
     From the lattice start all three land on the published FIRE minimum (to ~1e-14 for the
     materials of tests/data/relaxed_positions.json).
     """
@@ -285,9 +346,14 @@ def relax(pos0, k, diameter, lx, ly, mixing="published", contact="harmonic", met
     def hess(q):
         return hessian(q.reshape(n, 2), k, diameter, lx, ly, mixing, contact, terms_at(q))
 
-    dense_ok = 2 * n <= 4000  # Newton uses dense Cholesky (its convexity test): 40x40 takes ~2 s
-    if method in ("auto", "newton") and dense_ok:
-        q = _newton(pos0.ravel().copy(), fun, hess, n, tol)
+    if 2 * n <= _DENSE_NEWTON_MAX_DOF:
+        newton = _newton
+    else:
+        def newton(q, fun, _hess, n, tol, maxiter=60):
+            return _newton_sparse(q, fun, lambda x: hessian_sparse(x.reshape(n, 2), k, diameter, lx, ly,
+                                                                   mixing, contact), n, tol, maxiter)
+    if method in ("auto", "newton"):
+        q = newton(pos0.ravel().copy(), fun, hess, n, tol)
         if q is not None:
             return q.reshape(n, 2)
         if method == "newton":
@@ -295,10 +361,9 @@ def relax(pos0, k, diameter, lx, ly, mixing="published", contact="harmonic", met
     res = minimize(fun, pos0.ravel(), jac=True, method="L-BFGS-B",
                    options=dict(maxiter=100_000, maxcor=50, ftol=1e-30, gtol=1e-16))
     q = res.x
-    if dense_ok:
-        polished = _newton(q.copy(), fun, hess, n, tol, maxiter=5)
-        if polished is not None:
-            q = polished
+    polished = newton(q.copy(), fun, hess, n, tol, maxiter=5)
+    if polished is not None:
+        q = polished
     residual = float(np.abs(fun(q)[1]).sum())
     if not residual < tol:
         raise RelaxationFailed(f"relaxation did not converge (sum |F| {residual:.3g} >= {tol:.3g})")
@@ -336,7 +401,7 @@ class _Solver:
             hff = H[self.free][:, self.free]
             self.hfp = H[self.free][:, 2 * self.ports].toarray()  # only x of a port moves
             a = (hff + scipy.sparse.diags(diag)).tocsc().astype(complex)
-            self.lu = scipy.sparse.linalg.splu(a)
+            self.lu = scipy.sparse.linalg.splu(a, permc_spec=_ORDERING)
         else:
             H = np.asarray(H)
             a = H[np.ix_(self.free, self.free)] + np.diag(diag)
