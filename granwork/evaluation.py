@@ -29,6 +29,11 @@ class Evaluation:
     seconds: float = 0.0
     relaxed: np.ndarray | None = None
     correction: dict[float, np.ndarray] | None = None  # omega -> [4] added to the run's own gains
+    # omega -> the run's own estimate of its worst gain error against the converged model,
+    # |G - G_conv| / max(G_conv, 0.1) (granwork.adaptive, granwork.measure.errors)
+    error_estimate: dict[float, float] | None = None
+    passes: int = 1  # driven runs it took (adaptive fidelity: more where contacts open)
+    engine: str | None = None  # the engine that produced the gains (auto: linear or lammps)
 
     @property
     def ok(self) -> bool:
@@ -66,11 +71,12 @@ def engine_gains(engine, m: Material, model: Model, omegas: list[float],
 
 
 def _checked(m: Material, engine, model: Model, omegas, scene: Scene) -> Evaluation:
+    from granwork import adaptive
     t0 = time.perf_counter()
     try:
-        run = run_scene(engine, m, model, scene)
-        raw, corr = gains_mod.gain_parts(m, run, omegas)
-        correction = {w: c[:, 0] for w, c in corr.items()} if corr else None
+        run, raw, corr, estimate, passes = adaptive.measure(engine, m, model, scene)
+        raw = {w: raw[w] for w in omegas}
+        correction = {w: corr[w][:, 0] for w in omegas} if corr else None
         gains = {w: g[:, 0] + (correction[w] if correction else 0.0) for w, g in raw.items()}
         for w, g in gains.items():
             if not np.all(np.isfinite(g)):
@@ -80,7 +86,8 @@ def _checked(m: Material, engine, model: Model, omegas, scene: Scene) -> Evaluat
     except (ValueError, ArithmeticError, np.linalg.LinAlgError) as err:
         # a candidate the estimators cannot score must not stop a batch or an evolution
         return Evaluation("failed", f"scoring failed: {err}", seconds=time.perf_counter() - t0)
-    return Evaluation("ok", None, gains, time.perf_counter() - t0, run.relaxed, correction)
+    return Evaluation("ok", None, gains, time.perf_counter() - t0, run.relaxed, correction,
+                      {w: float(estimate[w]) for w in omegas}, passes, run.meta.get("engine", getattr(engine, "name", None)))
 
 
 def evaluate(m: Material, model: Model, omegas: list[float] | None = None, engine=None) -> Evaluation:
@@ -126,6 +133,8 @@ def evaluation_record(ev: Evaluation, omega: float, decimals: int | None = 2) ->
             dg = ev.correction[omega]
             rec["md_gains"] = {c: float(v - d) for c, v, d in zip(CASES, g, dg)}
             rec["correction"] = {c: float(d) for c, d in zip(CASES, dg)}
+        if ev.error_estimate is not None:
+            rec["error_estimate"] = ev.error_estimate[omega]
         rec["fitness"] = clean(ev.fitness(omega, "nand", decimals))
         rec["nandness"] = clean(ev.nandness(omega, decimals))
     else:

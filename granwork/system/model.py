@@ -139,6 +139,10 @@ class Model:
     linear_correction: bool = _f(False, bool, "add G_linear - G_linear,discrete to MD gains")
     min_periods: float = _f(0.0, float, "lengthen the recorded window to this many periods of the lowest omega",
                             low=0)
+    adaptive: bool = _f(False, bool, "run a frequency again, longer settle and finer step, where its error "
+                                     "estimate exceeds tolerance (granwork.adaptive)")
+    tolerance: float = _f(1e-3, float, "the worst gain error an adaptive run aims at, |G - G_conv|/max(G_conv, 0.1)",
+                          low=0, low_open=True)
 
     def timestep(self, lattice: Lattice) -> float:
         return self.dt if self.dt is not None else lattice.diameter / self.dt_ratio
@@ -250,6 +254,11 @@ FIDELITIES: dict[str, dict] = {
     # time-step error removed. (On the 5 x 6 lattice: 2275 samples, the first 1516 discarded.)
     "accurate": dict(damping_scheme="second-order", dt_ratio=40.0, warm_start=True, linear_correction=True,
                      steps=None, discard=None, settle=4.0, record=2.0, spectral="projection", min_periods=2.0),
+    # `accurate` where its own error estimate is within 1e-3, a second run (longer settle, finer
+    # step, chosen from the estimate) where it is not: contacts that open (granwork.adaptive)
+    "adaptive": dict(damping_scheme="second-order", dt_ratio=40.0, warm_start=True, linear_correction=True,
+                     steps=None, discard=None, settle=4.0, record=2.0, spectral="projection", min_periods=2.0,
+                     adaptive=True),
     # the definition of truth (granwork.accuracy.truth): second-order at D/640 from rest, 40 time
     # units with 28 settled
     "converged": dict(damping_scheme="second-order", dt_ratio=640.0, steps=None, discard=None, settle=28.0,

@@ -1,0 +1,176 @@
+"""Adaptive fidelity and the error estimate of every run: spend time only where a material needs it.
+
+``measure`` runs a scene once at the model's settings and estimates each omega's worst gain error
+against the converged model (``granwork.measure.errors``) from what the run saw: the MD's
+departure from the linear steady state it started on (the nonlinear transient), the drift between
+the halves of the recorded window, the time-step error model. With ``model.adaptive`` a frequency
+whose estimate is above ``model.tolerance`` is run again from the same relaxed packing with the
+settle the transient needs (its size over the decay rate of the damped packing) and the time step
+the nonlinear time-step error needs, up to ``MAX_PASSES`` runs; a material in the linear regime
+is done after the first run, at the cost of the preset it starts from.
+
+The physics says beforehand where a second run is likely (``opening_ratio``: the drive over the
+amplitude at which the linear response opens a contact, ``linear.packing.opening_amplitude``);
+the run's own numbers decide.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from granwork.errors import SimulationFailed
+from granwork.linear import discrete, packing as linear
+from granwork.measure import errors, gains as gains_mod
+from granwork.system.drive import CASES, full_scene, scene_omegas
+from granwork.system.material import Material
+from granwork.system.model import Model, stability_limit
+from granwork.system.state import Run, Trace
+
+MAX_PASSES = 3
+MAX_SETTLE = 40.0  # time units; beyond it the estimate is reported as it is (no silent cost blow-up)
+MAX_DT_RATIO = 160.0  # finest time step a second run takes (D/160)
+TARGET_SHARE = 0.45  # each of transient and time step aims at this share of the tolerance
+
+
+@dataclass
+class Linear:
+    """The linear analysis of a relaxed packing at the scene's frequencies (output only)."""
+    discrete: dict  # omega -> [4] gains of the discrete linear model the MD run integrates
+    linear_part: dict  # omega -> [4] |G_linear - G_linear,discrete| (the linear time-step error)
+    opening_ratio: dict  # omega -> drive amplitude / amplitude at which a contact opens (worst case)
+    rate: float  # slowest decay rate of the damped packing
+
+
+def _free_dofs(m: Material) -> np.ndarray:
+    ports = {m.source_index, m.input1, m.input2}
+    return np.array([2 * i + d for i in range(m.n) if i not in ports for d in (0, 1)])
+
+
+def analyse(m: Material, model: Model, positions: np.ndarray, omegas) -> Linear:
+    """Linear responses, opening ratios and the decay rate on ``positions`` [n, 2]."""
+    lat = m.lattice
+    H = linear._hessian_auto(positions, m.k, lat.diameter, lat.lx, lat.ly, model.mixing, model.contact)
+    ws = [float(w) for w in omegas]
+    cont = discrete.responses(m, model, positions, ws, False, H)  # [w, 4, n, 2]
+    scheme = model.damping_scheme if model.damping_scheme in discrete.SCHEMES else "half-step"
+    disc = discrete.responses(m, replace(model, damping_scheme=scheme), positions, ws, True, H)
+    a = model.amplitude
+    denom = np.array([a * (1 + int(c[0]) + int(c[1])) for c in CASES])
+    out = m.output_index
+    g_c = {w: np.abs(cont[j][:, out, 0]) / denom for j, w in enumerate(ws)}
+    g_d = {w: np.abs(disc[j][:, out, 0]) / denom for j, w in enumerate(ws)}
+    ratio = {w: float(a / np.min(linear.opening_amplitude(positions, lat.diameter, lat.lx, lat.ly, cont[j], a)))
+             for j, w in enumerate(ws)}
+    rate = errors.decay_rate(H, model.mass, model.damping, _free_dofs(m))
+    return Linear(g_d, {w: np.abs(g_c[w] - g_d[w]) for w in ws}, ratio, rate)
+
+
+def _halves(m: Material, run: Run, omegas) -> dict:
+    """The run's own gains ``{omega: ([4], [4])}`` over the first and second half of its window."""
+    model = run.model
+    start, stop = model.record_start(), model.steps
+    mid = (start + stop) // 2
+    out = {w: [] for w in omegas}
+    for a, b in ((start, mid), (mid, stop)):
+        part = Run(run.packing, run.scene, run.tracked,
+                   [Trace(x=t.x[:, :b], discrete=False) for t in run.traces], replace(model, steps=b, discard=a / b))
+        raw, _ = gains_mod.gain_parts(m, part, omegas)
+        for w in omegas:
+            out[w].append(raw[w][:, 0])
+    return out
+
+
+def md_estimates(m: Material, run: Run, raw: dict, corr: dict | None, lin: Linear) -> dict:
+    """{omega: error estimate} of an MD run (``raw``, ``corr``: ``gain_parts``, [4, k] per omega)."""
+    model = run.model
+    lat = m.lattice
+    dt = model.timestep(lat)
+    settle = model.record_start() * dt
+    ws = list(raw)
+    halves = _halves(m, run, ws)
+    out = {}
+    for w in ws:
+        g = raw[w][:, 0] + (corr[w][:, 0] if corr else 0.0)
+        if model.warm_start:
+            dev = errors.relative(raw[w][:, 0], lin.discrete[w], g)
+        else:  # from rest the whole response is transient at t = 0
+            dev = float(np.max(np.abs(g) / errors.scale(g)))
+        drift = errors.relative(halves[w][0], halves[w][1], g)
+        gap = 0.0
+        if model.spectral == "fft":
+            proj = gains_mod.gain_parts(m, replace(run, model=replace(model, spectral="projection")), [w])[0]
+            gap = errors.relative(raw[w][:, 0], proj[w][:, 0], g)
+        linear_part = float(np.max(lin.linear_part[w] / errors.scale(g)))
+        out[w] = errors.md_estimate(dev, drift, settle, lin.rate, w, dt, corrected=corr is not None,
+                                    linear_part=linear_part, scheme=model.damping_scheme, spectral_gap=gap)
+    return out
+
+
+def _next_model(m: Material, model: Model, lin: Linear, dev: float, estimate: float, omega: float) -> Model | None:
+    """The settings of a second run for one omega, or None where nothing more can be bought."""
+    tol = model.tolerance
+    lat = m.lattice
+    dt = model.timestep(lat)
+    # settle: the transient TRANSIENT_FACTOR dev exp(-margin rate s) down to its share of tol
+    need = errors.TRANSIENT_FACTOR * dev / (TARGET_SHARE * tol)
+    settle = math.log(max(need, 1.0)) / (errors.DECAY_MARGIN * lin.rate)
+    settle = min(max(settle, model.record_start() * dt), MAX_SETTLE)
+    # time step: the nonlinear dt error (omega dt)^2 dev DT_FACTOR down to its share
+    e_dt = errors.timestep(dev, omega, dt, True, 0.0, model.damping_scheme)
+    ratio = lat.diameter / dt
+    while e_dt > TARGET_SHARE * tol and ratio < MAX_DT_RATIO:
+        ratio *= 2
+        e_dt /= 4
+    ratio = min(ratio, MAX_DT_RATIO)
+    record = model.steps * dt - model.record_start() * dt
+    new = replace(model, dt=None, dt_ratio=float(ratio), steps=None, discard=None, settle=float(settle),
+                  record=float(record))
+    if (abs(settle - model.record_start() * dt) < 1e-9 and ratio == lat.diameter / dt):
+        return None
+    return new
+
+
+def measure(engine, m: Material, model: Model, scene, tracked=None, packing=None):
+    """(run, raw gains, correction or None, {omega: estimate}, passes): ``scene`` driven from one
+    relaxation, the estimate of every omega, and (``model.adaptive``) the frequencies whose estimate
+    exceeds ``model.tolerance`` driven again with a longer settle and a finer step where that helps.
+    The gains and corrections of a re-run frequency replace the first run's."""
+    from granwork.evaluation import run_scene
+    run = run_scene(engine, m, model, scene, tracked, packing)
+    raw, corr = gains_mod.gain_parts(m, run)
+    discrete_run = any(t.x is not None and t.discrete for t in run.traces)
+    if not discrete_run:
+        lin = analyse(m, model, run.relaxed, list(raw))
+        return run, raw, corr, {w: errors.linear_estimate(lin.opening_ratio[w]) for w in raw}, 1
+    lin = analyse(m, run.model, run.relaxed, list(raw))
+    est = md_estimates(m, run, raw, corr, lin)
+    passes = 1
+    simultaneous = len(scene) != len(CASES) * len(scene_omegas(scene))
+    current = run.model
+    while model.adaptive and passes < MAX_PASSES and max(est.values()) > model.tolerance:
+        todo = [w for w in est if est[w] > model.tolerance]
+        devs = {w: errors.relative(raw[w][:, 0], lin.discrete[w], raw[w][:, 0]) for w in todo}
+        worst = max(todo, key=lambda w: est[w])
+        nxt = _next_model(m, current, lin, devs[worst], est[worst], max(todo))
+        if nxt is None:
+            break
+        lat = m.lattice
+        if nxt.timestep(lat) >= stability_limit(lat, nxt.mixing, nxt.contact, nxt.mass, nxt.damping,
+                                                nxt.damping_scheme):
+            break
+        sub = scene if simultaneous else full_scene(todo)
+        rerun = run_scene(engine, m, nxt, sub, tracked, run.packing)
+        r2, c2 = gains_mod.gain_parts(m, rerun)
+        lin2 = analyse(m, rerun.model, rerun.relaxed, list(r2))
+        e2 = md_estimates(m, rerun, r2, c2, lin2)
+        passes += 1
+        current = rerun.model
+        for w in r2:
+            raw[w], est[w] = r2[w], e2[w]
+            if corr is not None and c2 is not None:
+                corr[w] = c2[w]
+        lin.discrete.update(lin2.discrete)
+    return run, raw, corr, est, passes
+

@@ -1,0 +1,97 @@
+"""Each result's own error bar: an estimate of its worst gain error against the converged model.
+
+The measure is the accuracy benchmark's, e = |G - G_conv| / max(G_conv, 0.1) (``granwork bench
+accuracy``), worst over the four cases. An MD run of the discretised equations is off by three
+things, each estimated from what the run itself saw:
+
+* the transient left after the settle. A warm-started run starts on the linear steady state; the
+  MD gains' departure from it (``dev``, |G_MD - G_linear,discrete|) is the size of the nonlinear
+  transient at t = 0, which decays at the slowest rate of the damped packing (``decay_rate``:
+  B/2m when every mode is underdamped, slower for overdamped modes at large B). Where contacts
+  open the decay is slower than the linearised rate: measured on the tuning materials, no slower
+  than 0.7 of it (``DECAY_MARGIN``). A run from rest starts a whole response away (``dev`` = G).
+* what the window itself shows: the gains of its two halves (whole periods each) differ by the
+  transient and leakage still in it (``drift``).
+* the time step. The linear correction removes the linear part exactly; the rest is O(dt^2)
+  (measured from D/40 to D/160 on the opening materials), about sqrt(dev) (omega dt)^2 (between
+  0.1 and 3 times it where dev >= 0.01; the kink of the contact force at touching makes it grow
+  slower than dev); a run without the correction keeps the linear part,
+  |G_linear - G_linear,discrete|, and the published lagged damping about twice that.
+
+Constants: tuned on 12 random 5 x 6 materials (seed 12 of ``bench.speed.random_materials``:
+indices 4, 6, 12, 14, 17, 20, 29, 30 open contacts, 0-3 do not) at omega 10 and 20, settles 2 ... 20
+and D/40 ... D/160 (648 runs against D/640 truth): the estimate bounds the error in 644 of them,
+the exceptions settle 2 time units, which no preset uses. Checked on held-out materials by
+``granwork bench accuracy``.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.linalg
+
+DECAY_MARGIN = 0.7  # the slowest measured decay where contacts open, as a fraction of the linear rate
+TRANSIENT_FACTOR = 1.5  # the transient's projection on the window against its size at t = 0 (measured <= 1.2)
+DRIFT_FACTOR = 1.0  # error left against the difference of the window's halves
+DT_FACTOR = 4.0  # nonlinear time-step error / (sqrt(dev) (omega dt)^2), measured <= 3 for dev >= 0.04
+DT_KNEE = 0.04  # below it the nonlinear time-step error goes as dev itself (20 dev (omega dt)^2)
+FLOOR = 5e-5  # what the window cannot see (the truth's own uncertainty, D/320 against D/640, is <= 2e-5)
+PUBLISHED_DT_FACTOR = 2.0  # the lagged damping's first-order error against fix viscous's (README, Accuracy)
+
+
+def scale(truth_like: np.ndarray) -> np.ndarray:
+    """The benchmark's normalisation max(G, 0.1), same shape as the gains."""
+    return np.maximum(np.asarray(truth_like, float), 0.1)
+
+
+def relative(a: np.ndarray, b: np.ndarray, ref: np.ndarray) -> float:
+    """max |a - b| / max(ref, 0.1) over the cases (arrays of one shape)."""
+    return float(np.max(np.abs(np.asarray(a) - np.asarray(b)) / scale(ref)))
+
+
+def decay_rate(H, mass: float, damping: float, free: np.ndarray) -> float:
+    """Slowest decay rate of the damped linear packing: min over the free modes of
+    Re(B/2m - sqrt(B^2/4m^2 - w_j^2)), w_j^2 the eigenvalues of H_ff / m. ``H`` [2n, 2n] (dense or
+    sparse), ``free`` the free DOF indices. B/2m when every mode is underdamped."""
+    H = H.toarray() if hasattr(H, "toarray") else np.asarray(H)
+    lam = scipy.linalg.eigvalsh(H[np.ix_(free, free)] / mass)
+    g = damping / (2 * mass)
+    w2 = max(float(lam[0]), 0.0)
+    return g - math.sqrt(g * g - w2) if w2 < g * g else g
+
+
+def transient(dev: float, settle: float, rate: float) -> float:
+    """Estimated transient left after ``settle`` time units, from its size ``dev`` at t = 0."""
+    return TRANSIENT_FACTOR * dev * math.exp(-DECAY_MARGIN * rate * settle)
+
+
+def timestep(dev: float, omega: float, dt: float, corrected: bool, linear_part: float,
+             scheme: str) -> float:
+    """Estimated time-step error: nonlinear part (dev (omega dt)^2), plus the linear part
+    ``linear_part`` = |G_linear - G_linear,discrete| where no correction removed it."""
+    e = DT_FACTOR * dev / math.sqrt(max(dev, DT_KNEE)) * (omega * dt) ** 2
+    if not corrected:
+        e += linear_part * (PUBLISHED_DT_FACTOR if scheme == "published" else 1.0)
+    return e
+
+
+def md_estimate(dev: float, drift: float, settle: float, rate: float, omega: float, dt: float,
+                corrected: bool = True, linear_part: float = 0.0, scheme: str = "second-order",
+                spectral_gap: float = 0.0) -> float:
+    """The error estimate of one MD run at one omega (all arguments in the benchmark's measure,
+    times in time units). ``spectral_gap``: |G_fft - G_projection| where the FFT was used."""
+    return (transient(dev, settle, rate) + DRIFT_FACTOR * drift
+            + timestep(dev, omega, dt, corrected, linear_part, scheme) + spectral_gap + FLOOR)
+
+
+def linear_estimate(opening_ratio: float) -> float:
+    """The linear engine's error estimate from A / A_open (the drive against the amplitude at which
+    the linear response first opens a contact, ``granwork.linear.packing.opening_amplitude``).
+    Below opening the error is the geometric nonlinearity, measured <= 0.017 ratio on the tuning
+    materials; above it the MD departs by up to 0.6 (ratio - 0.8) there (up to 110% at ratio 1.8).
+    An estimate, not a bound, where contacts open: only MD knows there."""
+    e = 0.02 * opening_ratio
+    if opening_ratio > 0.8:
+        e = max(e, 1.2 * (opening_ratio - 0.8))
+    return e
