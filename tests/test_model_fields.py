@@ -127,4 +127,4 @@ def test_validate_applies_every_spec_to_a_model_built_in_code():
 def test_specs_cover_exactly_the_fields():
     from dataclasses import fields
     assert list(SPECS) == [f.name for f in fields(Model)]
-    assert set(FIDELITIES) == {"published", "accurate", "converged"}
+    assert set(FIDELITIES) == {"published", "accurate", "adaptive", "converged"}

@@ -168,9 +168,12 @@ def format_rows(rows: list[dict], only_front: bool = False) -> str:
 
 
 def presets(materials: list[Material], omegas: list[float], truths: list[dict], info: list[dict],
-            names=("published", "accurate", "linear")) -> list[dict]:
+            names=("published", "accurate", "adaptive", "linear")) -> list[dict]:
     """Each fidelity preset (and the linear engine) run as users run it: the measured median time
-    per material and omega, and the worst error over the linear-regime and over all materials."""
+    per material and omega, and the worst error over the linear-regime and over all materials; and
+    how often each result's own ``error_estimate`` bounds its true error and is within 10x of it
+    (or below 1e-3)."""
+    from granwork.evaluation import evaluate
     from granwork.linear.engine import LinearEngine
     engines = {"lammps": LammpsEngine(), "linear": LinearEngine()}
     linear_ok = [x["linear_regime"] for x in info]
@@ -179,27 +182,34 @@ def presets(materials: list[Material], omegas: list[float], truths: list[dict], 
         model = model_for("published" if name == "linear" else name)
         engine = engines["linear" if name == "linear" else "lammps"]
         engine_gains(engine, materials[0], model, omegas[:1])  # warm-up, not timed
-        errs, times = [], []
+        errs, times, bound, tight = [], [], [], []
         for m, tr in zip(materials, truths):
             e = 0.0
             for w in omegas:
                 t0 = time.perf_counter()
-                g, _ = engine_gains(engine, m, model, [w])
+                ev = evaluate(m, model, [w], engine)
                 times.append(time.perf_counter() - t0)
-                e = max(e, error(g[w][:, 0], tr[w]))
+                ew = error(ev.gains[w], tr[w]) if ev.ok else np.inf
+                est = ev.error_estimate[w] if ev.ok else np.nan
+                bound.append(est >= ew)
+                tight.append(est <= max(10 * ew, 1e-3))
+                e = max(e, ew)
             errs.append(e)
         errs = np.array(errs)
         ok = np.array(linear_ok)
         rows.append({"preset": name, "median_s": float(np.median(times)),
                      "worst_error_linear_regime": float(errs[ok].max()) if ok.any() else None,
-                     "worst_error": float(errs.max())})
+                     "worst_error": float(errs.max()), "estimate_bounds": float(np.mean(bound)),
+                     "estimate_within_10x": float(np.mean(tight))})
     return rows
 
 
 def format_presets(rows: list[dict]) -> str:
-    head = f"{'fidelity':10s} {'ms/material/omega':>18s} {'worst (linear regime)':>22s} {'worst (all)':>12s}"
+    head = (f"{'fidelity':10s} {'ms/material/omega':>18s} {'worst (linear regime)':>22s} {'worst (all)':>12s} "
+            f"{'estimate bounds':>15s} {'within 10x':>10s}")
     lines = [head, "-" * len(head)]
     for r in rows:
         lin = "n/a" if r["worst_error_linear_regime"] is None else f"{r['worst_error_linear_regime']:.2e}"
-        lines.append(f"{r['preset']:10s} {1e3 * r['median_s']:18.1f} {lin:>22s} {r['worst_error']:12.2e}")
+        lines.append(f"{r['preset']:10s} {1e3 * r['median_s']:18.1f} {lin:>22s} {r['worst_error']:12.2e} "
+                     f"{r['estimate_bounds']:15.0%} {r['estimate_within_10x']:10.0%}")
     return "\n".join(lines)

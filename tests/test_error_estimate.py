@@ -1,0 +1,49 @@
+"""The error model (granwork.measure.errors) against closed forms, and the estimate on real runs."""
+import math
+
+import numpy as np
+import pytest
+
+from granwork.measure import errors
+
+
+def test_decay_rate_underdamped_is_b_over_2m():
+    # two free DOFs with w^2 = 4 and 9: both underdamped at B = 1, m = 1 -> B/2m
+    H = np.diag([4.0, 9.0, 1e3])
+    assert errors.decay_rate(H, 1.0, 1.0, np.array([0, 1])) == pytest.approx(0.5)
+
+
+def test_decay_rate_overdamped_mode_is_slower():
+    # B = 10, m = 1, w^2 = 4: roots 5 -+ sqrt(21); the slow one decays at 5 - sqrt(21)
+    H = np.diag([4.0, 100.0])
+    assert errors.decay_rate(H, 1.0, 10.0, np.array([0, 1])) == pytest.approx(5 - math.sqrt(21))
+
+
+def test_transient_estimate_decays_at_the_margin_rate():
+    a, b = errors.transient(0.1, 4.0, 0.5), errors.transient(0.1, 6.0, 0.5)
+    assert b / a == pytest.approx(math.exp(-errors.DECAY_MARGIN * 0.5 * 2.0))
+
+
+def test_timestep_term_is_second_order_and_keeps_an_uncorrected_linear_part():
+    e1 = errors.timestep(0.1, 20.0, 0.002, True, 0.0, "second-order")
+    e2 = errors.timestep(0.1, 20.0, 0.001, True, 0.0, "second-order")
+    assert e1 / e2 == pytest.approx(4.0)
+    assert errors.timestep(0.1, 20.0, 0.001, False, 1e-3, "published") == pytest.approx(e2 + 2e-3)
+
+
+@pytest.mark.lammps
+def test_adaptive_bounds_a_finer_run_on_an_opening_material():
+    """Material 20 of seed 12 opens contacts at omega 10 (linear engine off by 90%): the adaptive
+    run re-runs it, and its estimate bounds its distance to a run four times finer and longer."""
+    from granwork.bench.speed import random_materials
+    from granwork.evaluation import evaluate, make_engine
+    from granwork.system.model import model_for
+    m = random_materials(80, np.random.default_rng(12))[20]
+    eng = make_engine("lammps")
+    ev = evaluate(m, model_for("adaptive"), [10.0], eng)
+    ref = evaluate(m, model_for("accurate", dt_ratio=160.0, settle=36.0, record=4.0), [10.0], eng)
+    assert ev.ok and ev.passes > 1
+    err = float(np.max(np.abs(ev.gains[10.0] - ref.gains[10.0]) / np.maximum(ref.gains[10.0], 0.1)))
+    assert err <= ev.error_estimate[10.0] <= max(10 * err, 2e-3)
+    first = evaluate(m, model_for("accurate"), [10.0], eng)
+    assert first.error_estimate[10.0] > 1e-2  # the one-pass estimate sees the opening contacts
