@@ -23,7 +23,8 @@ def test_evaluate_json_line(tmp_path, best_seed1):
     r = granwork("evaluate", str(f), "--json", "--fidelity", "published")
     assert r.returncode == 0, r.stderr
     rec = json.loads(r.stdout)
-    assert set(rec) == {"status", "reason", "gains", "fitness", "nandness", "omega", "seconds"}
+    assert set(rec) == {"status", "reason", "gains", "error_estimate", "fitness", "nandness", "omega", "seconds"}
+    assert 0 < rec["error_estimate"] < 1  # the run's own bound on its error against converged MD
     assert rec["status"] == "ok" and rec["fitness"] == 0.15 and rec["omega"] == 10.0
     assert list(rec["gains"]) == ["00", "01", "10", "11"]
     assert rec["gains"]["00"] == pytest.approx(1.035506, abs=1e-6)
