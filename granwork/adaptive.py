@@ -20,10 +20,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from granwork.errors import SimulationFailed
 from granwork.linear import discrete, packing as linear
 from granwork.measure import errors, gains as gains_mod
-from granwork.system.drive import CASES, full_scene, scene_omegas
+from granwork.system.drive import CASES, Scene, full_scene, scene_omegas
 from granwork.system.material import Material
 from granwork.system.model import Model, stability_limit
 from granwork.system.state import Run, Trace
@@ -132,12 +131,21 @@ def _next_model(m: Material, model: Model, lin: Linear, dev: float, estimate: fl
     return new
 
 
+def run_scene(engine, m: Material, model: Model, scene: Scene, tracked: list[int] | None = None,
+              packing=None) -> Run:
+    """Relax (unless ``packing`` is given) and drive ``scene``; the recorded window is lengthened
+    to the model's ``min_periods`` of the lowest driven frequency. Raises SimulationFailed."""
+    tracked = [m.output_index] if tracked is None else list(tracked)
+    model = model.for_omegas(m.lattice, scene_omegas(scene))
+    packing = packing if packing is not None else engine.relax(m, model)
+    return engine.drive(m, model, packing, scene, tracked)
+
+
 def measure(engine, m: Material, model: Model, scene, tracked=None, packing=None):
     """(run, raw gains, correction or None, {omega: estimate}, passes): ``scene`` driven from one
     relaxation, the estimate of every omega, and (``model.adaptive``) the frequencies whose estimate
     exceeds ``model.tolerance`` driven again with a longer settle and a finer step where that helps.
     The gains and corrections of a re-run frequency replace the first run's."""
-    from granwork.evaluation import run_scene
     run = run_scene(engine, m, model, scene, tracked, packing)
     raw, corr = gains_mod.gain_parts(m, run)
     discrete_run = any(t.x is not None and t.discrete for t in run.traces)

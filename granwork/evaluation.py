@@ -15,10 +15,10 @@ import numpy as np
 from granwork.errors import SimulationFailed
 from granwork.measure import gains as gains_mod
 from granwork.measure.score import CASES, WORST, gate_fitness, nandness
-from granwork.system.drive import Scene, full_scene, scene_omegas
+from granwork.system.drive import Scene, full_scene
 from granwork.system.material import Material
 from granwork.system.model import Model
-from granwork.system.state import Run
+from granwork.adaptive import run_scene  # noqa: F401  (the one way to drive a scene; used below)
 
 
 @dataclass
@@ -50,16 +50,6 @@ def material_omegas(m: Material, model: Model, omegas: list[float] | None) -> li
     if omegas:
         return list(omegas)
     return [m.omega if m.omega is not None else model.omega]
-
-
-def run_scene(engine, m: Material, model: Model, scene: Scene, tracked: list[int] | None = None,
-              packing=None) -> Run:
-    """Relax (unless ``packing`` is given) and drive ``scene``; the recorded window is lengthened
-    to the model's ``min_periods`` of the lowest driven frequency. Raises SimulationFailed."""
-    tracked = [m.output_index] if tracked is None else list(tracked)
-    model = model.for_omegas(m.lattice, scene_omegas(scene))
-    packing = packing if packing is not None else engine.relax(m, model)
-    return engine.drive(m, model, packing, scene, tracked)
 
 
 def engine_gains(engine, m: Material, model: Model, omegas: list[float],

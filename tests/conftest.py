@@ -44,6 +44,8 @@ _MODULE_TIERS = {
     "test_bench_loop": ("subprocess",),  # platform.processor() runs uname
     "test_ranks": ("subprocess", "lammps"),
     "test_walls": ("lammps",),
+    "test_api": ("subprocess",),  # an in-process evolve: platform.processor runs uname
+    "test_error_estimate": ("lammps",),
 }
 
 
