@@ -12,7 +12,16 @@ The stable Python interface (see the README, "Python"); names load on first use,
 * errors: ``InputError``, ``SimulationFailed``
 """
 
+import os as _os
+
 __version__ = "0.1.0"
+
+# granwork's matrices are small (tens to a few thousand DOFs), where a multi-threaded BLAS only
+# adds synchronisation, and on a machine whose cores are busy with other ranks or workers it
+# thrashes: a 194-DOF complex solve took 31.6 ms with OpenBLAS's threads and 1.1 ms with one, on
+# a loaded 2-core machine. So one thread unless the user chose otherwise; it takes effect when
+# granwork is imported before numpy (the command line, worker processes, MPI ranks).
+_os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 _EXPORTS = {
     "material": "granwork.api", "load_material": "granwork.api", "evolve": "granwork.api",

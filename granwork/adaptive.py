@@ -150,8 +150,8 @@ def measure(engine, m: Material, model: Model, scene, tracked=None, packing=None
     raw, corr = gains_mod.gain_parts(m, run)
     discrete_run = any(t.x is not None and t.discrete for t in run.traces)
     if not discrete_run:
-        lin = analyse(m, model, run.relaxed, list(raw))
-        return run, raw, corr, {w: errors.linear_estimate(lin.opening_ratio[w]) for w in raw}, 1
+        ratio = run.meta.get("opening_ratio") or analyse(m, model, run.relaxed, list(raw)).opening_ratio
+        return run, raw, corr, {w: errors.linear_estimate(ratio[w]) for w in raw}, 1
     lin = analyse(m, run.model, run.relaxed, list(raw))
     est = md_estimates(m, run, raw, corr, lin)
     passes = 1

@@ -2,6 +2,9 @@ import contextlib
 import json
 import multiprocessing.context
 import os
+
+# before anything imports numpy: one BLAS thread, as granwork's own processes run (granwork/__init__.py)
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import subprocess
 from pathlib import Path
 

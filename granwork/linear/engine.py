@@ -63,6 +63,11 @@ class LinearEngine:
         omegas = scene_omegas(scene)
         u = linear.steady_state_cases(H, model.mass, model.damping, omegas, m.source_index, m.input1,
                                       m.input2, model.amplitude, phase)  # [n_omega, 4, n, 2]
+        # the drive amplitude over the one at which a contact first opens: the linear model's
+        # validity, read off the responses already solved (the error estimate of a linear run)
+        a = model.amplitude
+        opening = {w: float(a / np.min(linear.opening_amplitude(pos, lat.diameter, lat.lx, lat.ly, u[j], a)))
+                   for j, w in enumerate(omegas)}
         transfer = None
         traces = []
         for item in scene:
@@ -76,7 +81,8 @@ class LinearEngine:
                 transfer = _noise_transfer(H, model, m, tracked)
             traces.append(Trace(x=_noisy_series(pos, model, m, tracked, phasors, noise,
                                                  port_amplitudes(item[0], model.amplitude), *transfer)))
-        return Run(packing, tuple(scene), tracked, traces, model, time.perf_counter() - t0)
+        return Run(packing, tuple(scene), tracked, traces, model, time.perf_counter() - t0,
+                   meta={"opening_ratio": opening})
 
 
 def _noise_transfer(H, model: Model, m: Material, tracked: list[int]):
