@@ -30,6 +30,7 @@ import math
 
 import numpy as np
 import scipy.linalg
+import scipy.sparse.linalg
 
 DECAY_MARGIN = 0.7  # the slowest measured decay where contacts open, as a fraction of the linear rate
 TRANSIENT_FACTOR = 1.5  # the transient's projection on the window against its size at t = 0 (measured <= 1.2)
@@ -50,14 +51,25 @@ def relative(a: np.ndarray, b: np.ndarray, ref: np.ndarray) -> float:
     return float(np.max(np.abs(np.asarray(a) - np.asarray(b)) / scale(ref)))
 
 
+_DENSE_EIGEN_MAX = 400  # free DOFs; above, the sparse shift-invert
+
+
 def decay_rate(H, mass: float, damping: float, free: np.ndarray) -> float:
     """Slowest decay rate of the damped linear packing: min over the free modes of
     Re(B/2m - sqrt(B^2/4m^2 - w_j^2)), w_j^2 the eigenvalues of H_ff / m. ``H`` [2n, 2n] (dense or
     sparse), ``free`` the free DOF indices. B/2m when every mode is underdamped."""
-    H = H.toarray() if hasattr(H, "toarray") else np.asarray(H)
-    lam = scipy.linalg.eigvalsh(H[np.ix_(free, free)] / mass)
     g = damping / (2 * mass)
-    w2 = max(float(lam[0]), 0.0)
+    if hasattr(H, "toarray") and len(free) > _DENSE_EIGEN_MAX:
+        # only the lowest mode matters: shift-invert about zero, not a dense eigendecomposition
+        # (which was most of a 40 x 40 evaluation)
+        hff = H.tocsr()[free][:, free].tocsc() / mass
+        scale = float(np.abs(hff.diagonal()).max())
+        lam0 = float(scipy.sparse.linalg.eigsh(hff, k=1, sigma=-1e-9 * scale, which="LM",
+                                               return_eigenvectors=False)[0])
+    else:
+        H = H.toarray() if hasattr(H, "toarray") else np.asarray(H)
+        lam0 = float(scipy.linalg.eigvalsh(H[np.ix_(free, free)] / mass, subset_by_index=[0, 0])[0])
+    w2 = max(lam0, 0.0)
     return g - math.sqrt(g * g - w2) if w2 < g * g else g
 
 
