@@ -88,7 +88,10 @@ def md_estimates(m: Material, run: Run, raw: dict, corr: dict | None, lin: Linea
     dt = model.timestep(lat)
     settle = model.record_start() * dt
     ws = list(raw)
-    halves = _halves(m, run, ws)
+    try:
+        halves = _halves(m, run, ws)
+    except ValueError:  # a half window too short for the estimator at the lowest omega
+        halves = None
     out = {}
     for w in ws:
         g = raw[w][:, 0] + (corr[w][:, 0] if corr else 0.0)
@@ -96,7 +99,8 @@ def md_estimates(m: Material, run: Run, raw: dict, corr: dict | None, lin: Linea
             dev = errors.relative(raw[w][:, 0], lin.discrete[w], g)
         else:  # from rest the whole response is transient at t = 0
             dev = float(np.max(np.abs(g) / errors.scale(g)))
-        drift = errors.relative(halves[w][0], halves[w][1], g)
+        # unknown drift (no two windows to compare) is taken as large as the transient itself
+        drift = errors.relative(halves[w][0], halves[w][1], g) if halves else dev
         gap = 0.0
         if model.spectral == "fft":
             proj = gains_mod.gain_parts(m, replace(run, model=replace(model, spectral="projection")), [w])[0]
