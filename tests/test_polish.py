@@ -12,7 +12,7 @@ from granwork.system.material import from_dict
 from granwork.system.model import model_for
 from granwork.measure.objectives import parse_objectives
 
-SEED1 = "../shared/reference/single_nand_seed1.json"
+SEED1 = "tests/data/single_nand_seed1.json"  # from the repository root, where these tests chdir
 
 
 @pytest.fixture(scope="module")
