@@ -105,3 +105,14 @@ def test_templates_and_experiments_are_found_as_resources():
     assert {"system.lmp", "relax.lmp", "case.lmp", "dump.lmp", "warm_start.lmp"} <= names
     assert "single_nand" in resources.experiment_names()
     assert resources.experiment_names() == sorted(p.stem for p in (ROOT / "experiments").glob("*.toml"))
+
+
+def test_nothing_reads_outside_the_repository():
+    """A clean clone has no shared/ folder beside it: no test or module may name one."""
+    bad = ("../shared", "shared/reference", "GRANWORK_SHARED", "/work/")
+    for path in list(PKG.rglob("*.py")) + list((ROOT / "tests").glob("*.py")):
+        if path.name == "test_layout.py":
+            continue
+        text = path.read_text()
+        for b in bad:
+            assert b not in text, f"{path.relative_to(ROOT)} names {b!r}"
