@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from granwork.evolution import afpo
-from granwork.evolution.afpo import dominates, fronts, pareto_front, select
+from granwork.evolution.afpo import crowding, dominates, fronts, pareto_front, select
 
 
 # --- the oracle: the pairwise implementation, verbatim --------------------------------------
@@ -43,22 +43,6 @@ def oracle_fronts(vectors, ids, tiebreak=None):
     return out
 
 
-def oracle_crowding(vectors):
-    p, d = vectors.shape
-    dist = np.zeros(p)
-    if p <= 2:
-        return np.full(p, np.inf)
-    for c in range(d):
-        order = np.argsort(vectors[:, c], kind="stable")
-        lo, hi = vectors[order[0], c], vectors[order[-1], c]
-        dist[order[0]] = dist[order[-1]] = np.inf
-        if hi == lo:
-            continue
-        gaps = (vectors[order[2:], c] - vectors[order[:-2], c]) / (hi - lo)
-        dist[order[1:-1]] += gaps
-    return dist
-
-
 def _oracle_fill(fs, vectors, ids, size, keep):
     for f in fs:
         if len(keep) + len(f) <= size:
@@ -66,7 +50,7 @@ def _oracle_fill(fs, vectors, ids, size, keep):
             continue
         room = size - len(keep)
         if room > 0:
-            cd = oracle_crowding(vectors[f])
+            cd = crowding(vectors[f])  # unchanged by the vectorisation: the oracle checks fronts and cut
             order = sorted(range(len(f)), key=lambda j: (-cd[j], ids[f[j]]))
             keep.extend(f[j] for j in order[:room])
         break

@@ -235,22 +235,35 @@ def _newton(q, fun, hess, n, tol, maxiter=60):
                 if shift > 1e3 * scale:
                     return None
         step = scipy.linalg.cho_solve(cho, -g, check_finite=False)
-        if converged:  # one step past the tolerance lands on round-off
-            g2 = fun(q + step)[1]
-            return q + step if np.abs(g2).sum() <= np.abs(g).sum() else q
-        a = 1.0
-        while True:
-            e2, g2 = fun(q + a * step)
-            # near the minimum the energy change drowns in round-off; the force still tells
-            if e2 <= e + 1e-4 * a * (g @ step) or (
-                    abs(e2 - e) <= 1e-10 * abs(e) and np.abs(g2).sum() < np.abs(g).sum()):
-                break
-            a *= 0.5
-            if a < 1e-8:
-                return None
-        q, e, g = q + a * step, e2, g2
+        if converged:
+            return _last_step(fun, q, g, step)
+        taken = _line_search(fun, q, e, g, step)
+        if taken is None:
+            return None
+        q, e, g = taken
         converged = np.abs(g).sum() < tol
     return None
+
+
+def _line_search(fun, q, e, g, step):
+    """(q + a step, its energy, its gradient) for the largest a in 1, 1/2, ... that lowers the
+    energy enough, or None. Near the minimum the energy change drowns in round-off: there a
+    lower force is enough."""
+    a = 1.0
+    while True:
+        e2, g2 = fun(q + a * step)
+        if e2 <= e + 1e-4 * a * (g @ step) or (
+                abs(e2 - e) <= 1e-10 * abs(e) and np.abs(g2).sum() < np.abs(g).sum()):
+            return q + a * step, e2, g2
+        a *= 0.5
+        if a < 1e-8:
+            return None
+
+
+def _last_step(fun, q, g, step):
+    """One step past the tolerance lands on round-off; kept unless it raises the force."""
+    g2 = fun(q + step)[1]
+    return q + step if np.abs(g2).sum() <= np.abs(g).sum() else q
 
 
 def _newton_sparse(q, fun, hess, n, tol, maxiter=60):
@@ -289,19 +302,12 @@ def _newton_sparse(q, fun, hess, n, tol, maxiter=60):
         step = np.zeros(2 * n)
         step[keep] = d
         step[0::2] -= step[0::2].mean()
-        if converged:  # one step past the tolerance lands on round-off
-            g2 = fun(q + step)[1]
-            return q + step if np.abs(g2).sum() <= np.abs(g).sum() else q
-        a = 1.0
-        while True:
-            e2, g2 = fun(q + a * step)
-            if e2 <= e + 1e-4 * a * (g @ step) or (
-                    abs(e2 - e) <= 1e-10 * abs(e) and np.abs(g2).sum() < np.abs(g).sum()):
-                break
-            a *= 0.5
-            if a < 1e-8:
-                return None
-        q, e, g = q + a * step, e2, g2
+        if converged:
+            return _last_step(fun, q, g, step)
+        taken = _line_search(fun, q, e, g, step)
+        if taken is None:
+            return None
+        q, e, g = taken
         converged = np.abs(g).sum() < tol
     return None
 
