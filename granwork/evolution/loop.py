@@ -40,6 +40,11 @@ from granwork.evolution.runstore import RunFolder, append_results, dumps, init_r
 
 CONFIRM_ENGINE = "lammps"
 SCREEN_ENGINE = "linear"
+# auto: a linear result whose error estimate (granwork.measure.errors.linear_estimate, from the
+# predicted contact opening) is above this goes straight to MD. 0.02 is a drive at about 0.8 of
+# the amplitude at which a contact first opens: beyond it the linear gains drift from MD by up
+# to 1.2 (ratio - 0.8), measured on the tuning materials of the accuracy study.
+LINEAR_TRUST = 0.02
 
 
 @dataclass
@@ -88,6 +93,7 @@ class Individual:
                 "evaluated": self.evaluated, "status": self.result["status"],
                 "reason": self.result["reason"], "engine": self.result["engine"],
                 "objectives": objectives, "gains": gains,
+                "error_estimate": self.result.get("error_estimate"),
                 "seconds": round(self.seconds, 6)}
 
     def state(self) -> dict:
@@ -259,7 +265,8 @@ class Evolution:
         gains = {}
         for o, g in zip(self.objectives, r["gains"]):
             gains[o.drive(w_m, self.model.omega)] = [float(v) for v in g]
-        return {"status": "ok", "reason": None, "gains": gains, "engine": r["engine"]}
+        return {"status": "ok", "reason": None, "gains": gains, "engine": r["engine"],
+                "error_estimate": r.get("error_estimate")}
 
     # --- evaluation --------------------------------------------------------------------------
     def _cache_put(self, key: str, result: dict) -> None:
@@ -343,6 +350,12 @@ class Evolution:
     def _evaluate(self, inds: list[Individual]) -> None:
         engines = self._engines()
         self._run_tasks(inds, engines[-1], engines)
+        if self.exp.engine == "auto":
+            # the screen is only as good as the linear model: where it predicts opening contacts,
+            # MD scores the candidate before selection sees it
+            doubtful = [i for i in inds if i.result["engine"] == SCREEN_ENGINE
+                        and (i.result.get("error_estimate") or 0.0) > LINEAR_TRUST]
+            self._confirm(doubtful)
 
     def _confirm(self, inds: list[Individual]) -> None:
         """``auto``: MD for those of ``inds`` not yet scored by it (their objectives replaced)."""

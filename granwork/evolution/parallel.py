@@ -69,8 +69,11 @@ def evaluate_task(task: Task, engine=None) -> dict:
         if gains is not None and not all(math.isfinite(v) for g in gains.values() for v in g):
             return {"status": "failed", "reason": "non-finite gain", "gains": None,
                     "seconds": float(ev.seconds), "engine": str(name)}
+        estimate = getattr(ev, "error_estimate", None)
+        worst = max(estimate.values()) if ev.ok and estimate else None
         return {"status": ev.status, "reason": ev.reason, "gains": gains,
-                "seconds": float(ev.seconds), "engine": str(name)}
+                "seconds": float(ev.seconds), "engine": str(name),
+                "error_estimate": None if worst is None else float(worst)}
     except Exception as err:  # noqa: BLE001 - a material must not stop the run
         _ENGINES.pop(task.engine, None) if engine is None else None  # a fresh engine for the next task
         msg = " ".join(str(err).split())[:300]

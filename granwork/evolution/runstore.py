@@ -412,6 +412,8 @@ def _columns(gen: dict, k: int, n: int) -> dict[str, np.ndarray]:
         "phase": np.array([r["material"].get("phase") for r in pool], dtype=float).reshape(m),
         "objectives": np.array([r["objectives"] for r in pool], dtype=float).reshape(m, k),
         "gains": np.array([r["gains"] for r in pool], dtype=float).reshape(m, k, 4),
+        # the evaluation's own estimate of its worst gain error (granwork.measure.errors); NaN: none
+        "error_estimate": np.array([r.get("error_estimate") for r in pool], dtype=float).reshape(m),
     }
     return cols
 
