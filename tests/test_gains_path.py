@@ -26,7 +26,7 @@ def best(best_seed1):
     return from_dict({k: best_seed1[k] for k in ("stiffness", "input1", "input2")})
 
 
-@pytest.fixture(scope="module", params=["lammps-accurate", "lammps-published", "linear"])
+@pytest.fixture(scope="module", params=["lammps-accurate", "lammps-published", "lammps-converged", "linear"])
 def setup(request, best):
     engine_name, _, fidelity = request.param.partition("-")
     model = model_for(fidelity or DEFAULT_FIDELITY)
