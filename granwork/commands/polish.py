@@ -18,6 +18,8 @@ from granwork.commands.common import add_model_options, model_from_args, positiv
 EXAMPLES = """examples:
   granwork polish tests/data/single_nand_seed1.json --json
   granwork polish best.json --objectives nand@10,nand@20 --grid 0.1 --out polished.json
+  granwork polish best.json --objectives nand@10,nand@20 --starts 4 --seed 1 --grid 0.1
+  granwork polish best.json --robust 0.05 --samples 8 --max-seconds 300
 
 --out writes the continuous result (with --grid: a {"materials": [continuous, grid]} batch), each
 with its MD fitness (the worst objective's published F) and the objective labels."""
@@ -37,6 +39,20 @@ def add_parser(sub):
                    help="MD-checked rounds of the continuous polish (default 12)")
     p.add_argument("--iterations", type=positive_int("--iterations"), default=8,
                    help="SLSQP iterations per round, between MD refreshes of the offset (default 8)")
+    ms = p.add_argument_group("escaping corners (granwork.design.multistart: used when any of these is given)")
+    ms.add_argument("--starts", type=positive_int("--starts"),
+                    help="linear descents from the material and STARTS-1 random stiffness sets (default 4)")
+    ms.add_argument("--hops", type=positive_int("--hops", 0),
+                    help="perturbed restarts of the best MD-confirmed point (default 400; time-bounded)")
+    ms.add_argument("--perturb", type=positive_float("--perturb"), metavar="SIGMA",
+                    help="scale of a restart's perturbation of every stiffness (default 1.0)")
+    ms.add_argument("--seed", type=positive_int("--seed", 0), help="draws the starts, restarts, samples (default 0)")
+    ms.add_argument("--robust", type=positive_float("--robust"), metavar="SIGMA",
+                    help="minimise the mean worst gain error under stiffness errors N(0, SIGMA)")
+    ms.add_argument("--samples", type=positive_int("--samples"),
+                    help="perturbation samples of --robust (default 8, fixed by --seed)")
+    ms.add_argument("--max-seconds", type=positive_float("--max-seconds"),
+                    help="wall-clock bound of the whole polish (default 120)")
     p.add_argument("--out", metavar="FILE", help="write the polished material JSON")
     p.add_argument("--json", action="store_true", help="one JSON object: before and after, MD first")
     add_model_options(p)
@@ -103,8 +119,20 @@ def run(args) -> int:
         if out.is_dir() or not out.parent.is_dir():
             raise InputError("--out", f"{out}: must be a file in an existing folder")
     labels = [o.label for o in objectives]
-    res = polish(m, model, objectives, rounds=args.rounds, steps=args.iterations, grid=args.grid)
+    extra = {"starts": args.starts, "hops": args.hops, "perturb": args.perturb, "seed": args.seed,
+             "robust": args.robust, "samples": args.samples, "max_seconds": args.max_seconds}
+    given = {key: v for key, v in extra.items() if v is not None}
+    if args.samples is not None and args.robust is None:
+        raise InputError("--samples", "is the sample count of --robust: give --robust SIGMA too")
+    if given:
+        from granwork.design.multistart import polish_multistart
+        res = polish_multistart(m, model, objectives, rounds=args.rounds, grid=args.grid, **given)
+    else:
+        res = polish(m, model, objectives, rounds=args.rounds, steps=args.iterations, grid=args.grid)
     summary = _summary(res, labels)
+    for key in ("improvements", "trace", "robust"):
+        if hasattr(res, key):
+            summary[key] = getattr(res, key)
     if args.out:
         def entry(material, score, name):
             return material.to_dict() | {"fitness": score.key[0] if score.gains is not None else None,

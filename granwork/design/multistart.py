@@ -1,0 +1,291 @@
+"""Polish that escapes minimax corners: many starts, an MD-corrected refinement, a robust objective.
+
+A polish from one start (granwork.design.polish) follows the gradient to the nearest corner of the
+minimax, where several gain errors are equal and no direction lowers all of them (the published
+single-NAND bests stop at four errors of 0.125). The gains are cheap to differentiate (one linear
+solve and its adjoint, ~6 ms on 5 x 6), so many starts cost little:
+
+1. starts: the material itself (equal neighbours split, as in polish.py), then ``starts - 1``
+   others, uniform in [1, 10] (``perturb=None``) or the material's stiffnesses plus N(0, perturb),
+   clipped; the ports, omega and phase are the material's;
+2. from each, a linear-only descent (SLSQP on the epigraph, the whole box [1, 10]);
+3. the best are refined in MD-checked rounds, the linear gains
+   corrected by the MD-minus-linear offset at each accepted point (as polish.py), a round accepted
+   when its MD-corrected value improves; the original material stays a candidate;
+4. the best MD-confirmed result is kept; ``grid``: each refined candidate then goes through
+   polish.grid_search and the best grid material MD saw is kept.
+
+Objective. With perturbation samples delta_s (``[S, n]``; the nominal objective is S = 1, delta = 0)
+and the offset D, the value of k is
+
+    V(k) = mean_s max_jc |t_jc - G_jc(clip(k + delta_s, 1, 10)) - D_jc|,
+
+minimised in epigraph form (variables k and one t_s per sample, constraints |r_sc| <= t_s), with the
+exact Jacobian of every sample (zero for a coordinate the clip holds). ``robust=sigma`` draws S
+samples of N(0, sigma) once, from ``seed``: a sample-average approximation of the expected
+unrounded worst error under fabrication error, its samples fixed so the problem stays smooth. The
+offset is the nominal point's MD offset applied to every sample (MD is not run on the samples).
+Ranking of the candidates: nominal, the MD published F then the MD unrounded worst error; robust,
+the MD-corrected V first.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import linprog
+
+from granwork.design.polish import (PolishResult, _Problem, _split_equal_neighbours, grid_search)
+from granwork.system.material import K_MAX, K_MIN, Material
+from granwork.system.model import Model
+
+TRUST0 = 1.0  # the refinement's first trust box half-width (as polish.TRUST0)
+TRUST_MIN = 1e-3
+LINEAR_SHARE = 0.6  # share of max_seconds the linear search may use before refinement starts
+HOP_SIGMA = 1.0  # scale of the perturbed restarts (polycomputation from published single-NAND
+# bests, linear search: 0.039 after 300 hops at 0.5, 0.063 at 1.0, 0.023 at 2.0; no scale best on all)
+STOP = 0.004  # a linear worst error below this rounds to F = 0.00 with room for the MD offset
+
+
+@dataclass
+class MultistartResult(PolishResult):
+    improvements: list[dict] = field(default_factory=list)  # the search's MD-confirmed improvements
+    trace: list[dict] = field(default_factory=list)  # one row per descent: candidate V, MD V, best so far
+    robust: dict | None = None  # {"sigma", "samples", "before", "after"}: V before and after
+
+
+def perturbation_samples(n: int, sigma: float, count: int, rng: np.random.Generator) -> np.ndarray:
+    """``[count, n]`` stiffness perturbations N(0, sigma) (a fabrication error of every disk)."""
+    return rng.normal(0.0, sigma, size=(count, n))
+
+
+def sample_errors(p: _Problem, k: np.ndarray, deltas: np.ndarray, offset: np.ndarray, jacobian: bool = True):
+    """Residuals ``r [S, k_obj * 4] = t - G(clip(k + delta_s)) - D`` and (``jacobian``) dr/dk ``[S, k_obj * 4, n]``."""
+    n = len(k)
+    t = p.targets.ravel()
+    res = np.empty((len(deltas), t.size))
+    jac = np.empty((len(deltas), t.size, n)) if jacobian else None
+    for s, d in enumerate(deltas):
+        ks = np.clip(k + d, K_MIN, K_MAX)
+        g, dg = p.linear_gains(ks, jacobian)
+        res[s] = t - g.ravel() - offset.ravel()
+        if jacobian:
+            inside = (k + d > K_MIN) & (k + d < K_MAX)  # a clipped coordinate does not move G
+            jac[s] = -dg.reshape(t.size, n) * inside
+    return res, jac
+
+
+def value(p: _Problem, k: np.ndarray, deltas: np.ndarray, offset: np.ndarray) -> float:
+    """V(k): the mean over samples of the worst absolute error (module docstring)."""
+    r, _ = sample_errors(p, k, deltas, offset, False)
+    return float(np.abs(r).max(axis=1).mean())
+
+
+def descend(p: _Problem, k0: np.ndarray, deltas: np.ndarray, offset: np.ndarray, lo, hi, steps: int,
+            trace: list | None = None, trust: float = TRUST0):
+    """Minimise V in the box [lo, hi] from ``k0`` by sequential linear programming in a trust region;
+    returns (k, V(k)). ``trace`` gets V after each iteration (accepted or not: V of the current point).
+
+    Each iteration linearises every residual, r_s(k + d) ~ r_s + J_s d, and solves the LP
+    min mean_s t_s s.t. -t_s <= r_s + J_s d <= t_s, |d| <= trust (HiGHS): the minimax's corners are
+    an LP's vertices, where SLSQP's quadratic model on the whole box wanders (measured: V up and
+    down by 0.3 over 400 iterations, 6 random polycomputation starts). The step is taken when V
+    falls; the trust radius doubles when the prediction holds (ratio > 0.75 at the radius), is
+    quartered when V rises, halved when the ratio is below 0.25; it stops below TRUST_MIN or when
+    the LP predicts no decrease.
+    """
+    n, s_count = len(k0), len(deltas)
+    k = np.clip(np.asarray(k0, float), lo, hi)
+    r, J = sample_errors(p, k, deltas, offset)
+    v = float(np.abs(r).max(axis=1).mean())
+    m = r.shape[1]
+    c = np.concatenate([np.zeros(n), np.full(s_count, 1.0 / s_count)])
+    tblock = -np.kron(np.eye(s_count), np.ones((m, 1)))  # -t_s on the rows of sample s
+    for _ in range(steps):
+        if trust < TRUST_MIN:
+            break
+        j2 = J.reshape(s_count * m, n)
+        a_ub = np.block([[j2, tblock], [-j2, tblock]])
+        b_ub = np.concatenate([-r.ravel(), r.ravel()])
+        bounds = [(max(lo[i] - k[i], -trust), min(hi[i] - k[i], trust)) for i in range(n)] + [(0, None)] * s_count
+        lp = linprog(c, A_ub=a_ub, b_ub=b_ub, bounds=bounds, method="highs")
+        if lp.status != 0:
+            break
+        pred = v - lp.fun
+        if pred <= 1e-12:  # stationary for the linearised minimax at this radius
+            break
+        d = lp.x[:n]
+        k_new = np.clip(k + d, lo, hi)
+        r_new, J_new = sample_errors(p, k_new, deltas, offset)
+        v_new = float(np.abs(r_new).max(axis=1).mean())
+        ratio = (v - v_new) / pred
+        if ratio > 0.75 and np.abs(d).max() > 0.99 * trust:
+            trust *= 2.0
+        elif ratio <= 0:
+            trust /= 4.0
+        elif ratio < 0.25:
+            trust /= 2.0
+        if v_new < v:
+            k, r, J, v = k_new, r_new, J_new, v_new
+        if trace is not None:
+            trace.append(v)
+    return k, v
+
+
+def make_starts(k: np.ndarray, count: int, rng: np.random.Generator) -> list[tuple[str, np.ndarray]]:
+    """``count`` starts ``[(kind, k [n])]``: ``k`` itself, then uniform random stiffnesses in [1, 10]."""
+    return [("material", k)] + [("random", rng.uniform(K_MIN, K_MAX, size=len(k))) for _ in range(count - 1)]
+
+
+def hop(k: np.ndarray, sigma: float, rng: np.random.Generator) -> np.ndarray:
+    """A perturbed restart of ``k`` ``[n]``: every stiffness plus N(0, s), s = sigma 2^u with u uniform
+    in [-1, 1] (one scale per hop: a fixed scale was worse, see the module docstring), clipped."""
+    scale = sigma * 2.0 ** rng.uniform(-1.0, 1.0)
+    return np.clip(k + rng.normal(0.0, scale, size=len(k)), K_MIN, K_MAX)
+
+
+def _offset(p: _Problem, k: np.ndarray, md) -> np.ndarray:
+    lin = p.linear_gains(k, False)[0]
+    return np.zeros_like(lin) if md is None else md - lin
+
+
+def refine(p: _Problem, k0: np.ndarray, deltas: np.ndarray, rounds: int, steps: int, t_start: float,
+           max_seconds: float, history: list, label, robust: bool = False, log=None):
+    """MD-checked trust-region rounds of :func:`descend` from ``k0``; returns the best point MD saw as
+    ``(k, md Score, V)`` (V MD-corrected: with the offset measured at that point)."""
+    def record(kind, k, md_score, v, trust):
+        lin = p.score(p.linear_gains(k, False)[0])
+        row = {"round": len(history), "kind": kind, "start": label, "linear": float(np.max(lin.minimax)),
+               "linear_F": float(np.max(lin.published)), "md": float(np.max(md_score.minimax)),
+               "md_F": float(np.max(md_score.published)), "value": v, "trust": trust,
+               "seconds": round(time.perf_counter() - t_start, 3)}
+        history.append(row)
+        if log:
+            log(row)
+
+    md = p.md_gains(k0)
+    cur, cur_md = k0, p.score(md)
+    offset = _offset(p, k0, md)
+    cur_v = value(p, k0, deltas, offset) if md is not None else math.inf
+    record("refine-start", k0, cur_md, cur_v, None)
+    best = (cur, cur_md, cur_v)
+    trust = TRUST0
+    for _ in range(rounds):
+        if trust < TRUST_MIN or time.perf_counter() - t_start > max_seconds:
+            break
+        lo, hi = np.maximum(K_MIN, cur - trust), np.minimum(K_MAX, cur + trust)
+        k_new, _ = descend(p, cur, deltas, offset, lo, hi, steps)
+        md_new = p.md_gains(k_new)
+        new_md = p.score(md_new)
+        off_new = _offset(p, k_new, md_new)
+        v_new = value(p, k_new, deltas, off_new) if md_new is not None else math.inf
+        record("refine", k_new, new_md, v_new, trust)
+        if v_new < cur_v:
+            cur, cur_md, cur_v, offset = k_new, new_md, v_new, off_new
+            trust = min(2 * trust, TRUST0)
+        else:
+            trust /= 2
+        if _rank(new_md, v_new, robust) < _rank(best[1], best[2], robust):
+            best = (k_new, new_md, v_new)
+    return best
+
+
+def _rank(md_score, v: float, robust: bool) -> tuple:
+    return (v, *md_score.key) if robust else (*md_score.key, v)
+
+
+def polish_multistart(material: Material, model: Model, objectives, starts: int = 4, hops: int = 200,
+                      seed: int = 0, perturb: float = HOP_SIGMA, robust: float | None = None, samples: int = 8,
+                      linear_steps: int = 300, rounds: int = 6, steps: int = 30,
+                      stop: float = STOP, grid: float | None = None, max_seconds: float = 120.0,
+                      md_engine=None, linear_engine=None, log=None) -> MultistartResult:
+    """Multistart polish with perturbed restarts of ``material`` for ``objectives`` (module docstring).
+
+    ``starts`` linear descents (the material, then random), then up to ``hops`` perturbed restarts
+    (scale ``perturb``) of the best linear point, each kept when it lowers V; the linear search ends
+    early when V < ``stop`` or after ``LINEAR_SHARE`` of ``max_seconds``. ``seed`` draws the starts,
+    the hops and (first) the robust samples. ``max_seconds`` bounds the whole polish.
+    """
+    t_start = time.perf_counter()
+    rng = np.random.default_rng(seed)
+    p = _Problem(material, model, objectives, md_engine, linear_engine)
+    k_orig = material.k.copy()
+    n = len(k_orig)
+    is_robust = robust is not None
+    deltas = perturbation_samples(n, robust, samples, rng) if is_robust else np.zeros((1, n))
+    md0 = p.md_gains(k_orig)
+    before = {"md": p.score(md0), "linear": p.score(p.linear_gains(k_orig, False)[0])}
+    off0 = _offset(p, k_orig, md0)
+    v_before = value(p, k_orig, deltas, off0) if md0 is not None else math.inf
+    history: list[dict] = [{"round": 0, "kind": "start", "start": None, "linear": float(before["linear"].minimax.max()),
+                            "linear_F": float(before["linear"].published.max()), "md": float(before["md"].minimax.max()),
+                            "md_F": float(before["md"].published.max()), "value": v_before, "trust": None,
+                            "seconds": round(time.perf_counter() - t_start, 3)}]
+    box = np.full(n, K_MIN), np.full(n, K_MAX)
+    rows: list[dict] = []  # every MD-confirmed improvement of the search, in order
+    trace: list[dict] = []  # after each descent: the best MD-corrected V so far (the convergence curve)
+    iterations = 0
+    # the search's state: the best MD-confirmed point, its MD score, its offset and its MD-corrected V
+    best = (k_orig, before["md"], v_before)
+    best_off = off0
+
+    def run(kind, k0, idx, offset):
+        nonlocal iterations, best, best_off
+        it: list[float] = []
+        k, v_lin = descend(p, k0, deltas, offset, *box, linear_steps, it)
+        iterations += len(it)
+        row = {"descent": idx, "kind": kind, "iterations": iterations, "candidate": v_lin, "md": None}
+        if v_lin < best[2]:  # looks better with the offset it was optimised with: MD decides
+            md = p.md_gains(k)
+            if md is not None:
+                off = _offset(p, k, md)
+                v = value(p, k, deltas, off)
+                row["md"] = v
+                if v < best[2]:
+                    best, best_off = (k, p.score(md), v), off
+                    rows.append({"k": k, "descent": idx, "kind": kind, "linear_value": v_lin, "value": v,
+                                 "md_F": best[1].key[0], "iterations": len(it)})
+                    if log:
+                        log({"kind": kind, "descent": idx, "linear_value": round(v_lin, 6), "md_value": round(v, 6),
+                             "md_F": best[1].key[0], "iterations": iterations,
+                             "seconds": round(time.perf_counter() - t_start, 3)})
+        row.update(best=best[2], best_F=best[1].key[0], seconds=round(time.perf_counter() - t_start, 3))
+        trace.append(row)
+
+    def searching():
+        return time.perf_counter() - t_start < LINEAR_SHARE * max_seconds and best[2] >= stop
+
+    zero = np.zeros_like(off0)
+    for idx, (kind, k0) in enumerate(make_starts(_split_equal_neighbours(p, k_orig), starts, rng)):
+        if idx and not searching():
+            break
+        run(kind, k0, idx, off0 if kind == "material" else zero)
+    for _ in range(hops):
+        if not searching():
+            break
+        run("hop", hop(best[0], perturb, rng), len(trace), best_off)
+    refined = []
+    if best[0] is not k_orig:
+        got = refine(p, best[0], deltas, rounds, steps, t_start, max_seconds, history, "search", is_robust, log)
+        refined.append(got)
+        if _rank(got[1], got[2], is_robust) < _rank(best[1], best[2], is_robust):
+            best = got
+    k_best, md_best, v_best = best
+    after = {"md": md_best, "linear": p.score(p.linear_gains(k_best, False)[0])}
+    res = MultistartResult(material, p.at(k_best), before, after, history,
+                           improvements=[{a: b for a, b in r.items() if a != "k"} for r in rows], trace=trace)
+    if is_robust:
+        res.robust = {"sigma": robust, "samples": samples, "before": v_before, "after": v_best}
+    if grid:
+        best_grid = None
+        # the polished point and the search's two previous improvements: a sharp optimum rounds badly
+        for k_cont in [k_best] + [r["k"] for r in rows[-3:-1]]:
+            g = grid_search(p, k_cont, grid, log=log, history=history, t_start=t_start)
+            if best_grid is None or g["after"]["md"].key < best_grid["after"]["md"].key:
+                best_grid = g
+        res.grid = best_grid
+    res.seconds = time.perf_counter() - t_start
+    res.md_runs, res.linear_runs = p.md_runs, p.linear_runs
+    return res
