@@ -13,7 +13,7 @@ from granwork import __version__
 from granwork.errors import InputError
 
 COMMANDS = ["evaluate", "render", "evolve", "summary", "bench", "response", "sweep", "map",
-            "robustness", "modes", "plot", "polish"]
+            "robustness", "modes", "plot", "polish", "tolerance"]
 
 
 class _Parser(argparse.ArgumentParser):

@@ -289,3 +289,49 @@ def polish_multistart(material: Material, model: Model, objectives, starts: int 
     res.seconds = time.perf_counter() - t_start
     res.md_runs, res.linear_runs = p.md_runs, p.linear_runs
     return res
+
+
+def linear_grid_search(p: _Problem, k: np.ndarray, step: float, offset: np.ndarray, passes: int = 10):
+    """Coordinate search on the ``step`` grid from ``snap(k)``, scored by the linear engine plus
+    ``offset`` alone (polish.grid_search's moves, without MD): first improvement of the worst error
+    accepted, until a pass finds none. Returns (k on the grid, worst error)."""
+    from granwork.design.polish import snap
+    k = snap(k, step)
+    f = float(np.abs(p.targets - p.linear_gains(k, False)[0] - offset).max())
+    for _ in range(passes):
+        moved = False
+        for i in range(len(k)):
+            for delta in (step, -step):
+                trial = k.copy()
+                trial[i] = np.round(trial[i] + delta, 12)
+                if not K_MIN - 1e-9 <= trial[i] <= K_MAX + 1e-9:
+                    continue
+                ft = float(np.abs(p.targets - p.linear_gains(trial, False)[0] - offset).max())
+                if ft < f - 1e-12:
+                    k, f, moved = trial, ft, True
+                    break
+        if not moved:
+            break
+    return k, f
+
+
+def polish_linear(material: Material, model: Model, objectives, offset: np.ndarray | None = None,
+                  iterations: int = 100, grid: float | None = None, hops: int = 0, rng=None,
+                  perturb: float = HOP_SIGMA, linear_engine=None) -> tuple[Material, int, float]:
+    """A linear-only polish (no MD): :func:`descend` from the material, ``hops`` perturbed restarts
+    (``rng`` draws them), then (``grid``) :func:`linear_grid_search`. ``offset`` ``[k_obj, 4]`` is
+    added to the linear gains (e.g. MD minus linear at the start). Returns (material, linear
+    evaluations made, worst error of the result); used by memetic evolution."""
+    p = _Problem(material, model, objectives, None, linear_engine)
+    n = len(material.k)
+    off = np.zeros((len(p.targets), 4)) if offset is None else np.asarray(offset, float)
+    box = np.full(n, K_MIN), np.full(n, K_MAX)
+    deltas = np.zeros((1, n))
+    k, v = descend(p, _split_equal_neighbours(p, material.k.copy()), deltas, off, *box, iterations)
+    for _ in range(hops):
+        kn, vn = descend(p, hop(k, perturb, rng), deltas, off, *box, iterations)
+        if vn < v:
+            k, v = kn, vn
+    if grid:
+        k, v = linear_grid_search(p, k, grid, off)
+    return p.at(k), p.linear_runs, v

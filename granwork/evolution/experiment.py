@@ -35,6 +35,9 @@
     fill = "fronts"               # fronts (default: whole (age, objectives) fronts in turn) |
                                   #   objectives (the (age, objectives) front, then the fittest)
 
+    [polish]                      # optional: memetic AFPO, members polished with the linear
+    every = 10                    #   gradient (keys and meaning: granwork.evolution.memetic)
+
 Unknown keys, wrong types and out-of-range values are ``InputError``s naming the key.
 """
 from __future__ import annotations
@@ -77,6 +80,7 @@ class Experiment:
     evolve: dict = field(default_factory=dict)
     model: dict = field(default_factory=dict)
     selection: dict = field(default_factory=dict)
+    polish: dict = field(default_factory=dict)  # memetic AFPO (granwork.evolution.memetic); {} = off
 
     # --- derived -----------------------------------------------------------------------------
     def model_settings(self) -> Model:
@@ -174,7 +178,7 @@ _LATTICE_KEYS = ("rows", "cols", "source", "output")
 _EVOLVE_KEYS = ("omega", "omega_range", "omega_sigma", "phase", "phase_sigma", "output")
 _SELECTION_KEYS = ("fitness", "fill")
 _TOP_KEYS = ("name", "description", "seed", "population", "generations", "objectives", "engine",
-             "fidelity", "workers", "out", "lattice", "evolve", "model", "selection")
+             "fidelity", "workers", "out", "lattice", "evolve", "model", "selection", "polish")
 
 
 def from_dict(d: dict, where: str = "") -> Experiment:
@@ -239,7 +243,9 @@ def from_dict(d: dict, where: str = "") -> Experiment:
         selection["fitness"] = _str(f"{where}selection.fitness", sel["fitness"], SELECTION_FITNESS)
     if "fill" in sel:
         selection["fill"] = _str(f"{where}selection.fill", sel["fill"], SELECTION_FILLS)
-    exp = Experiment(**kw, lattice=lattice, evolve=evolve, model=model, selection=selection)
+    from granwork.evolution.memetic import check_table
+    polish = check_table(d.get("polish", {}), where)
+    exp = Experiment(**kw, lattice=lattice, evolve=evolve, model=model, selection=selection, polish=polish)
     check(exp, where)
     return exp
 
@@ -290,13 +296,14 @@ def locate(arg: str):
 
 def with_overrides(exp: Experiment, top: dict | None = None, lattice: dict | None = None,
                    evolve: dict | None = None, model: dict | None = None,
-                   selection: dict | None = None) -> Experiment:
+                   selection: dict | None = None, polish: dict | None = None) -> Experiment:
     """The experiment with command-line values (None: not given) applied, checked again."""
     d = exp.to_dict()
     for k, v in (top or {}).items():
         if v is not None:
             d[k] = v
-    for table, values in (("lattice", lattice), ("evolve", evolve), ("model", model), ("selection", selection)):
+    for table, values in (("lattice", lattice), ("evolve", evolve), ("model", model), ("selection", selection),
+                          ("polish", polish)):
         for k, v in (values or {}).items():
             if v is not None:
                 d[table][k] = v

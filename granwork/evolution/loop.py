@@ -30,7 +30,7 @@ from importlib import metadata
 import numpy as np
 
 from granwork import __version__
-from granwork.evolution import afpo
+from granwork.evolution import afpo, memetic
 from granwork.measure import objectives as objmod
 from granwork.evolution.experiment import Experiment
 from granwork.system.material import Material, from_dict
@@ -168,6 +168,8 @@ class Evolution:
         self.population: list[Individual] = []
         self.cache: dict[str, dict[str, dict]] = {}  # genome key -> engine -> result
         self.counters = {"evaluations": 0, "failures": 0, "cache_hits": 0}
+        if exp.polish:
+            self.counters["polish_evaluations"] = 0  # memetic.py adds the polish's linear evaluations
         self.journal_bytes = 0
         self._session_evals = 0
         self._session_start = time.perf_counter()
@@ -336,7 +338,7 @@ class Evolution:
             child = afpo.mutate(parent.material, self.space, self.rng)
             offspring.append(self._new(parent, child, parent.age))
         newcomer = self._new(None, afpo.random_genome(self.space, self.rng), 0)
-        new = offspring + [newcomer]
+        new = offspring + [newcomer] + memetic.polished_children(self)  # [polish] table: memetic.py
         self._evaluate(new)
         self._finish_generation(self.population + new, t0)
 

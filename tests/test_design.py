@@ -1,0 +1,184 @@
+"""Gradient design (granwork.design.multistart, tolerance; granwork.evolution.memetic), LAMMPS-free:
+the checking engine handed to the polish is the linear engine (the same engine contract as MD)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from granwork import cli
+from granwork.design import multistart as MS
+from granwork.design import tolerance as T
+from granwork.design.polish import _Problem
+from granwork.evolution import memetic
+from granwork.errors import InputError
+from granwork.linear.engine import LinearEngine
+from granwork.measure.objectives import parse_objectives
+from granwork.system.material import from_dict
+from granwork.system.model import model_for
+
+
+@pytest.fixture(scope="module")
+def material(best_seed1):
+    return from_dict(best_seed1)
+
+
+def _problem(m, objectives="nand@10,nand@20"):
+    return _Problem(m, model_for(), parse_objectives(objectives), LinearEngine(), LinearEngine())
+
+
+def test_sample_jacobian_matches_finite_differences(material):
+    p = _problem(material)
+    rng = np.random.default_rng(4)
+    k = np.clip(material.k + rng.normal(0, 0.3, 30), 1, 10)
+    k[3] = 10.0  # a coordinate the clip holds in some samples
+    deltas = MS.perturbation_samples(30, 0.05, 3, rng)
+    off = rng.normal(0, 0.01, (2, 4))
+    r, J = MS.sample_errors(p, k, deltas, off)
+    h = 1e-6
+    for i in (0, 3, 17):
+        e = np.zeros(30)
+        e[i] = h
+        fd = (MS.sample_errors(p, k + e, deltas, off, False)[0] - MS.sample_errors(p, k - e, deltas, off, False)[0]) / (2 * h)
+        np.testing.assert_allclose(J[:, :, i], fd, rtol=1e-4, atol=1e-6)
+    # V is the mean over samples of the worst residual, computed independently
+    direct = np.mean([np.abs(p.targets - p.linear_gains(np.clip(k + d, 1, 10), False)[0] - off).max() for d in deltas])
+    assert MS.value(p, k, deltas, off) == pytest.approx(direct, rel=1e-12)
+
+
+@pytest.mark.parametrize("robust", [False, True])
+def test_descend_lowers_v_inside_the_box(material, robust):
+    p = _problem(material)
+    n = 30
+    deltas = MS.perturbation_samples(n, 0.05, 4, np.random.default_rng(1)) if robust else np.zeros((1, n))
+    off = np.zeros((2, 4))
+    k0 = np.random.default_rng(2).uniform(1, 10, n)
+    lo, hi = np.maximum(1, k0 - 0.5), np.minimum(10, k0 + 0.5)
+    trace = []
+    k, v = MS.descend(p, k0, deltas, off, lo, hi, 40, trace)
+    assert np.all(k >= lo) and np.all(k <= hi)
+    v0 = MS.value(p, k0, deltas, off)
+    assert v < v0 - 0.05  # a random start is far from a corner: the first steps pay
+    assert v == pytest.approx(MS.value(p, k, deltas, off))
+    assert all(b <= a + 1e-15 for a, b in zip(trace, trace[1:]))  # the kept point never gets worse
+
+
+def test_starts_and_hops_are_seeded_and_in_bounds(material):
+    a = MS.make_starts(material.k, 5, np.random.default_rng(3))
+    b = MS.make_starts(material.k, 5, np.random.default_rng(3))
+    assert [kind for kind, _ in a] == ["material"] + ["random"] * 4
+    for (_, x), (_, y) in zip(a, b):
+        np.testing.assert_array_equal(x, y)
+    np.testing.assert_array_equal(a[0][1], material.k)
+    h = np.array([MS.hop(material.k, 1.0, np.random.default_rng(s)) for s in range(50)])
+    assert h.min() >= 1 and h.max() <= 10
+    assert 0.3 < np.std(h - material.k) < 2.5  # scales between 0.5 and 2
+
+
+def test_multistart_improves_polycomputation_and_never_reports_worse(material):
+    objs = parse_objectives("nand@10,nand@20")
+    res = MS.polish_multistart(material, model_for(), objs, starts=2, hops=15, seed=1, grid=0.1,
+                               md_engine=LinearEngine(), max_seconds=60)
+    before, after = res.before["md"], res.after["md"]
+    assert before.key[0] > 0.5  # the single-NAND best is no gate at omega 20
+    assert after.key < before.key and after.key[0] < 0.3
+    # the reported result is what the checking engine gives for the written material
+    p = _problem(res.material)
+    np.testing.assert_allclose(p.linear_gains(res.material.k, False)[0], after.gains, atol=1e-12)
+    bests = [r["best"] for r in res.trace]
+    assert all(b <= a for a, b in zip(bests, bests[1:]))
+    g = np.array(res.grid["material"].stiffness)
+    np.testing.assert_array_equal(g, np.round(g, 1))
+    assert res.linear_runs > res.md_runs > 0
+
+
+def test_robust_polish_lowers_the_sample_average(material):
+    objs = parse_objectives("nand@10")
+    res = MS.polish_multistart(material, model_for(), objs, starts=1, hops=3, seed=2, robust=0.05, samples=4,
+                               md_engine=LinearEngine(), max_seconds=60)
+    assert res.robust["after"] < res.robust["before"]
+    # V after, recomputed on the same samples (drawn first from the seed)
+    deltas = MS.perturbation_samples(30, 0.05, 4, np.random.default_rng(2))
+    p = _problem(res.material, "nand@10")
+    assert MS.value(p, res.material.k, deltas, np.zeros((1, 4))) == pytest.approx(res.robust["after"], abs=1e-9)
+
+
+def test_polish_linear_writes_back_on_the_grid(material):
+    objs = parse_objectives("nand@10")
+    m, evals, v = MS.polish_linear(material, model_for(), objs, iterations=30, grid=0.1,
+                                   hops=2, rng=np.random.default_rng(0))
+    k = np.array(m.stiffness)
+    np.testing.assert_array_equal(k, np.round(k, 1))
+    p = _problem(m, "nand@10")
+    assert v == pytest.approx(np.abs(p.targets - p.linear_gains(k, False)[0]).max())
+    p0 = _problem(material, "nand@10")
+    assert v < np.abs(p0.targets - p0.linear_gains(material.k, False)[0]).max()
+    assert evals > 30
+
+
+def test_tolerance_samples_and_quantiles(material):
+    a = T.samples(30, 0.05, 7, seed=3)
+    np.testing.assert_array_equal(a, T.samples(30, 0.05, 7, seed=3))
+    assert not np.array_equal(a, T.samples(30, 0.02, 7, seed=3))
+    objs = parse_objectives("nand@10")
+    res = T.tolerance(material, model_for(), objs, [0.05, 1.0], trials=40, seed=3, md_check=0)
+    assert res["nominal"]["md"] is None and res["nominal"]["linear"] == pytest.approx(0.15, abs=0.011)
+    small, large = res["sigmas"]
+    for row in res["sigmas"]:
+        f = np.array(row["F"])
+        assert row["quantiles"]["0.5"] == pytest.approx(np.median(f))
+        assert row["quantiles"]["0"] <= row["quantiles"]["0.9"] <= row["quantiles"]["1"]
+    assert large["mean"] > small["mean"]  # stiffness errors of 1 wreck the gate
+
+
+def test_polish_table_checked():
+    assert memetic.check_table({"every": 3, "grid": 0}) == {"every": 3, "grid": 0.0}
+    for bad, key in (({"evry": 3}, "polish.evry"), ({"every": 0}, "polish.every"),
+                     ({"which": "all"}, "polish.which"), ({"grid": 20}, "polish.grid"),
+                     ({"hops": True}, "polish.hops")):
+        with pytest.raises(InputError) as err:
+            memetic.check_table(bad)
+        assert err.value.field == key
+
+
+def test_choose_best_of_each_clade():
+    class Ind:
+        def __init__(self, id, clade, f):
+            self.id, self.clade, self.raw = id, clade, np.array([f])
+    pop = [Ind(0, 0, 0.3), Ind(1, 0, 0.1), Ind(2, 2, 0.2), Ind(3, 3, 0.1), Ind(4, 3, 0.05)]
+    assert [i.id for i in memetic.choose(pop, 2, "clades")] == [4, 1]
+    assert [i.id for i in memetic.choose(pop, 3, "clades")] == [4, 1, 2]
+    assert [i.id for i in memetic.choose(pop, 3, "best")] == [4, 1, 3]
+
+
+@pytest.mark.subprocess
+def test_memetic_run_counts_the_polish_and_is_reproducible(tmp_path):
+    import h5py
+    toml = tmp_path / "m.toml"
+    toml.write_text('population = 8\ngenerations = 4\nobjectives = ["nand@10"]\nengine = "linear"\n'
+                    '[polish]\nevery = 2\ncount = 2\niterations = 20\n')
+    for out in ("a", "b"):
+        assert cli.main(["evolve", str(toml), "--out", str(tmp_path / out), "--quiet"]) == 0
+    with h5py.File(tmp_path / "a" / "run.h5") as fa, h5py.File(tmp_path / "b" / "run.h5") as fb:
+        pe = fa["observables/polish_evaluations/value"][...]
+        assert pe[0] == 0 and pe[1] == 0 and pe[2] > 0 and pe[3] == pe[2] and pe[4] > pe[3]
+        counts = fa["generations/count"][...]
+        assert counts[0] == 8 and counts[1] == 16 and 16 < counts[2] <= 18  # the polished children
+        np.testing.assert_array_equal(fa["individuals/stiffness"][...], fb["individuals/stiffness"][...])
+        np.testing.assert_array_equal(pe, fb["observables/polish_evaluations/value"][...])
+
+
+@pytest.mark.parametrize("argv, field", [
+    (["polish", "tests/data/single_nand_seed1.json", "--samples", "4"], "--samples"),
+    (["tolerance", "tests/data/single_nand_seed1.json", "--sigma", "0,1"], "--sigma"),
+    (["tolerance", "tests/data/single_nand_seed1.json", "--sigma", "0.05", "--plot", "x.txt"], "--plot"),
+])
+def test_bad_input_is_one_line_exit_2(argv, field, capsys, monkeypatch):
+    from pathlib import Path
+    monkeypatch.chdir(Path(__file__).resolve().parents[1])
+    try:
+        rc = cli.main(argv)
+    except SystemExit as stop:  # argparse's own (type) errors exit through the parser
+        rc = stop.code
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and field in err
