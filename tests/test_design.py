@@ -182,3 +182,26 @@ def test_bad_input_is_one_line_exit_2(argv, field, capsys, monkeypatch):
     assert rc == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and field in err
+
+
+def test_tolerance_command_json_and_figure(tmp_path, capsys, monkeypatch):
+    import json
+    from pathlib import Path
+    monkeypatch.chdir(Path(__file__).resolve().parents[1])
+    png = tmp_path / "tol.png"
+    assert cli.main(["tolerance", "tests/data/single_nand_seed1.json", "--sigma", "0.02,0.05", "--trials", "6",
+                     "--md-check", "0", "--seed", "4", "--plot", str(png), "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["engine"] == "linear" and [r["sigma"] for r in res["sigmas"]] == [0.02, 0.05]
+    assert all(len(r["F"]) == 6 for r in res["sigmas"])
+    assert png.stat().st_size > 1000
+
+
+def test_polish_convergence_figure(material, tmp_path):
+    from granwork.commands.polish import _summary
+    from granwork.figures import design as D
+    res = MS.polish_multistart(material, model_for(), parse_objectives("nand@10"), starts=2, hops=2, seed=0,
+                               md_engine=LinearEngine(), max_seconds=30)
+    summary = _summary(res, ["nand@10"]) | {"trace": res.trace}
+    D.save(D.polish_convergence(summary), tmp_path / "c.png")
+    assert (tmp_path / "c.png").stat().st_size > 1000
