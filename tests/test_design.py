@@ -205,3 +205,20 @@ def test_polish_convergence_figure(material, tmp_path):
     summary = _summary(res, ["nand@10"]) | {"trace": res.trace}
     D.save(D.polish_convergence(summary), tmp_path / "c.png")
     assert (tmp_path / "c.png").stat().st_size > 1000
+
+
+def test_polish_options_reach_the_experiment(tmp_path):
+    import argparse
+    from granwork.commands import evolve as evolve_cmd
+    from granwork.evolution.experiment import builtin
+    p = argparse.ArgumentParser()
+    evolve_cmd.add_parser(p.add_subparsers())
+    args = p.parse_args(["evolve", str(builtin("single_nand_gradient")), "--polish-every", "3",
+                         "--polish-grid", "0.1", "--polish-which", "best"])
+    exp = evolve_cmd._experiment(args)
+    assert exp.polish["every"] == 3 and exp.polish["grid"] == 0.1 and exp.polish["which"] == "best"
+    assert exp.polish["count"] == 3  # the file's
+    args = p.parse_args(["evolve", str(builtin("single_nand_gradient")), "--polish-which", "all"])
+    with pytest.raises(InputError) as err:
+        evolve_cmd._experiment(args)
+    assert err.value.field == "--polish-which"

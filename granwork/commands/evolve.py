@@ -34,6 +34,7 @@ _TOP = {"name": "name", "description": "description", "seed": "seed", "populatio
 _LATTICE = ("rows", "cols", "source", "output")
 _MODEL = tuple(SPECS)  # every Model field has its option (commands.common.add_model_fields)
 _SELECTION = {"selection_fitness": "fitness", "selection_fill": "fill"}
+_POLISH = {f"polish_{k}": k for k in ("every", "which", "count", "iterations", "hops", "grid")}
 _GENES = ("evolve", "omega_range", "omega_sigma", "phase_sigma")
 _RESUMABLE = ("generations", "workers")
 
@@ -77,6 +78,14 @@ def add_parser(sub):
                    help="[selection] fitness: what AFPO's selection compares (default rounded, the published)")
     s.add_argument("--selection-fill", choices=SELECTION_FILLS,
                    help="[selection] fill: how the population is refilled (default fronts)")
+    g = p.add_argument_group("memetic polish ([polish] table, granwork.evolution.memetic)")
+    for opt, kind, text in (("every", int, "polish in every EVERY-th generation"),
+                            ("which", str, "clades (best of each of the COUNT best clades) or best"),
+                            ("count", int, "members polished per polish generation"),
+                            ("iterations", int, "SLP iterations per polish descent"),
+                            ("hops", int, "perturbed restarts per polish"),
+                            ("grid", float, "stiffness grid of the written-back genome (0: continuous)")):
+        g.add_argument(f"--polish-{opt}", type=kind, help=f"[polish] {opt}: {text}")
     return p
 
 
@@ -102,7 +111,7 @@ def _evolve_genes(args) -> dict:
 
 
 def _given(args) -> list[str]:
-    names = list(_TOP) + list(_LATTICE) + list(_MODEL) + list(_SELECTION) + list(_GENES)
+    names = list(_TOP) + list(_LATTICE) + list(_MODEL) + list(_SELECTION) + list(_GENES) + list(_POLISH)
     return [n for n in names if getattr(args, n, None) is not None]
 
 
@@ -117,11 +126,12 @@ def _experiment(args):
     lattice = {k: getattr(args, k) for k in _LATTICE}
     model = {k: getattr(args, k) for k in _MODEL}
     selection = {key: getattr(args, opt) for opt, key in _SELECTION.items()}
+    polish = {key: getattr(args, opt) for opt, key in _POLISH.items()}
     try:
-        return with_overrides(exp, top, lattice, _evolve_genes(args), model, selection)
+        return with_overrides(exp, top, lattice, _evolve_genes(args), model, selection, polish)
     except InputError as err:  # name the option rather than the key where one was given
         table, _, key = err.field.rpartition(".")
-        opt = f"selection_{key}" if table.endswith("selection") else key
+        opt = f"{table.rpartition('.')[2]}_{key}" if table.endswith(("selection", "polish")) else key
         if getattr(args, opt, None) is not None and not key.startswith("--"):
             raise InputError(f"--{opt.replace('_', '-')}", str(err).split(": ", 1)[1]) from None
         raise
