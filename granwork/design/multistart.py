@@ -3,17 +3,20 @@
 A polish from one start (granwork.design.polish) follows the gradient to the nearest corner of the
 minimax, where several gain errors are equal and no direction lowers all of them (the published
 single-NAND bests stop at four errors of 0.125). The gains are cheap to differentiate (one linear
-solve and its adjoint, ~6 ms on 5 x 6), so many starts cost little:
+solve and its adjoint, ~6 ms on 5 x 6), so a global search of local descents costs little:
 
-1. starts: the material itself (equal neighbours split, as in polish.py), then ``starts - 1``
-   others, uniform in [1, 10] (``perturb=None``) or the material's stiffnesses plus N(0, perturb),
-   clipped; the ports, omega and phase are the material's;
-2. from each, a linear-only descent (SLSQP on the epigraph, the whole box [1, 10]);
-3. the best are refined in MD-checked rounds, the linear gains
-   corrected by the MD-minus-linear offset at each accepted point (as polish.py), a round accepted
-   when its MD-corrected value improves; the original material stays a candidate;
-4. the best MD-confirmed result is kept; ``grid``: each refined candidate then goes through
-   polish.grid_search and the best grid material MD saw is kept.
+1. starts: linear descents (:func:`descend`, sequential linear programming in a trust region, the
+   whole box [1, 10]) from the material itself (equal neighbours split, as in polish.py) and from
+   ``starts - 1`` uniform random stiffness sets; the ports, omega and phase are the material's;
+2. perturbed restarts (monotonic basin hopping): from the best point so far, every stiffness
+   moved by N(0, s) (:func:`hop`), descended again with that point's MD offset;
+3. MD decides: a descent whose linear value beats the best is scored by MD (the caller's engine),
+   and kept only if its MD-corrected value V (the offset measured there) is lower. So the search
+   never keeps a design the linear model alone likes (measured: linear 0.054 / MD 0.25 and linear
+   0.063 / MD 0.76 among polycomputation designs kept without this check);
+4. the best point is refined in MD-checked trust-region rounds (offset refreshed at each accepted
+   point, as polish.py), the original material staying a candidate; ``grid``: polish.grid_search
+   from the result and from the search's two previous improvements, the best grid material MD saw kept.
 
 Objective. With perturbation samples delta_s (``[S, n]``; the nominal objective is S = 1, delta = 0)
 and the offset D, the value of k is
