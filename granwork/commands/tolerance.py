@@ -9,7 +9,7 @@ import json
 import sys
 from pathlib import Path
 
-from granwork.analysis.common import jsonable, write_json
+from granwork.analysis.common import jsonable
 from granwork.errors import InputError
 from granwork.measure.objectives import Objective, parse_objectives
 from granwork.system.material import load_materials

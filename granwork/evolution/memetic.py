@@ -63,8 +63,9 @@ def settings(table: dict) -> dict:
 
 def choose(population, count: int, which: str) -> list:
     """The members to polish, best first: ``which`` = best (the ``count`` best) or clades (the best
-    member of each of the ``count`` best clades); best = lowest worst unrounded objective, then id."""
-    ranked = sorted(population, key=lambda i: (float(np.max(i.raw)), i.id))
+    member of each of the ``count`` best clades); best = lowest worst unrounded objective (the
+    rounded one where selection keeps no unrounded scores), then id."""
+    ranked = sorted(population, key=lambda i: (float(np.max(i.raw if i.raw is not None else i.objectives)), i.id))
     if which == "best":
         return ranked[:count]
     out, clades = [], set()
