@@ -260,12 +260,12 @@ def test_unwritable_output_found_before_computing(tmp_path, capsys):
 def test_default_run_folder_and_experiment(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert cli.main(["evolve", "--engine", "linear", "--population", "4", "--generations", "1", "--quiet"]) == 0
-    run = tmp_path / "runs" / "single_nand-seed1"
+    run = tmp_path / "runs" / "single_nand_gradient-seed1"  # the default: the best configuration measured
     with h5py.File(run / "run.h5") as f:
         exp = json.loads(f["parameters"].attrs["experiment"])
         assert list(f["parameters"].attrs["objectives"]) == ["nand@10"]
         assert f["parameters"].attrs["lammps_version"] and f["h5md/creator"].attrs["name"] == "granwork"
-    assert exp["name"] == "single_nand" and exp["objectives"] == ["nand@10"]
+    assert exp["name"] == "single_nand_gradient" and exp["objectives"] == ["nand@10"] and exp["polish"]
     assert "gen 1/1" in (run / "evolve.log").read_text()
 
 

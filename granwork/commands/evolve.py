@@ -18,7 +18,7 @@ from granwork.evolution.runstore import CHECKPOINT, JOURNAL, LOCK, LOG, RESULTS,
 from granwork.commands.common import add_model_fields, positive_float, positive_int
 
 EXAMPLES = """examples:
-  granwork evolve                                   # experiments/single_nand.toml: runs/single_nand-seed1
+  granwork evolve                                   # experiments/single_nand_gradient.toml: runs/single_nand_gradient-seed1
   granwork evolve experiments/polycomputation.toml --seed 3 --workers 2
   granwork evolve --objectives nand@10,xor@20 --population 30 --generations 100 --engine linear
   granwork evolve --evolve omega,phase --objectives nand --engine linear --out runs/free-drive

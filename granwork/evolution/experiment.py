@@ -61,12 +61,15 @@ ENGINES = ("lammps", "linear", "auto")
 SELECTION_FITNESS = ("rounded", "tiebreak", "unrounded")
 SELECTION_FILLS = ("fronts", "objectives")
 DEFAULT_SELECTION = {"fitness": "rounded", "fill": "fronts"}
-DEFAULT_EXPERIMENT = "single_nand"
+# `granwork evolve` with no experiment: the best configuration measured (memetic AFPO, mean best
+# MD F 0.020 over seeds 1-5 against 0.188 for plain AFPO of the same length, README "Gradient
+# design"); the paper's exact setups stay as single_nand.toml and polycomputation.toml
+DEFAULT_EXPERIMENT = "single_nand_gradient"
 
 
 @dataclass(frozen=True)
 class Experiment:
-    name: str = DEFAULT_EXPERIMENT
+    name: str = "single_nand"
     description: str = ""
     seed: int = 1
     population: int = 50
