@@ -92,3 +92,7 @@ def test_cli_json_md_first_and_out(tmp_path, capsys, monkeypatch):
     written = json.loads(out.read_text())
     m = from_dict(written)  # a valid material file
     assert written["fitness"] == d["md"]["after"]["F"] and list(m.stiffness) == d["material"]["stiffness"]
+    # it carries the model MD scored it with: evaluate reproduces the polish's MD F
+    assert written["model"]["engine"] == "lammps" and m.scoring is not None
+    assert cli.main(["evaluate", str(out), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out.splitlines()[0])["fitness"] == written["fitness"]

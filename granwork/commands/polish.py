@@ -104,7 +104,7 @@ def run(args) -> int:
         raise InputError("--engine", "polish checks every round with MD: only lammps is allowed (the linear "
                                      "engine is what it optimises)")
     m = _material(args)
-    model = model_from_args(args)
+    model = model_from_args(args, m)  # flags > the material file's model > defaults
     # a spec without @OMEGA is the material's drive frequency: name it (nand -> nand@10)
     objectives = tuple(Objective(o.gate, o.drive(m.omega, model.omega))
                        for o in parse_objectives(args.objectives, "--objectives"))
@@ -134,9 +134,14 @@ def run(args) -> int:
         if hasattr(res, key):
             summary[key] = getattr(res, key)
     if args.out:
+        from granwork.system.provenance import model_record
+        fidelity = getattr(m.scoring, "fidelity", None) or getattr(args, "fidelity", None)
+        record = model_record(model, fidelity, "lammps")  # what MD scored it with: evaluate reproduces it
+
         def entry(material, score, name):
             return material.to_dict() | {"fitness": score.key[0] if score.gains is not None else None,
-                                         "objectives": labels, "origin": "granwork polish", "name": name}
+                                         "model": record, "objectives": labels, "origin": "granwork polish",
+                                         "name": name}
         main = entry(res.material, res.after["md"], "continuous")
         if res.grid:
             data = {"materials": [main, entry(res.grid["material"], res.grid["after"]["md"],
