@@ -17,7 +17,8 @@ from granwork.evolution.afpo import genome_key
 from granwork.system.material import from_dict
 
 VENV_BIN = Path(sys.executable).parent
-SMALL = ["--engine", "linear", "--population", "8", "--generations", "6", "--seed", "4", "--quiet"]
+# the paper's AFPO (no memetic polish), named: the default experiment is the memetic one
+SMALL = ["single_nand", "--engine", "linear", "--population", "8", "--generations", "6", "--seed", "4", "--quiet"]
 
 
 def content(path):

@@ -25,7 +25,7 @@ def runs(tmp_path_factory):
                      "--out", str(d / "published")]) == 0
     assert cli.main(["evolve", str(d / "plain.toml"), "--seed", "2", *POLY, "--out", str(d / "default")]) == 0
     # the linear engine with overrides that change the scores: every one must travel with the file
-    assert cli.main(["evolve", "--engine", "linear", "--seed", "3", *POLY, "--amplitude", "0.0012",
+    assert cli.main(["evolve", "single_nand", "--engine", "linear", "--seed", "3", *POLY, "--amplitude", "0.0012",
                      "--mixing", "series", "--rounding", "none", "--out", str(d / "linear")]) == 0
     return d
 

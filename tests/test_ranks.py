@@ -87,6 +87,9 @@ def test_evolve_on_groups_of_two_matches_serial(tmp_path):
         for n in names:
             x, y = a[n][...], b[n][...]
             if x.dtype.kind == "f":
-                np.testing.assert_allclose(y, x, rtol=1e-9, atol=1e-12, err_msg=n)
+                # the error estimate is a difference of nearly equal gains: 1e-9 of the gains is
+                # ~1e-9 of the estimate's own size only to 1e-6 (measured 2e-9 relative)
+                rtol = 1e-6 if n.endswith("error_estimate") else 1e-9
+                np.testing.assert_allclose(y, x, rtol=rtol, atol=1e-12, err_msg=n)
             else:
                 assert np.array_equal(x, y), n
