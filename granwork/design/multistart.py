@@ -298,21 +298,11 @@ def linear_grid_search(p: _Problem, k: np.ndarray, step: float, offset: np.ndarr
     """Coordinate search on the ``step`` grid from ``snap(k)``, scored by the linear engine plus
     ``offset`` alone (polish.grid_search's moves, without MD): first improvement of the worst error
     accepted, until a pass finds none. Returns (k on the grid, worst error)."""
-    from granwork.design.polish import snap
+    from granwork.design.polish import grid_pass, snap
     k = snap(k, step)
     f = float(np.abs(p.targets - p.linear_gains(k, False)[0] - offset).max())
     for _ in range(passes):
-        moved = False
-        for i in range(len(k)):
-            for delta in (step, -step):
-                trial = k.copy()
-                trial[i] = np.round(trial[i] + delta, 12)
-                if not K_MIN - 1e-9 <= trial[i] <= K_MAX + 1e-9:
-                    continue
-                ft = float(np.abs(p.targets - p.linear_gains(trial, False)[0] - offset).max())
-                if ft < f - 1e-12:
-                    k, f, moved = trial, ft, True
-                    break
+        k, f, moved = grid_pass(p, k, step, offset, f)
         if not moved:
             break
     return k, f

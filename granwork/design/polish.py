@@ -251,6 +251,23 @@ def snap(k: np.ndarray, step: float) -> np.ndarray:
     return np.round(np.clip(np.round(k / step), lo, hi) * step, 12)
 
 
+def grid_pass(p: _Problem, k: np.ndarray, step: float, offset: np.ndarray, f: float):
+    """One pass of first-improvement coordinate moves of +-``step`` within [1, 10], scored by the
+    linear gains plus ``offset``: (k, its worst error, whether any move was taken)."""
+    moved = False
+    for i in range(len(k)):
+        for delta in (step, -step):
+            trial = k.copy()
+            trial[i] = np.round(trial[i] + delta, 12)
+            if not K_MIN - 1e-9 <= trial[i] <= K_MAX + 1e-9:
+                continue
+            ft = float(np.abs(p.targets - p.linear_gains(trial, False)[0] - offset).max())
+            if ft < f - 1e-12:
+                k, f, moved = trial, ft, True
+                break
+    return k, f, moved
+
+
 def grid_search(p: _Problem, k_cont: np.ndarray, step: float, passes: int = 6, log=None, history=None,
                 t_start=None) -> dict:
     """Coordinate search on the ``step`` grid from the rounded continuous result (module docstring)."""
@@ -270,18 +287,7 @@ def grid_search(p: _Problem, k_cont: np.ndarray, step: float, passes: int = 6, l
         lin = p.linear_gains(k, False)[0]
         offset = (md if md is not None else lin) - lin
         f = float(np.abs(p.targets - lin - offset).max())
-        moved = False
-        for i in range(len(k)):
-            for delta in (step, -step):
-                trial = k.copy()
-                trial[i] = np.round(trial[i] + delta, 12)
-                if not K_MIN - 1e-9 <= trial[i] <= K_MAX + 1e-9:
-                    continue
-                g = p.linear_gains(trial, False)[0]
-                ft = float(np.abs(p.targets - g - offset).max())
-                if ft < f - 1e-12:
-                    k, f, moved = trial, ft, True
-                    break
+        k, f, moved = grid_pass(p, k, step, offset, f)
         if not moved:
             break
         md = p.md_gains(k)
