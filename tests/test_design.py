@@ -222,3 +222,51 @@ def test_polish_options_reach_the_experiment(tmp_path):
     with pytest.raises(InputError) as err:
         evolve_cmd._experiment(args)
     assert err.value.field == "--polish-which"
+
+
+def test_final_polish_keys_checked():
+    got = memetic.check_table({"final": 2, "final_seconds": 30, "final_starts": 2, "final_hops": 0})
+    assert got == {"final": 2, "final_seconds": 30.0, "final_starts": 2, "final_hops": 0}
+    for bad, key in (({"final": -1}, "polish.final"), ({"final_seconds": 0}, "polish.final_seconds"),
+                     ({"final_starts": 0}, "polish.final_starts"), ({"final_hops": 1.5}, "polish.final_hops")):
+        with pytest.raises(InputError) as err:
+            memetic.check_table(bad)
+        assert err.value.field == key
+
+
+@pytest.mark.subprocess
+@pytest.mark.lammps
+def test_final_polish_joins_the_last_generation_scored_by_md(tmp_path):
+    """[polish] final: the last generation gets the MD-checked multistart polish of the best member,
+    scored by MD (engine auto), counted, and never worse than the member it came from."""
+    import json
+    toml = tmp_path / "m.toml"
+    toml.write_text('population = 6\ngenerations = 2\nobjectives = ["nand@10"]\nengine = "auto"\n'
+                    '[selection]\nfitness = "unrounded"\n'
+                    '[polish]\nevery = 100\nfinal = 1\nfinal_starts = 2\nfinal_hops = 1\nfinal_seconds = 600\n')
+    for out in ("a", "b"):
+        assert cli.main(["evolve", str(toml), "--out", str(tmp_path / out), "--quiet"]) == 0
+    gens = [[json.loads(line) for line in (tmp_path / out / "journal.jsonl").read_text().splitlines()]
+            for out in ("a", "b")]
+    last, before = gens[0][-1], gens[0][-2]
+    assert "polish_md_evaluations" not in before and last["polish_md_evaluations"] >= 2
+    assert last["polish_evaluations"] > 0
+    survivors = {r["id"]: r for r in before["pool"] if r["selected"]}
+    polished = max(last["pool"], key=lambda r: r["id"])  # made after the offspring and the newcomer
+    parent = survivors[polished["parent"]]
+    assert polished["evaluated"] and polished["engine"] == "lammps" and polished["clade"] == parent["clade"]
+    assert polished["material"]["stiffness"] != parent["material"]["stiffness"]
+    # the polish reports the best MD saw, the member itself included (parent scored by MD here only
+    # if auto confirmed it: compare on the unrounded worst error MD gives both)
+    from granwork.system.material import from_dict
+    from granwork.evaluation import evaluate
+    from granwork.system.model import model_for
+    from granwork.measure.score import GATES
+    def md_err(mat):
+        m = from_dict(mat | {"rows": 5, "cols": 6})
+        g = evaluate(m, model_for(), [10.0]).gains[10.0]
+        return float(np.max(np.abs(np.array(GATES["nand"]) - g)))
+    assert md_err(polished["material"]) < md_err(parent["material"])
+    assert gens[0][-1]["pool"] == gens[1][-1]["pool"] or all(  # reproducible (times aside)
+        {k: v for k, v in a.items() if k != "seconds"} == {k: v for k, v in b.items() if k != "seconds"}
+        for a, b in zip(gens[0][-1]["pool"], gens[1][-1]["pool"]))

@@ -35,7 +35,8 @@ _TOP = {"name": "name", "description": "description", "seed": "seed", "populatio
 _LATTICE = ("rows", "cols", "source", "output")
 _MODEL = tuple(SPECS)  # every Model field has its option (commands.common.add_model_fields)
 _SELECTION = {"selection_fitness": "fitness", "selection_fill": "fill"}
-_POLISH = {f"polish_{k}": k for k in ("every", "which", "count", "iterations", "hops", "grid")}
+_POLISH = {f"polish_{k}": k for k in ("every", "which", "count", "iterations", "hops", "grid",
+                                                   "final", "final_seconds", "final_starts", "final_hops")}
 _GENES = ("evolve", "omega_range", "omega_sigma", "phase_sigma")
 _RESUMABLE = ("generations", "workers")
 
@@ -88,7 +89,11 @@ def add_parser(sub):
                             ("count", int, "members polished per polish generation"),
                             ("iterations", int, "SLP iterations per polish descent"),
                             ("hops", int, "perturbed restarts per polish"),
-                            ("grid", float, "stiffness grid of the written-back genome (0: continuous)")):
+                            ("grid", float, "stiffness grid of the written-back genome (0: continuous)"),
+                            ("final", int, "members given the MD-checked multistart polish in the last generation"),
+                            ("final-seconds", float, "time bound of each final polish"),
+                            ("final-starts", int, "descents per final polish (the member and random sets)"),
+                            ("final-hops", int, "perturbed restarts per final polish")):
         g.add_argument(f"--polish-{opt}", type=kind, help=f"[polish] {opt}: {text}")
     return p
 

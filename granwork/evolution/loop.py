@@ -385,7 +385,11 @@ class Evolution:
             offspring.append(self._new(parent, child, parent.age))
         newcomer = self._new(None, afpo.random_genome(self.space, self.rng), 0)
         new = offspring + [newcomer] + memetic.polished_children(self)  # [polish] table: memetic.py
+        final = memetic.final_children(self)  # [polish] final: the last generation's MD-checked polish
+        new += final
         self._evaluate(new)
+        if self.exp.engine == "auto":
+            self._confirm(final)  # polished against MD: the screen would only blur them
         self._finish_generation(self.population + new, t0)
 
     def _best_rows(self, inds: list[Individual]) -> list[Individual]:
