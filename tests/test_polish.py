@@ -71,6 +71,7 @@ def test_snap():
     ([SEED1, "--index", "50"], "--index"),
     ([SEED1, "--grid", "20"], "--grid"),
     ([SEED1, "--out", "/nonexistent/dir/x.json"], "--out"),
+    ([SEED1, "--plot", "convergence.txt"], "--plot"),
     (["/nonexistent.json"], "/nonexistent.json"),
 ])
 def test_bad_input_is_one_line_exit_2(argv, field, capsys, monkeypatch):
@@ -85,7 +86,10 @@ def test_cli_json_md_first_and_out(tmp_path, capsys, monkeypatch):
     from pathlib import Path
     monkeypatch.chdir(Path(__file__).resolve().parents[1])
     out = tmp_path / "polished.json"
-    assert cli.main(["polish", SEED1, "--rounds", "1", "--iterations", "3", "--json", "--out", str(out)]) == 0
+    png = tmp_path / "convergence.png"
+    assert cli.main(["polish", SEED1, "--rounds", "1", "--iterations", "3", "--json", "--out", str(out),
+                     "--plot", str(png)]) == 0
+    assert png.stat().st_size > 1000  # the convergence figure
     d = json.loads(capsys.readouterr().out)
     assert list(d)[:2] == ["md", "linear"]
     assert set(d["md"]) == {"before", "after"} and d["md"]["before"]["objectives"]["nand@10"]["F"] == 0.15

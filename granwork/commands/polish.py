@@ -20,6 +20,7 @@ EXAMPLES = """examples:
   granwork polish best.json --objectives nand@10,nand@20 --grid 0.1 --out polished.json
   granwork polish best.json --objectives nand@10,nand@20 --starts 4 --seed 1 --grid 0.1
   granwork polish best.json --robust 0.05 --samples 8 --max-seconds 300
+  granwork polish best.json --objectives nand@10,nand@20 --starts 4 --seed 1 --plot convergence.png
 
 --out writes the continuous result (with --grid: a {"materials": [continuous, grid]} batch), each
 with its MD fitness (the worst objective's published F) and the objective labels."""
@@ -43,7 +44,7 @@ def add_parser(sub):
     ms.add_argument("--starts", type=positive_int("--starts"),
                     help="linear descents from the material and STARTS-1 random stiffness sets (default 4)")
     ms.add_argument("--hops", type=positive_int("--hops", 0),
-                    help="perturbed restarts of the best MD-confirmed point (default 400; time-bounded)")
+                    help="perturbed restarts of the best MD-confirmed point (default 200; time-bounded)")
     ms.add_argument("--perturb", type=positive_float("--perturb"), metavar="SIGMA",
                     help="scale of a restart's perturbation of every stiffness (default 1.0)")
     ms.add_argument("--seed", type=positive_int("--seed", 0), help="draws the starts, restarts, samples (default 0)")
@@ -55,6 +56,8 @@ def add_parser(sub):
                     help="wall-clock bound of the whole polish (default 120)")
     p.add_argument("--out", metavar="FILE", help="write the polished material JSON")
     p.add_argument("--json", action="store_true", help="one JSON object: before and after, MD first")
+    p.add_argument("--plot", metavar="FILE",
+                   help="write the convergence figure (worst gain error against iterations, linear and MD; PNG or PDF)")
     add_model_options(p)
     return p
 
@@ -118,6 +121,10 @@ def run(args) -> int:
         out = Path(args.out)
         if out.is_dir() or not out.parent.is_dir():
             raise InputError("--out", f"{out}: must be a file in an existing folder")
+    if args.plot:
+        plot = Path(args.plot)
+        if plot.suffix not in (".png", ".pdf") or not plot.parent.is_dir():
+            raise InputError("--plot", f"{plot}: must be a .png or .pdf file in an existing folder")
     labels = [o.label for o in objectives]
     extra = {"starts": args.starts, "hops": args.hops, "perturb": args.perturb, "seed": args.seed,
              "robust": args.robust, "samples": args.samples, "max_seconds": args.max_seconds}
@@ -149,6 +156,10 @@ def run(args) -> int:
         else:
             data = main
         write_json(Path(args.out), data)
+    if args.plot:
+        from granwork.figures import design as fig_design
+        fig_design.save(fig_design.polish_convergence(summary, f"{Path(args.material).stem}: {', '.join(labels)}"),
+                        args.plot)
     if args.json:
         print(json.dumps(summary, default=jsonable))
     else:
