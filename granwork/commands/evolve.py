@@ -34,7 +34,8 @@ _TOP = {"name": "name", "description": "description", "seed": "seed", "populatio
         "generations": "generations", "objectives": "objectives", "engine": "engine", "fidelity": "fidelity", "workers": "workers"}
 _LATTICE = ("rows", "cols", "source", "output")
 _MODEL = tuple(SPECS)  # every Model field has its option (commands.common.add_model_fields)
-_SELECTION = {"selection_fitness": "fitness", "selection_fill": "fill"}
+_SELECTION = {"selection_fitness": "fitness", "selection_fill": "fill",
+              "selection_max_error_estimate": "max_error_estimate"}
 _POLISH = {f"polish_{k}": k for k in ("every", "which", "count", "iterations", "hops", "grid",
                                                    "final", "final_seconds", "final_starts", "final_hops")}
 _GENES = ("evolve", "omega_range", "omega_sigma", "phase_sigma")
@@ -83,6 +84,8 @@ def add_parser(sub):
                    help="[selection] fitness: what AFPO's selection compares (default rounded, the published)")
     s.add_argument("--selection-fill", choices=SELECTION_FILLS,
                    help="[selection] fill: how the population is refilled (default fronts)")
+    s.add_argument("--selection-max-error-estimate", type=float, metavar="E",
+                   help="[selection] max_error_estimate: refuse candidates whose error estimate is above E")
     g = p.add_argument_group("memetic polish ([polish] table, granwork.evolution.memetic)")
     for opt, kind, text in (("every", int, "polish in every EVERY-th generation"),
                             ("which", str, "clades (best of each of the COUNT best clades) or best"),

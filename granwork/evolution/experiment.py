@@ -34,6 +34,9 @@
                                   #   (dominance on the unrounded F = max |t - G| of the raw gains)
     fill = "fronts"               # fronts (default: whole (age, objectives) fronts in turn) |
                                   #   objectives (the (age, objectives) front, then the fittest)
+    max_error_estimate = 0.02     # optional: a candidate whose error_estimate (its own bound on its
+                                  #   gain error, granwork.measure.errors) is above this is refused:
+                                  #   worst objectives, so selection drops it (default: none)
 
     [polish]                      # optional: memetic AFPO, members polished with the linear
     every = 10                    #   gradient (keys and meaning: granwork.evolution.memetic)
@@ -111,6 +114,10 @@ class Experiment:
         """How the population is refilled after the age-fitness front: "fronts" or "objectives"."""
         return self.selection.get("fill", DEFAULT_SELECTION["fill"])
 
+    def max_error_estimate(self) -> float | None:
+        """Candidates whose error estimate is above this are refused (None: none are)."""
+        return self.selection.get("max_error_estimate")
+
     def run_name(self) -> str:
         return f"{self.name}-seed{self.seed}"
 
@@ -179,7 +186,7 @@ def _unknown(prefix: str, given: dict, allowed) -> None:
 
 _LATTICE_KEYS = ("rows", "cols", "source", "output")
 _EVOLVE_KEYS = ("omega", "omega_range", "omega_sigma", "phase", "phase_sigma", "output")
-_SELECTION_KEYS = ("fitness", "fill")
+_SELECTION_KEYS = ("fitness", "fill", "max_error_estimate")
 _TOP_KEYS = ("name", "description", "seed", "population", "generations", "objectives", "engine",
              "fidelity", "workers", "out", "lattice", "evolve", "model", "selection", "polish")
 
@@ -246,6 +253,11 @@ def from_dict(d: dict, where: str = "") -> Experiment:
         selection["fitness"] = _str(f"{where}selection.fitness", sel["fitness"], SELECTION_FITNESS)
     if "fill" in sel:
         selection["fill"] = _str(f"{where}selection.fill", sel["fill"], SELECTION_FILLS)
+    if "max_error_estimate" in sel:
+        v = sel["max_error_estimate"]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 < v <= 10:
+            raise InputError(f"{where}selection.max_error_estimate", f"must be a number in (0, 10], got {v!r}")
+        selection["max_error_estimate"] = float(v)
     from granwork.evolution.memetic import check_table
     polish = check_table(d.get("polish", {}), where)
     exp = Experiment(**kw, lattice=lattice, evolve=evolve, model=model, selection=selection, polish=polish)

@@ -296,6 +296,12 @@ class Evolution:
             ind.raw = None  # selection and the generation's best use the rounded values only
         else:
             ind.raw, _ = objmod.score(self.objectives, gains, ind.material.omega, self.model.omega, None)
+        limit = self.exp.max_error_estimate()
+        if limit is not None and r["status"] == "ok" and (r.get("error_estimate") or 0.0) > limit:
+            # refused: its gains are kept in the record, its objectives are a failure's
+            ind.objectives = np.full(self.k, objmod.WORST)
+            if ind.raw is not None:
+                ind.raw = np.full(self.k, objmod.WORST)
 
     def _select(self, pool: list[Individual]) -> afpo.Selection:
         """AFPO selection on (age, objectives) as ``[selection] fitness`` says (experiment.py)."""
