@@ -3,6 +3,7 @@ import json
 import shutil
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -17,13 +18,14 @@ LMP = shutil.which("lmp") or str(Path(sys.executable).parent / "lmp")
 
 
 @pytest.mark.lmp
-@pytest.mark.parametrize("fidelity", ["published", "accurate"])
-def test_rendered_inputs_with_lmp_equal_in_process(tmp_path, best_seed1, fidelity):
+@pytest.mark.parametrize("fidelity, newton", [("published", False), ("accurate", False), ("published", True)])
+def test_rendered_inputs_with_lmp_equal_in_process(tmp_path, best_seed1, fidelity, newton):
     mfile = tmp_path / "m.json"
     mfile.write_text(json.dumps(best_seed1))
     out = tmp_path / "inputs"
     subprocess.run([sys.executable, "-m", "granwork.cli", "render", str(mfile), "--out", str(out),
-                    "--omegas", "10", "20", "--fidelity", fidelity], check=True, capture_output=True)
+                    "--omegas", "10", "20", "--fidelity", fidelity] + ["--relax-newton"] * newton,
+                   check=True, capture_output=True)
     cases = sorted(out.glob("case_*.lmp"))
     assert len(cases) == 8 and (out / "relax.lmp").exists()
     for f in cases + [out / "relax.lmp"]:
@@ -31,6 +33,7 @@ def test_rendered_inputs_with_lmp_equal_in_process(tmp_path, best_seed1, fidelit
         assert r.returncode == 0, r.stdout.decode()[-2000:]
     assert (out / "relaxed.dump").exists()
     gains, model, omegas, _, _ = gains_from_dumps(out)
-    ev = evaluate(from_dict(best_seed1), model_for(fidelity), [10.0, 20.0])
+    assert model.relax_newton == newton and ("# ---- refined relaxation" in cases[0].read_text()) == newton
+    ev = evaluate(from_dict(best_seed1), replace(model_for(fidelity), relax_newton=newton), [10.0, 20.0])
     for w in (10.0, 20.0):
         assert np.max(np.abs(gains[w] / ev.gains[w] - 1)) <= 1e-9

@@ -67,3 +67,27 @@ def test_sparse_newton_lands_on_the_dense_minimum(rows, cols):
     assert np.max(np.abs(dense - sparse)) < 1e-12
     assert np.abs(fun(sparse)[1]).sum() < tol
     assert abs(np.mean(sparse[0::2] - q0[0::2])) < 1e-15  # no drift along the zero mode
+
+
+@pytest.mark.lammps
+def test_relax_newton_lands_on_one_minimum_wherever_fire_stops(best_seed1):
+    """FIRE stops anywhere inside its tolerance (on another rank count, elsewhere); relax_newton
+    moves its packing to the exact minimum: two FIRE tolerances 1e5 apart give packings 1e-11
+    apart, refined they agree to round-off, with the linear engine's relaxation too."""
+    from dataclasses import replace
+    from granwork.linear.engine import LinearEngine
+    from granwork.md.engine import LammpsEngine
+    from granwork.system.material import from_dict
+    from granwork.system.model import model_for
+    m = from_dict(best_seed1)
+    eng = LammpsEngine()
+    loose, tight = (replace(model_for(), fire_ftol=f) for f in (1e-6, 1e-11))
+    a, b = eng.relax(m, loose), eng.relax(m, tight)
+    assert np.max(np.abs(a.relaxed - b.relaxed)) > 1e-11  # the two stopping points differ
+    ra, rb = (eng.relax(m, replace(x, relax_newton=True)) for x in (loose, tight))
+    assert np.max(np.abs(ra.relaxed - rb.relaxed)) < 1e-13
+    exact = LinearEngine().relax(m, tight).relaxed
+    assert np.max(np.abs(ra.relaxed - exact)) < 1e-13
+    lat = m.lattice  # the packing LAMMPS starts the driven run from: the same move, inside the box
+    assert np.all((ra.native[:, 0] >= 0) & (ra.native[:, 0] < lat.lx))
+    assert np.max(np.abs(np.mod(ra.native[:, 0] - ra.relaxed[:, 0] + lat.lx / 2, lat.lx) - lat.lx / 2)) < 1e-12

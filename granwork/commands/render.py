@@ -48,13 +48,14 @@ def material_inputs(m, model, omegas) -> dict[str, str]:
     warm-starting model computed here, so the renderer only writes text."""
     model = model.for_omegas(m.lattice, omegas)  # counted in steps, the window long enough
     warm = None
-    if model.warm_start:
+    if model.warm_start or model.relax_newton:
         # the numpy relaxation lands on LAMMPS's FIRE minimum to ~1e-14 (tests/test_reference.py)
+        # and is the exact minimum relax_newton refines to
         from granwork.linear.discrete import initial_states
         from granwork.linear.engine import LinearEngine
         relaxed = LinearEngine().relax(m, model).relaxed
-        warm = (relaxed, {(c, float(w)): initial_states(m, model, relaxed, ((c, float(w)),))
-                          for w in omegas for c in CASES})
+        warm = (relaxed, None if not model.warm_start else
+                {(c, float(w)): initial_states(m, model, relaxed, ((c, float(w)),)) for w in omegas for c in CASES})
     return render.files(m, model, omegas, warm)
 
 

@@ -22,7 +22,7 @@ from granwork.md import render
 from granwork.system.state import Packing, Run, Trace
 from granwork.system.drive import CASES, Scene
 from granwork.system.material import Material
-from granwork.system.model import Model, fire_component_tolerance
+from granwork.system.model import Model, fire_component_tolerance, relaxation_tolerance
 
 
 def _lammps_message(err: Exception) -> str:
@@ -135,6 +135,8 @@ class LammpsEngine:
         lat = m.lattice
         native = x.copy()  # exactly LAMMPS's numbers, wrapped into the box: the driven runs start here
         x[:, 0] = near_site(x[:, 0], lat.positions()[:, 0], lat.lx)
+        if model.relax_newton:
+            x, native = _refined(m, model, x, native)
         return Packing(relaxed=x, native=native, iterations=int(self.lmp.extract_global("ntimestep")),
                        seconds=time.perf_counter() - t0)
 
@@ -195,6 +197,26 @@ class LammpsEngine:
             self._check_walls(m, final[c * m.n:(c + 1) * m.n], c)
         k = len(tracked)
         return [Trace(x=xs[c * k:(c + 1) * k], discrete=True) for c in range(len(scene))]
+
+
+def _refined(m: Material, model: Model, x: np.ndarray, native: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """FIRE's packing (near the sites, and as LAMMPS wrapped it) moved to the exact energy minimum.
+
+    FIRE stops anywhere inside its tolerance, and where depends on the order of the force sums,
+    so on another number of ranks it stops elsewhere: on 100 x 100 the gains then differ by 5e-6.
+    Newton from there (two steps at least: to the tolerance, then one past it onto round-off) gives
+    one minimum, the one the linear engine relaxes to from the lattice."""
+    from granwork.linear import packing as linear
+    lat = m.lattice
+    try:
+        q = linear.relax(x, m.k, lat.diameter, lat.lx, lat.ly, model.mixing, model.contact, method="newton",
+                         tol=relaxation_tolerance(model, m.n))
+    except (linear.RelaxationFailed, RuntimeError) as err:
+        raise SimulationFailed(f"Newton refinement of the relaxation failed: {err}") from None
+    # LAMMPS's own wrap of each disk kept: only the small move is added, and kept inside the box
+    moved = native + (q - x)
+    moved[:, 0] = np.mod(moved[:, 0], lat.lx)
+    return q, moved
 
 
 def _check_growth(x: np.ndarray) -> None:

@@ -383,7 +383,17 @@ def _header(m: Material, model: Model, what: str) -> str:
                      "the dumps show (--json prints md_gains and correction apart)")
     if model.warm_start:
         lines.append("# The driven run starts on the discrete linear steady state (the set atom lines), not at rest")
+    elif model.relax_newton:
+        lines.append("# The driven run starts on the exact energy minimum (the set atom lines after FIRE)")
     return "\n".join(lines + [""])
+
+
+def refined(m: Material, positions: np.ndarray, scene: Scene) -> str:
+    """``set atom`` lines putting every disk of every copy at ``positions`` ``[n, 2]``."""
+    h = pitch(m)
+    lines = [f"set             atom {atom_id(m, c, i)} x {_num(positions[i, 0])} y {_num(positions[i, 1] + c * h)}"
+             for c in range(len(scene)) for i in range(m.n)]
+    return _fill("refined.lmp", set_lines="\n".join(lines))
 
 
 def warm_start(m: Material, positions: np.ndarray, scene: Scene, states: np.ndarray) -> str:
@@ -410,18 +420,22 @@ def files(m: Material, model: Model, omegas: list[float], warm=None) -> dict[str
     """Every input of a material: ``relax.lmp`` and one self-contained file per case and omega.
 
     warm: with a warm-starting model, ``(positions [n, 2], {(case, omega): states [1, n, 4]})``,
-    the relaxed packing and each case's initial state (``granwork.linear.discrete``).
+    the relaxed packing and each case's initial state (``granwork.linear.discrete``); with
+    ``relax_newton`` alone, ``(positions, None)``: the exact minimum the driven run starts from.
     """
     tracked = [m.output_index]
     first: Scene = ((CASES[0], float(omegas[0])),)
     out = {"relax.lmp": _header(m, model, "granwork: relaxation of the material (writes relaxed.dump)")
            + system(m, model, first) + "\n" + relax(m, model) + "\n" + _fill("write_relaxed.lmp")}
-    if model.warm_start and warm is None:
-        raise ValueError("a warm-starting model needs the initial states (warm=...)")
+    if (model.warm_start or model.relax_newton) and warm is None:
+        raise ValueError("a warm-starting or Newton-refined model needs the relaxed packing (warm=...)")
     for w in omegas:
         for c in CASES:
             scene: Scene = ((c, float(w)),)
-            start = warm_start(m, warm[0], scene, warm[1][(c, float(w))]) + "\n" if model.warm_start else ""
+            if model.warm_start:
+                start = warm_start(m, warm[0], scene, warm[1][(c, float(w))]) + "\n"
+            else:
+                start = refined(m, warm[0], scene) + "\n" if model.relax_newton else ""
             out[case_file_name(c, w)] = (
                 _header(m, model, f"granwork: input case {c} at omega {w:g} (relaxation, then the driven run)")
                 + system(m, model, scene) + "\n" + relax(m, model) + "\n" + start

@@ -136,6 +136,8 @@ class Model:
     fire_ftol: float = _f(1e-11, float, "FIRE relaxation stops when sum |F components| < fire_ftol",
                           low=0, low_open=True)
     warm_start: bool = _f(False, bool, "start the driven run on the discrete linear steady state")
+    relax_newton: bool = _f(False, bool, "after FIRE, Newton steps to the exact energy minimum (the packing "
+                                         "the same on any number of ranks)")
     linear_correction: bool = _f(False, bool, "add G_linear - G_linear,discrete to MD gains")
     min_periods: float = _f(0.0, float, "lengthen the recorded window to this many periods of the lowest omega",
                             low=0)
