@@ -270,3 +270,38 @@ def test_final_polish_joins_the_last_generation_scored_by_md(tmp_path):
     assert gens[0][-1]["pool"] == gens[1][-1]["pool"] or all(  # reproducible (times aside)
         {k: v for k, v in a.items() if k != "seconds"} == {k: v for k, v in b.items() if k != "seconds"}
         for a, b in zip(gens[0][-1]["pool"], gens[1][-1]["pool"]))
+
+
+def test_max_error_estimate_checked():
+    from granwork.evolution.experiment import from_dict as exp_from_dict
+    base = {"name": "x", "objectives": ["nand@10"]}
+    assert exp_from_dict(base | {"selection": {"max_error_estimate": 0.02}}).max_error_estimate() == 0.02
+    assert exp_from_dict(base).max_error_estimate() is None
+    for bad in (0, -1, "a", True, 11):
+        with pytest.raises(InputError) as err:
+            exp_from_dict(base | {"selection": {"max_error_estimate": bad}})
+        assert err.value.field == "selection.max_error_estimate"
+
+
+@pytest.mark.subprocess
+def test_max_error_estimate_refuses_doubtful_candidates(tmp_path):
+    """A candidate whose error estimate is above the limit gets a failure's objectives (its gains
+    and estimate stay in the record); below it, the objectives are the gate's."""
+    import json
+    from granwork.measure.score import WORST
+    toml = tmp_path / "m.toml"
+    toml.write_text('population = 12\ngenerations = 1\nobjectives = ["nand@20"]\nengine = "linear"\n'
+                    '[selection]\nmax_error_estimate = 0.02\n')
+    assert cli.main(["evolve", str(toml), "--out", str(tmp_path / "r"), "--quiet"]) == 0
+    rows = [r for line in (tmp_path / "r" / "journal.jsonl").read_text().splitlines()
+            for r in json.loads(line)["pool"] if r["evaluated"]]
+    refused = [r for r in rows if r["error_estimate"] > 0.02]
+    kept = [r for r in rows if r["error_estimate"] <= 0.02]
+    assert refused and kept  # random materials at omega 20: some open contacts, some do not
+    assert all(r["objectives"] == [WORST] and r["status"] == "ok" and r["gains"][0][0] is not None for r in refused)
+    assert all(r["objectives"][0] < WORST for r in kept)
+    last = json.loads((tmp_path / "r" / "journal.jsonl").read_text().splitlines()[-1])["pool"]
+    good = [r for r in last if r["error_estimate"] <= 0.02]
+    survivors = [r for r in last if r["selected"]]
+    # selection keeps the trusted ones first (the age-fitness front may keep a refused newcomer)
+    assert sum(r["error_estimate"] <= 0.02 for r in survivors) >= min(len(good), 12) - 1
