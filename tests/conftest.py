@@ -5,8 +5,13 @@ import os
 
 # before anything imports numpy: one BLAS thread, as granwork's own processes run (granwork/__init__.py)
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+import platform
 import subprocess
 from pathlib import Path
+
+# platform caches uname's answer, which its first caller gets by running `uname -p`: h5py's import
+# does it. Filled here, so a test does not fail the process guard only when it runs first.
+platform.processor()
 
 import pytest
 

@@ -38,3 +38,15 @@ def test_refuses_mixed_objectives_and_missing_runs(runs, tmp_path, capsys):
     assert "differ" in capsys.readouterr().err
     assert cli.main(["plot", str(tmp_path / "nothing"), "--out", str(tmp_path / "h")]) == 2
     assert "no run.h5" in capsys.readouterr().err
+
+
+def test_compare_draws_each_run(runs, tmp_path):
+    """--compare: one best and one mean curve per run and objective, labelled with the run."""
+    from granwork.commands.common import open_run
+    from granwork.figures import evolution as fe
+    fig = fe.compare([open_run(str(runs / "s1")), open_run(str(runs / "s2"))])
+    for ax in fig.axes:
+        labels = [line.get_label() for line in ax.get_lines()]
+        assert labels == ["s1: best", "s1: mean", "s2: best", "s2: mean"]
+    assert cli.main(["plot", str(runs / "s1"), str(runs / "s2"), "--compare", "--out", str(tmp_path / "c")]) == 0
+    _png(tmp_path / "c" / "fitness.png")

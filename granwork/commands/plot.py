@@ -11,10 +11,12 @@ from granwork.commands.common import open_run
 EXAMPLES = """examples:
   granwork plot runs/single_nand-seed1 --out figures/
   granwork plot runs/single_nand-seed{1,2,3,4,5} --out figures/ --pdf   # mean and spread over seeds
+  granwork plot runs/memetic-seed1 runs/plain-seed1 --compare --out figures/   # beside each other
 
 Writes fitness.png (best and mean per generation; several runs: mean and spread, Fig. 4a), and per
 run NAME-clades.png (best of each clade over time with extinctions, Fig. 4b) and NAME-pareto.png
-(Pareto fronts at three stages with the knee, Fig. 10; one objective: the age-fitness fronts)."""
+(Pareto fronts at three stages with the knee, Fig. 10; one objective: the age-fitness fronts).
+--compare: fitness.png shows every run's own best and mean instead of their mean and spread."""
 
 
 def add_parser(sub):
@@ -23,6 +25,8 @@ def add_parser(sub):
     p.add_argument("runs", nargs="+", metavar="RUN", help="run folders (or their run.h5)")
     p.add_argument("--out", required=True, metavar="DIR", help="folder for the figures (created)")
     p.add_argument("--pdf", action="store_true", help="PDF as well as PNG")
+    p.add_argument("--compare", action="store_true",
+                   help="fitness.png: each run's curves beside the others' (not their mean and spread)")
     return p
 
 
@@ -44,7 +48,7 @@ def run(args) -> int:
     except OSError as err:
         raise InputError("--out", f"{out}: cannot be created ({err.strerror})") from None
     formats = ("png", "pdf") if args.pdf else ("png",)
-    written = fe.save(fe.fitness(runs), out / "fitness", formats)
+    written = fe.save(fe.compare(runs) if args.compare else fe.fitness(runs), out / "fitness", formats)
     for name, r in zip(names, runs):
         written += fe.save(fe.clades(r), out / f"{name}-clades", formats)
         written += fe.save(fe.pareto(r), out / f"{name}-pareto", formats)

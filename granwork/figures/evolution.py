@@ -62,6 +62,28 @@ def fitness(runs, title: str | None = None):
     return fig
 
 
+def compare(runs, title: str | None = None):
+    """The runs beside each other (e.g. memetic and plain AFPO of one seed): each run's best and
+    population mean of every objective per generation, one colour per run."""
+    plt = _plt()
+    labels = runs[0].objectives
+    fig, axes = plt.subplots(1, len(labels), figsize=(5.2 * len(labels), 3.8), squeeze=False)
+    for j, lab in enumerate(labels):
+        ax = axes[0, j]
+        for c, r in enumerate(runs):
+            gens = np.arange(len(r.best))
+            ax.plot(gens, _ok(r.best[:, j]), color=f"C{c}", lw=1.6, label=f"{r.name}: best")
+            ax.plot(gens, _ok(r.mean[:, j]), color=f"C{c}", lw=0.9, ls="--", alpha=0.7, label=f"{r.name}: mean")
+        ax.set_xlabel("generation")
+        ax.set_ylabel(f"fitness F ({lab}, lower is better)")
+        ax.set_ylim(bottom=0)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle(title or "runs compared: " + " | ".join(r.name for r in runs), fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
 def clades(run, objective: int = 0):
     """The best member of every clade per generation, with extinctions (Fig. 4b)."""
     plt = _plt()
