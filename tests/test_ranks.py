@@ -93,3 +93,14 @@ def test_evolve_on_groups_of_two_matches_serial(tmp_path):
                 np.testing.assert_allclose(y, x, rtol=rtol, atol=1e-12, err_msg=n)
             else:
                 assert np.array_equal(x, y), n
+
+
+def test_bench_ranks_table(tmp_path):
+    """granwork bench ranks: both relaxation settings, the packings and gains of 2 ranks against 1,
+    rank 0 alone printing."""
+    p = _mpi(2, ["bench", "ranks", "--side", "8", "--fidelity", "published", "--json"], tmp_path)
+    rows = [json.loads(line) for line in p.stdout.splitlines()]
+    assert [r["relax_newton"] for r in rows] == [False, True]
+    for r in rows:
+        assert r["ranks"] == 2 and r["atoms_per_copy"] == 64
+        assert r["gain_error"] < 1e-9 and r["position_difference"] < 1e-9

@@ -17,13 +17,14 @@ EXAMPLES = """examples:
   granwork bench loop                        # the evolution master's time per generation (no physics)
   granwork bench loop --populations 50 2000 --objectives 2 --fill objectives
   granwork bench speed --materials 100 --omegas 10 20
-  granwork bench speed --engine lammps --json"""
+  granwork bench speed --engine lammps --json
+  mpiexec -n 2 granwork bench ranks --side 100 --fidelity published   # K ranks against 1, one material"""
 
 
 def add_parser(sub):
     p = sub.add_parser("bench", help="benchmarks: speed (time per material) and accuracy",
                        description=__doc__, epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("what", choices=["speed", "accuracy", "scale", "memory", "loop"], help="which benchmark")
+    p.add_argument("what", choices=["speed", "accuracy", "scale", "memory", "loop", "ranks"], help="which benchmark")
     p.add_argument("--materials", type=positive_int("--materials", 2), default=None,
                    help="materials (published ones first, then random; default 50 for speed, 10 for accuracy)")
     p.add_argument("--omegas", type=positive_float("--omegas"), nargs="+", default=None,
@@ -40,6 +41,9 @@ def add_parser(sub):
                     help="[selection] fitness (default rounded)")
     lp.add_argument("--fill", choices=["fronts", "objectives"], default="fronts",
                     help="[selection] fill (default fronts)")
+    rk = p.add_argument_group("ranks (under mpiexec: one evaluation on every rank against one rank)")
+    rk.add_argument("--side", type=positive_int("--side", 3), default=20,
+                    help="the random material's lattice is SIDE x SIDE (default 20)")
     p.add_argument("--json", action="store_true")
     add_model_options(p, omega=False)
     p.set_defaults(engine=None)
@@ -92,6 +96,8 @@ def run(args) -> int:
         return run_scale(args)
     if args.what == "loop":
         return run_loop(args)
+    if args.what == "ranks":
+        return run_ranks(args)
     if args.what == "memory":
         rows = bench.memory(model_from_args(args), args.engine or "lammps", args.materials, args.omegas, args.seed)
         for r in rows:
@@ -121,6 +127,25 @@ def run_scale(args) -> int:
             print(json.dumps(r))
         return 0
     print(bench.format_scale(rows))
+    return 0
+
+
+def run_ranks(args) -> int:
+    from mpi4py import MPI
+    from granwork.bench import ranks
+    rows = ranks.compare(model_from_args(args), args.side, args.omegas[0], args.seed, MPI.COMM_WORLD)
+    if MPI.COMM_WORLD.Get_rank() != 0:
+        return 0
+    if args.json:
+        for r in rows:
+            print(json.dumps(r))
+        return 0
+    print(f"one {args.side} x {args.side} material (seed {args.seed}) on {rows[0]['ranks']} ranks against 1 rank, "
+          f"omega {args.omegas[0]:g}")
+    print("relax_newton  max |dx| packing  gain error |dG|/max(G,0.1)  relative |dG/G|  s (K ranks)  s (1 rank)")
+    for r in rows:
+        print(f"{str(r['relax_newton']):>12}  {r['position_difference']:16.2e}  {r['gain_error']:27.2e}  "
+              f"{r['gain_relative']:15.2e}  {r['seconds_ranks']:11.1f}  {r['seconds_one']:10.1f}")
     return 0
 
 
