@@ -47,7 +47,7 @@ def mutation_chain(count: int, rng: np.random.Generator, space=None, pool_size: 
     """Materials in the order an evolution evaluates them: ``pool_size`` random ones, then each
     new one a mutation (afpo.mutate) of a random member of the pool, which it replaces. Port
     mutations (a quarter) keep the stiffnesses, so some relaxations repeat, as in a run."""
-    from . import afpo
+    from granwork.evolution import afpo
     space = space or afpo.GenomeSpace()
     pool = [afpo.random_genome(space, rng) for _ in range(min(pool_size, count))]
     out = list(pool)

@@ -16,7 +16,7 @@ from collections import OrderedDict
 import numpy as np
 
 from granwork.errors import SimulationFailed
-from granwork.linear import packing as linear
+from granwork.linear import dense, packing as linear
 from granwork.system.drive import CASES, Scene, drive_omegas, extras, port_amplitudes, scene_omegas
 from granwork.system.material import Material
 from granwork.system.model import Model, relaxation_tolerance
@@ -31,6 +31,9 @@ class LinearEngine:
         # paper's mutations move an input, and their children reuse the parent's relaxation.
         self._relaxed: OrderedDict[tuple, np.ndarray] = OrderedDict()
         self._cache_size = cache_size
+        # the small-packing kernel's state at the last relaxed packing (granwork.linear.dense):
+        # drive() then has its Hessian and contacts without recomputing them
+        self._point: tuple | None = None
 
     def relax(self, m: Material, model: Model) -> Packing:
         t0 = time.perf_counter()
@@ -41,12 +44,14 @@ class LinearEngine:
         else:
             lat = m.lattice
             try:
-                pos = linear.relax(lat.positions(), m.k, lat.diameter, lat.lx, lat.ly, model.mixing,
-                                   model.contact, tol=relaxation_tolerance(model, m.n))
+                pos, point = linear.relax_state(lat.positions(), m.k, lat.diameter, lat.lx, lat.ly, model.mixing,
+                                                model.contact, tol=relaxation_tolerance(model, m.n))
             except linear.RelaxationFailed as err:
                 raise SimulationFailed(str(err)) from None
             if not np.all(np.isfinite(pos)):
                 raise SimulationFailed("linear relaxation gave non-finite positions")
+            if point is not None:
+                self._point = (key, point)
             self._relaxed[key] = pos
             if len(self._relaxed) > self._cache_size:
                 self._relaxed.popitem(last=False)
@@ -59,14 +64,20 @@ class LinearEngine:
         pos = packing.relaxed
         tracked = list(tracked)
         phase = m.phase if m.phase is not None else model.phase
-        H = linear._hessian_auto(pos, m.k, lat.diameter, lat.lx, lat.ly, model.mixing, model.contact)
+        point = self._point_at(m, model, pos)
+        if point is not None:  # the same Hessian and contacts, bit for bit, without recomputing
+            H, contacts_at = point.hessian(), point.contacts()
+        else:
+            H = linear._hessian_auto(pos, m.k, lat.diameter, lat.lx, lat.ly, model.mixing, model.contact)
+            contacts_at = None
         omegas = scene_omegas(scene)
         u = linear.steady_state_cases(H, model.mass, model.damping, omegas, m.source_index, m.input1,
                                       m.input2, model.amplitude, phase)  # [n_omega, 4, n, 2]
         # the drive amplitude over the one at which a contact first opens: the linear model's
         # validity, read off the responses already solved (the error estimate of a linear run)
         a = model.amplitude
-        opening = {w: float(a / np.min(linear.opening_amplitude(pos, lat.diameter, lat.lx, lat.ly, u[j], a)))
+        opening = {w: float(a / np.min(linear.opening_amplitude(pos, lat.diameter, lat.lx, lat.ly, u[j], a,
+                                                                contacts_at)))
                    for j, w in enumerate(omegas)}
         transfer = None
         traces = []
@@ -83,6 +94,23 @@ class LinearEngine:
                                                  port_amplitudes(item[0], model.amplitude), *transfer)))
         return Run(packing, tuple(scene), tracked, traces, model, time.perf_counter() - t0,
                    meta={"opening_ratio": opening})
+
+
+    def _point_at(self, m: Material, model: Model, pos: np.ndarray):
+        """The dense kernel's point at ``pos`` [n, 2] for this material, or None where
+        ``linear._hessian_auto`` would not build a dense all-pairs Hessian."""
+        lat = m.lattice
+        if m.n > linear._ALL_PAIRS_MAX_N or 2 * m.n > linear._DENSE_MAX_DOF or not lat.ly >= lat.diameter:
+            return None
+        q = np.ascontiguousarray(pos, float).ravel()
+        if self._point is not None:
+            key, point = self._point
+            if (key == (m.stiffness, m.rows, m.cols, model.mixing, model.contact, model.fire_ftol)
+                    and point.q.tobytes() == q.tobytes()):
+                return point
+        kernel = dense.Packing(m.k, lat.diameter, lat.lx, lat.ly, model.mixing, model.contact)
+        point = kernel.at(q.copy())
+        return point
 
 
 def _noise_transfer(H, model: Model, m: Material, tracked: list[int]):

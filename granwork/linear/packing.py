@@ -204,6 +204,19 @@ class RelaxationFailed(RuntimeError):
     """The minimisation ended above the relaxation tolerance."""
 
 
+_potrf, _potrs = scipy.linalg.get_lapack_funcs(("potrf", "potrs"), (np.zeros(1),))
+
+
+@functools.lru_cache(maxsize=16)
+def _translation_projector(n: int) -> np.ndarray:
+    """t t^T ``[2n, 2n]`` with t the unit rigid x translation (read-only)."""
+    t = np.zeros(2 * n)
+    t[0::2] = 1.0 / math.sqrt(n)
+    tt = np.outer(t, t)
+    tt.setflags(write=False)
+    return tt
+
+
 def _newton(q, fun, hess, n, tol, maxiter=60):
     """Damped Newton from ``q`` [2n]; returns the minimum [2n] or None when it fails.
 
@@ -213,28 +226,30 @@ def _newton(q, fun, hess, n, tol, maxiter=60):
     periodic box is lifted by a rank-one term, harmless since the gradient has no component
     along it.
     """
-    t = np.zeros(2 * n)
-    t[0::2] = 1.0 / math.sqrt(n)
-    tt = np.outer(t, t)
+    tt = _translation_projector(n)
     e, g = fun(q)
     converged = False
     for _ in range(maxiter):
         h = hess(q)
         scale = np.abs(np.diag(h)).max()
-        h += scale * tt
+        h = h + scale * tt  # a new array: hess may hand out a kept one
         shift = 0.0
         while True:
-            try:
-                # the matrices are finite by construction: skip scipy's finiteness scans
-                cho = scipy.linalg.cho_factor(h + shift * np.eye(2 * n) if shift else h, check_finite=False)
+            # LAPACK's Cholesky directly (what scipy.linalg.cho_factor calls, upper triangle),
+            # without the wrapper's checks: on 60 DOFs they cost as much as the factorisation
+            c, info = _potrf(h + shift * np.eye(2 * n) if shift else h, lower=False, clean=False)
+            if info == 0:
                 break
-            except np.linalg.LinAlgError:
-                if converged:
-                    return None
-                shift = 1e-3 * scale if shift == 0.0 else 10 * shift
-                if shift > 1e3 * scale:
-                    return None
-        step = scipy.linalg.cho_solve(cho, -g, check_finite=False)
+            if info < 0:
+                raise ValueError(f"potrf: illegal argument {-info}")
+            if converged:
+                return None
+            shift = 1e-3 * scale if shift == 0.0 else 10 * shift
+            if shift > 1e3 * scale:
+                return None
+        step, info = _potrs(c, -g, lower=False)
+        if info != 0:
+            raise ValueError(f"potrs: illegal argument {-info}")
         if converged:
             return _last_step(fun, q, g, step)
         taken = _line_search(fun, q, e, g, step)
@@ -251,10 +266,11 @@ def _line_search(fun, q, e, g, step):
     lower force is enough."""
     a = 1.0
     while True:
-        e2, g2 = fun(q + a * step)
+        x = q + a * step
+        e2, g2 = fun(x)
         if e2 <= e + 1e-4 * a * (g @ step) or (
                 abs(e2 - e) <= 1e-10 * abs(e) and np.abs(g2).sum() < np.abs(g).sum()):
-            return q + a * step, e2, g2
+            return x, e2, g2
         a *= 0.5
         if a < 1e-8:
             return None
@@ -262,8 +278,9 @@ def _line_search(fun, q, e, g, step):
 
 def _last_step(fun, q, g, step):
     """One step past the tolerance lands on round-off; kept unless it raises the force."""
-    g2 = fun(q + step)[1]
-    return q + step if np.abs(g2).sum() <= np.abs(g).sum() else q
+    x = q + step
+    g2 = fun(x)[1]
+    return x if np.abs(g2).sum() <= np.abs(g).sum() else q
 
 
 def _newton_sparse(q, fun, hess, n, tol, maxiter=60):
@@ -330,6 +347,15 @@ def relax(pos0, k, diameter, lx, ly, mixing="published", contact="harmonic", met
     From the lattice start all three land on the published FIRE minimum (to ~1e-14 for the
     materials of tests/data/relaxed_positions.json).
     """
+    return relax_state(pos0, k, diameter, lx, ly, mixing, contact, method, tol)[0]
+
+
+def relax_state(pos0, k, diameter, lx, ly, mixing="published", contact="harmonic", method="auto", tol=None):
+    """:func:`relax`, returning ``(positions [n, 2], point)``: ``point`` is the
+    ``granwork.linear.dense.Point`` at the result when the small-packing kernel ran (its
+    ``hessian()`` and ``contacts()`` then come without recomputing the contacts), else None."""
+    from granwork.linear import dense
+
     pos0 = np.asarray(pos0, float)
     k = np.asarray(k, float)
     n = len(pos0)
@@ -337,6 +363,33 @@ def relax(pos0, k, diameter, lx, ly, mixing="published", contact="harmonic", met
         tol = 1e-11 * max(1.0, n / 30)
     if method not in ("auto", "newton", "lbfgs"):
         raise ValueError(f"method must be auto, newton or lbfgs, got {method!r}")
+    _check(mixing, contact)
+
+    if 2 * n <= _DENSE_NEWTON_MAX_DOF and n <= _ALL_PAIRS_MAX_N and ly >= diameter:
+        # the same functions through the per-lattice index arrays (bit-identical, a third of the calls)
+        kernel = dense.Packing(k, diameter, lx, ly, mixing, contact)
+        seen: list = []  # the last two points: Newton's result is one of them
+
+        def point(q):
+            key = q.tobytes()  # cheaper than array_equal; a -0.0 only costs a recomputation
+            for kp in seen:
+                if kp[0] == key:
+                    return kp[1]
+            seen.insert(0, (key, kernel.at(q.copy())))
+            del seen[2:]
+            return seen[0][1]
+
+        def fun(q):
+            p = point(q)
+            return p.energy, p.gradient
+
+        def hess(q):
+            return point(q).hessian()
+
+        def finish(q):
+            return q.reshape(n, 2), point(q)
+
+        return _minimise(pos0, fun, hess, _newton, n, tol, method, finish)
 
     last = [None, None]  # the terms of the last point: Newton takes the Hessian where the line search stopped
 
@@ -358,10 +411,15 @@ def relax(pos0, k, diameter, lx, ly, mixing="published", contact="harmonic", met
         def newton(q, fun, _hess, n, tol, maxiter=60):
             return _newton_sparse(q, fun, lambda x: hessian_sparse(x.reshape(n, 2), k, diameter, lx, ly,
                                                                    mixing, contact), n, tol, maxiter)
+    return _minimise(pos0, fun, hess, newton, n, tol, method, lambda q: (q.reshape(n, 2), None))
+
+
+def _minimise(pos0, fun, hess, newton, n, tol, method, finish):
+    """relax()'s strategy: Newton, else (auto, lbfgs) L-BFGS-B with a Newton polish; checked."""
     if method in ("auto", "newton"):
         q = newton(pos0.ravel().copy(), fun, hess, n, tol)
         if q is not None:
-            return q.reshape(n, 2)
+            return finish(q)
         if method == "newton":
             raise RelaxationFailed("Newton relaxation left the convex basin; use method='lbfgs'")
     res = minimize(fun, pos0.ravel(), jac=True, method="L-BFGS-B",
@@ -373,7 +431,7 @@ def relax(pos0, k, diameter, lx, ly, mixing="published", contact="harmonic", met
     residual = float(np.abs(fun(q)[1]).sum())
     if not residual < tol:
         raise RelaxationFailed(f"relaxation did not converge (sum |F| {residual:.3g} >= {tol:.3g})")
-    return q.reshape(n, 2)
+    return finish(q)
 
 
 def _dof_vector(value, n: int) -> np.ndarray:
@@ -467,9 +525,38 @@ def steady_state_cases(H, mass, damping, omegas, source, input1, input2, amplitu
     ports = [source, input1, input2]
     n = H.shape[0] // 2
     out = np.empty((len(omegas), 4, n, 2), complex)
+    if scipy.sparse.issparse(H):
+        for w, omega in enumerate(omegas):
+            out[w] = _Solver(H, mass, damping, omega, ports).solve(up).T.reshape(4, n, 2)
+        return out
+    # dense: _Solver's arithmetic (bit for bit) with the blocks taken once for every frequency
+    ports, free, ff, fp = _dense_blocks(2 * n, (int(source), int(input1), int(input2)))
+    h = np.ascontiguousarray(H, float).ravel()
+    nf = len(free)
+    hff = h.take(ff).reshape(nf, nf)
+    rhs = -(h.take(fp).reshape(nf, len(ports)) @ up)
+    m = _dof_vector(mass, n)[free]
+    b = _dof_vector(damping, n)[free]
     for w, omega in enumerate(omegas):
-        out[w] = _Solver(H, mass, damping, omega, ports).solve(up).T.reshape(4, n, 2)
+        a = hff.astype(complex)
+        a.flat[:: nf + 1] += -omega * omega * m + 1j * omega * b
+        u = np.zeros((2 * n, up.shape[1]), complex)
+        u[free] = np.linalg.solve(a, rhs)
+        u[2 * ports] = up
+        out[w] = u.T.reshape(4, n, 2)
     return out
+
+
+@functools.lru_cache(maxsize=64)
+def _dense_blocks(n2: int, ports: tuple):
+    """(ports, free DOFs, flat indices of the free-free and free-port-x blocks of a ``[n2, n2]``
+    matrix), read-only; the ports as given, the free DOFs ascending."""
+    ports, free = _port_dofs(ports, n2)
+    ff = (free[:, None] * n2 + free[None, :]).ravel()
+    fp = (free[:, None] * n2 + 2 * ports[None, :]).ravel()
+    for arr in (ports, free, ff, fp):
+        arr.setflags(write=False)
+    return ports, free, ff, fp
 
 
 def _hessian_auto(pos, k, diameter, lx, ly, mixing, contact):
@@ -506,7 +593,7 @@ def linear_gains(pos, k, diameter, lx, ly, source, input1, input2, output, omega
                             phase, damping, mass, mixing, contact)[..., output]
 
 
-def opening_amplitude(pos, diameter, lx, ly, u, amplitude) -> np.ndarray:
+def opening_amplitude(pos, diameter, lx, ly, u, amplitude, contacts_at=None) -> np.ndarray:
     """Drive amplitude at which the linear response first opens a contact (pair or wall).
 
     ``u`` complex ``[..., n, 2]`` is a response computed with drive ``amplitude`` (e.g. one case
@@ -514,13 +601,15 @@ def opening_amplitude(pos, diameter, lx, ly, u, amplitude) -> np.ndarray:
     contacts only while every contact stays closed, so this is the validity limit of the linear
     engine: against converged MD the gains stay within ~0.5% below it and typically break away
     by a few % at 1.1-1.5 times it (scratch study on the reference materials).
+    ``contacts_at``: ``(contacts(...), _wall_contacts(...))`` at ``pos`` when the caller has them.
     """
     pos = np.asarray(pos, float)
     u = np.asarray(u) / amplitude
-    i, j, dx, dy, r = contacts(pos, diameter, lx, ly)
+    if contacts_at is None:
+        contacts_at = contacts(pos, diameter, lx, ly), _wall_contacts(pos, diameter, ly)
+    (i, j, dx, dy, r), (w, d, _) = contacts_at
     du = u[..., j, :] - u[..., i, :]
     dr = np.abs(du[..., 0] * (dx / r) + du[..., 1] * (dy / r))  # overlap change per unit drive
-    w, d, _ = _wall_contacts(pos, diameter, ly)
     gap = np.concatenate([diameter - r, diameter / 2 - d])
     change = np.concatenate([dr, np.abs(u[..., w, 1])], axis=-1)
     with np.errstate(divide="ignore"):
