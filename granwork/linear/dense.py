@@ -25,22 +25,24 @@ from granwork.linear import packing as linear
 def layout(n: int):
     """Index arrays of the all-pairs list of ``n`` disks (the pair order of ``packing.contacts``).
 
-    Returns ``(i, j, gi, gj, flat)``: the pairs ``[P]`` (i < j); the DOF bins ``[2P]`` of their x
-    then y force terms at i and at j; the flat Hessian entries ``[16 P + n]`` of
-    ``packing._hessian_coo``'s value order (blocks ii, jj, ij, ji per pair, then a wall yy per
-    disk), row-major in ``[2n, 2n]``.
+    Returns ``(i, j, gi, gj, flat)``: the pairs ``[P]`` (i < j); the DOFs ``[2, P]`` (x row, then
+    y) of i and of j, which are also the bins of the pairs' force terms; the flat Hessian entries ``[16 P + n]``, row-major in
+    ``[2n, 2n]``: the blocks ii, jj, ij, ji of ``packing._hessian_coo``, each as entries xx, xy,
+    yx, yy over the pairs, then a wall yy per disk.
     """
     i, j = np.triu_indices(n, 1)
-    a, b = linear._BLOCK_A, linear._BLOCK_B
-    ii, jj = 2 * i[:, None], 2 * j[:, None]
+    # entry-major within each group ([group, entry, pair]): a bin of the Hessian still receives
+    # its terms in packing's order (one entry type per bin and group, the pairs in order)
+    a, b = linear._BLOCK_A[:, None], linear._BLOCK_B[:, None]
+    ii, jj = 2 * i[None, :], 2 * j[None, :]
     rows = np.concatenate([ii + a, jj + a, ii + a, jj + a], axis=None)
     cols = np.concatenate([ii + b, jj + b, jj + b, ii + b], axis=None)
     wall = 2 * np.arange(n) + 1
     flat = np.concatenate([rows * 2 * n + cols, wall * 2 * n + wall])
     for arr in (i, j, flat):
         arr.setflags(write=False)
-    gi = np.concatenate([2 * i, 2 * i + 1])
-    gj = np.concatenate([2 * j, 2 * j + 1])
+    gi = np.stack([2 * i, 2 * i + 1])
+    gj = np.stack([2 * j, 2 * j + 1])
     gi.setflags(write=False)
     gj.setflags(write=False)
     return i, j, gi, gj, flat
@@ -66,61 +68,65 @@ class Packing:
         self.k = np.asarray(k, float)
         self.n = n = len(self.k)
         self.diameter, self.lx, self.ly = float(diameter), float(lx), float(ly)
-        self.contact = contact
         if not ly >= diameter:  # a disk could then touch both walls; packing handles that case
             raise ValueError(f"dense.Packing needs ly >= diameter, got {ly} < {diameter}")
+        self.contact = contact
         self.i, self.j, self.gi, self.gj, self.flat = layout(n)
         self.kij = linear.pair_stiffness(self.k[self.i], self.k[self.j], mixing)
         self.radius = diameter / 2
         if contact == "harmonic":
-            # packing._radial's curvature, per pair and per disk at a wall
+            # packing._radial's factors, taken out of the loop where the order of operations
+            # allows it: 0.5 * k * s * s is (0.5 * k) * s * s and -k * s is (-k) * s
+            self.half_k, self.neg_k = 0.5 * self.kij, -self.kij
+            self.half_kw, self.neg_kw = 0.5 * self.k, -self.k
             self.c2 = self.kij / (diameter * diameter)
             self.c2w = self.k / (self.radius * self.radius)
 
     def at(self, q: np.ndarray) -> Point:
-        """Energy, gradient dE/dq ``[2n]`` (and, on demand, the Hessian) at q ``[2n]``."""
+        """Energy, gradient dE/dq ``[2n]`` (and, on demand, the Hessian) at q ``[2n]`` (kept: do
+        not modify q afterwards)."""
         p = Point()
         p.packing = self
         p.q = q
         p._hessian = None
-        n, d, lx, ly, cut = self.n, self.diameter, self.lx, self.ly, self.diameter
-        x, y = q[0::2], q[1::2]
-        dx = x[self.j] - x[self.i]
-        dx -= np.round(dx / lx) * lx
-        dy = y[self.j] - y[self.i]
+        n, lx, ly, cut = self.n, self.lx, self.ly, self.diameter
+        dxy = q[self.gj] - q[self.gi]  # [2, P]: p_j - p_i
+        dx = dxy[0]
+        dx -= np.rint(dx / lx) * lx  # np.round with 0 decimals is rint
+        dy = dxy[1]
         r2 = dx * dx + dy * dy
-        on = r2 < d * d
+        on = r2 < cut * cut
         r = np.sqrt(r2)
-        k = self.kij
         R = self.radius
+        y = q[1::2]
         bot = y < R
-        top = ly - y < R
-        dw = np.where(bot, y, ly - y)
+        y_top = ly - y
+        top = y_top < R
+        dw = np.where(bot, y, y_top)
         wall = bot | top
-        kw = self.k
         if self.contact == "harmonic":
             s = 1.0 - r / cut
             s *= on  # zero off contact: then e, de vanish exactly
-            e = 0.5 * k * s * s
-            de = -k * s / cut
+            e = self.half_k * s * s
+            de = self.neg_k * s / cut
             d2e = self.c2 * on
             sw = 1.0 - dw / R
             sw *= wall
-            ew = 0.5 * kw * sw * sw
-            dew = -kw * sw / R
+            ew = self.half_kw * sw * sw
+            dew = self.neg_kw * sw / R
             d2w = self.c2w * wall
         else:
-            e, de, d2e = linear._radial(r, cut, k, self.contact)
+            e, de, d2e = linear._radial(r, cut, self.kij, self.contact)
             e, de, d2e = (np.where(on, v, 0.0) for v in (e, de, d2e))
-            ew, dew, d2w = linear._radial(dw, R, kw, self.contact)
+            ew, dew, d2w = linear._radial(dw, R, self.k, self.contact)
             ew, dew, d2w = (np.where(wall, v, 0.0) for v in (ew, dew, d2w))
         # forces as packing.energy_and_forces: sum over i, minus the sum over j, then the walls
-        g = np.concatenate([de * dx / r, de * dy / r])
-        f = np.bincount(self.gi, g, 2 * n) - np.bincount(self.gj, g, 2 * n)
+        g = (de * dxy / r).ravel()  # x terms of every pair, then the y terms
+        f = np.bincount(self.gi.ravel(), g, 2 * n) - np.bincount(self.gj.ravel(), g, 2 * n)
         f[1::2] -= np.where(bot, dew, -dew)
         p.gradient = -f
         p.energy = float(e[on].sum() + np.concatenate([ew[bot], ew[top]]).sum())
-        p.on, p.dx, p.dy, p.r, p.de, p.d2e = on, dx, dy, r, de, d2e
+        p.on, p.dx, p.dy, p.r, p.de, p.d2e = on, dxy, None, r, de, d2e
         p.bot, p.top, p.dw, p.d2w = bot, top, dw, d2w
         return p
 
@@ -128,14 +134,22 @@ class Packing:
         """The dense Hessian ``[2n, 2n]`` at ``p`` (packing.hessian's, bit for bit). Kept on ``p``:
         do not modify it in place."""
         if p._hessian is None:
-            nx, ny = p.dx / p.r, p.dy / p.r
+            nxy = p.dx / p.r  # [2, P]
             t = p.de / p.r
             d2e = p.d2e
-            kxx = d2e * nx * nx + t * (1 - nx * nx)
-            kyy = d2e * ny * ny + t * (1 - ny * ny)
+            kd = d2e * nxy * nxy + t * (1 - nxy * nxy)  # kxx, kyy
+            nx, ny = nxy
             kxy = (d2e - t) * nx * ny
-            blk = np.stack([kxx, kxy, kxy, kyy], axis=1)
-            vals = np.concatenate([blk, blk, -blk, -blk, p.d2w], axis=None)
+            # the values in the order of ``flat``: per group (ii, jj, ij, ji) the entries xx, xy,
+            # yx, yy of every pair, then the walls; ij and ji are minus ii and jj
+            m = len(nx)
+            vals = np.empty(16 * m + self.n)
+            v = vals[:16 * m].reshape(4, 4, m)
+            v[0, 0::3] = kd
+            v[0, 1:3] = kxy
+            v[1] = v[0]
+            np.negative(v[:2], out=v[2:])
+            vals[16 * m:] = p.d2w
             n2 = 2 * self.n
             p._hessian = np.bincount(self.flat, vals, n2 * n2).reshape(n2, n2)
         return p._hessian
@@ -147,4 +161,4 @@ class Packing:
         bot, top = np.flatnonzero(p.bot), np.flatnonzero(p.top)
         w = np.concatenate([bot, top])
         sign = np.concatenate([np.ones(len(bot)), -np.ones(len(top))])
-        return (self.i[on], self.j[on], p.dx[on], p.dy[on], p.r[on]), (w, p.dw[w], sign)
+        return (self.i[on], self.j[on], p.dx[0, on], p.dx[1, on], p.r[on]), (w, p.dw[w], sign)
