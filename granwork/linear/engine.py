@@ -16,7 +16,7 @@ from collections import OrderedDict
 import numpy as np
 
 from granwork.errors import SimulationFailed
-from granwork.linear import dense, packing as linear
+from granwork.linear import dense, packing as linear, start
 from granwork.system.drive import CASES, Scene, drive_omegas, extras, port_amplitudes, scene_omegas
 from granwork.system.material import Material
 from granwork.system.model import Model, relaxation_tolerance
@@ -43,9 +43,20 @@ class LinearEngine:
             pos = self._relaxed[key].copy()
         else:
             lat = m.lattice
+            tol = relaxation_tolerance(model, m.n)
+            args = (m.k, lat.diameter, lat.lx, lat.ly, model.mixing, model.contact)
             try:
-                pos, point = linear.relax_state(lat.positions(), m.k, lat.diameter, lat.lx, lat.ly, model.mixing,
-                                                model.contact, tol=relaxation_tolerance(model, m.n))
+                pos = point = None
+                if _predicted_start(m):
+                    # a start fixed by the genome (granwork.linear.start): closer than the lattice,
+                    # and the same in every process; the lattice start stays the fallback
+                    try:
+                        pos, point = linear.relax_state(start.predicted(lat, m.k, model.contact), *args,
+                                                        method="newton", tol=tol)
+                    except linear.RelaxationFailed:
+                        pass
+                if pos is None:
+                    pos, point = linear.relax_state(lat.positions(), *args, tol=tol)
             except linear.RelaxationFailed as err:
                 raise SimulationFailed(str(err)) from None
             if not np.all(np.isfinite(pos)):
@@ -111,6 +122,14 @@ class LinearEngine:
         kernel = dense.Packing(m.k, lat.diameter, lat.lx, lat.ly, model.mixing, model.contact)
         point = kernel.at(q.copy())
         return point
+
+
+def _predicted_start(m: Material) -> bool:
+    """Relax from ``granwork.linear.start.predicted``: where the small-packing kernel runs (its
+    table costs one relaxation and 2n gradients per lattice, once per process)."""
+    lat = m.lattice
+    return (2 * m.n <= linear._DENSE_NEWTON_MAX_DOF and m.n <= linear._ALL_PAIRS_MAX_N
+            and lat.ly >= lat.diameter and bool(np.all(m.k > 0)))
 
 
 def _noise_transfer(H, model: Model, m: Material, tracked: list[int]):

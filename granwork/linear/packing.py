@@ -441,12 +441,14 @@ def _dof_vector(value, n: int) -> np.ndarray:
 
 
 def _port_dofs(ports, n2: int):
+    """(ports ``[p]`` as given, the other DOFs ascending)."""
     ports = np.asarray(ports, int).ravel()
-    fixed = np.sort(np.concatenate([2 * ports, 2 * ports + 1]))
-    if len(np.unique(fixed)) != len(fixed):
+    if len(set(ports.tolist())) != len(ports):
         raise ValueError(f"ports must be distinct, got {ports.tolist()}")
-    free = np.setdiff1d(np.arange(n2), fixed)
-    return ports, free
+    keep = np.ones(n2, bool)
+    keep[2 * ports] = False
+    keep[2 * ports + 1] = False
+    return ports, np.flatnonzero(keep)
 
 
 class _Solver:
@@ -502,14 +504,17 @@ def steady_state(H, mass, damping, omega, ports, port_amplitudes) -> np.ndarray:
     return u[:, 0] if up.ndim == 1 else u
 
 
+@functools.lru_cache(maxsize=64)
 def _case_amplitudes(amplitude: float, phase: float) -> np.ndarray:
-    """Port amplitudes ``[3, 4]`` (source, input1, input2) x cases 00, 01, 10, 11.
+    """Port amplitudes ``[3, 4]`` (source, input1, input2) x cases 00, 01, 10, 11 (read-only).
 
     ``phase`` is the phase of input 2 against input 1 and the source (granwork.system.model.Model).
     """
     bits = np.array(CASES, float).T  # [2, 4]
-    return np.vstack([np.full(4, amplitude), amplitude * bits[0],
-                      amplitude * bits[1] * np.exp(1j * phase)]).astype(complex)
+    up = np.vstack([np.full(4, amplitude), amplitude * bits[0],
+                    amplitude * bits[1] * np.exp(1j * phase)]).astype(complex)
+    up.setflags(write=False)
+    return up
 
 
 def steady_state_cases(H, mass, damping, omegas, source, input1, input2, amplitude=1e-3,
@@ -525,7 +530,7 @@ def steady_state_cases(H, mass, damping, omegas, source, input1, input2, amplitu
     ports = [source, input1, input2]
     n = H.shape[0] // 2
     out = np.empty((len(omegas), 4, n, 2), complex)
-    if scipy.sparse.issparse(H):
+    if not isinstance(H, np.ndarray) and scipy.sparse.issparse(H):
         for w, omega in enumerate(omegas):
             out[w] = _Solver(H, mass, damping, omega, ports).solve(up).T.reshape(4, n, 2)
         return out
@@ -547,7 +552,7 @@ def steady_state_cases(H, mass, damping, omegas, source, input1, input2, amplitu
     return out
 
 
-@functools.lru_cache(maxsize=64)
+@functools.lru_cache(maxsize=256)
 def _dense_blocks(n2: int, ports: tuple):
     """(ports, free DOFs, flat indices of the free-free and free-port-x blocks of a ``[n2, n2]``
     matrix), read-only; the ports as given, the free DOFs ascending."""
