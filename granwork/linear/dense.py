@@ -10,7 +10,8 @@ sums run over the pairs in the same order (``np.bincount`` adds sequentially, an
 zeros of the non-touching pairs changes no bit), and the energy sums the compressed contacts
 as packing does. That keeps the relaxation, and every gain downstream, exactly what it was.
 
-Meant for n <= ``packing._ALL_PAIRS_MAX_N`` (the all-pairs list); DOF order ``x0, y0, x1, ...``.
+Meant for n <= ``packing._ALL_PAIRS_MAX_N`` (the all-pairs list, of which only the pairs within
+reach are evaluated: ``DRIFT``); DOF order ``x0, y0, x1, ...``.
 """
 from __future__ import annotations
 
@@ -48,9 +49,35 @@ def layout(n: int):
     return i, j, gi, gj, flat
 
 
+# Pairs evaluated: those within CANDIDATE_REACH of each other at a reference configuration. While
+# no disk has moved by DRIFT (in x or y) from it, no other pair can touch (its distance shrinks by
+# at most 2 sqrt(2) DRIFT); past that the reference moves. The reach leaves out next-nearest
+# lattice neighbours (~1.65 D apart), a fifth of the 435 pairs of 5 x 6 remain. Which superset of
+# the contacts is evaluated changes no bit: the others only add zeros.
+DRIFT = 0.1  # diameters
+CANDIDATE_REACH = 1.0 + 2.0 * np.sqrt(2.0) * DRIFT + 1e-9  # diameters
+
+
+def within_reach(q: np.ndarray, gi: np.ndarray, gj: np.ndarray, lx: float, diameter: float) -> np.ndarray:
+    """Mask ``[..., P]`` of the pairs (DOF index arrays ``gi``, ``gj`` ``[2, P]``) closer than
+    ``CANDIDATE_REACH`` diameters at q ``[..., 2n]`` (minimum image in x)."""
+    dxy = q[..., gj] - q[..., gi]
+    dx = dxy[..., 0, :]
+    dx -= np.rint(dx / lx) * lx
+    dy = dxy[..., 1, :]
+    return dx * dx + dy * dy < (CANDIDATE_REACH * diameter) ** 2
+
+
+def select(sel: np.ndarray, i, j, gi, gj, flat):
+    """The layout arrays of ``layout`` restricted to the pairs ``sel`` (ascending)."""
+    p = len(i)
+    blocks = flat[:16 * p].reshape(4, 4, p)[:, :, sel].ravel()
+    return i[sel], j[sel], gi[:, sel], gj[:, sel], np.concatenate([blocks, flat[16 * p:]])
+
+
 class Point:
     """The contact terms of one configuration (every candidate pair, zero where not touching)."""
-    __slots__ = ("packing", "q", "on", "dx", "dy", "r", "de", "d2e", "bot", "top", "dw", "d2w", "energy",
+    __slots__ = ("packing", "q", "pairs", "on", "dx", "r", "de", "d2e", "bot", "top", "dw", "d2w", "energy",
                  "gradient", "_hessian")
 
     def hessian(self) -> np.ndarray:
@@ -71,16 +98,24 @@ class Packing:
         if not ly >= diameter:  # a disk could then touch both walls; packing handles that case
             raise ValueError(f"dense.Packing needs ly >= diameter, got {ly} < {diameter}")
         self.contact = contact
-        self.i, self.j, self.gi, self.gj, self.flat = layout(n)
-        self.kij = linear.pair_stiffness(self.k[self.i], self.k[self.j], mixing)
+        self._layout = layout(n)
+        i, j = self._layout[:2]
+        kij = linear.pair_stiffness(self.k[i], self.k[j], mixing)
+        # per pair: k_ij and packing._radial's factors, taken out of the loop where the order of
+        # operations allows it (0.5 * k * s * s is (0.5 * k) * s * s, -k * s is (-k) * s)
+        self._per_pair = (kij, 0.5 * kij, -kij, kij / (diameter * diameter))
         self.radius = diameter / 2
-        if contact == "harmonic":
-            # packing._radial's factors, taken out of the loop where the order of operations
-            # allows it: 0.5 * k * s * s is (0.5 * k) * s * s and -k * s is (-k) * s
-            self.half_k, self.neg_k = 0.5 * self.kij, -self.kij
-            self.half_kw, self.neg_kw = 0.5 * self.k, -self.k
-            self.c2 = self.kij / (diameter * diameter)
-            self.c2w = self.k / (self.radius * self.radius)
+        self.half_kw, self.neg_kw = 0.5 * self.k, -self.k
+        self.c2w = self.k / (self.radius * self.radius)
+        self._ref = None
+
+    def _reach(self, q: np.ndarray) -> None:
+        """Evaluate the pairs within reach of q from now on (q the new reference)."""
+        i, j, gi, gj, flat = self._layout
+        sel = np.flatnonzero(within_reach(q, gi, gj, self.lx, self.diameter))
+        self.pairs = select(sel, *self._layout)
+        self.kij, self.half_k, self.neg_k, self.c2 = (v[sel] for v in self._per_pair)
+        self._ref = q.copy()
 
     def at(self, q: np.ndarray) -> Point:
         """Energy, gradient dE/dq ``[2n]`` (and, on demand, the Hessian) at q ``[2n]`` (kept: do
@@ -90,7 +125,11 @@ class Packing:
         p.q = q
         p._hessian = None
         n, lx, ly, cut = self.n, self.lx, self.ly, self.diameter
-        dxy = q[self.gj] - q[self.gi]  # [2, P]: p_j - p_i
+        if self._ref is None or np.abs(q - self._ref).max() >= DRIFT * cut:
+            self._reach(q)
+        p.pairs = pairs = self.pairs
+        _, _, gi, gj, _ = pairs
+        dxy = q[gj] - q[gi]  # [2, P]: p_j - p_i
         dx = dxy[0]
         dx -= np.rint(dx / lx) * lx  # np.round with 0 decimals is rint
         dy = dxy[1]
@@ -122,11 +161,11 @@ class Packing:
             ew, dew, d2w = (np.where(wall, v, 0.0) for v in (ew, dew, d2w))
         # forces as packing.energy_and_forces: sum over i, minus the sum over j, then the walls
         g = (de * dxy / r).ravel()  # x terms of every pair, then the y terms
-        f = np.bincount(self.gi.ravel(), g, 2 * n) - np.bincount(self.gj.ravel(), g, 2 * n)
+        f = np.bincount(gi.ravel(), g, 2 * n) - np.bincount(gj.ravel(), g, 2 * n)
         f[1::2] -= np.where(bot, dew, -dew)
         p.gradient = -f
         p.energy = float(e[on].sum() + np.concatenate([ew[bot], ew[top]]).sum())
-        p.on, p.dx, p.dy, p.r, p.de, p.d2e = on, dxy, None, r, de, d2e
+        p.on, p.dx, p.r, p.de, p.d2e = on, dxy, r, de, d2e
         p.bot, p.top, p.dw, p.d2w = bot, top, dw, d2w
         return p
 
@@ -151,7 +190,7 @@ class Packing:
             np.negative(v[:2], out=v[2:])
             vals[16 * m:] = p.d2w
             n2 = 2 * self.n
-            p._hessian = np.bincount(self.flat, vals, n2 * n2).reshape(n2, n2)
+            p._hessian = np.bincount(p.pairs[4], vals, n2 * n2).reshape(n2, n2)
         return p._hessian
 
     def contacts(self, p: Point):
@@ -161,4 +200,5 @@ class Packing:
         bot, top = np.flatnonzero(p.bot), np.flatnonzero(p.top)
         w = np.concatenate([bot, top])
         sign = np.concatenate([np.ones(len(bot)), -np.ones(len(top))])
-        return (self.i[on], self.j[on], p.dx[0, on], p.dx[1, on], p.r[on]), (w, p.dw[w], sign)
+        i, j = p.pairs[:2]
+        return (i[on], j[on], p.dx[0, on], p.dx[1, on], p.r[on]), (w, p.dw[w], sign)

@@ -16,7 +16,7 @@ from collections import OrderedDict
 import numpy as np
 
 from granwork.errors import SimulationFailed
-from granwork.linear import dense, packing as linear, start
+from granwork.linear import batch, dense, packing as linear, start
 from granwork.system.drive import CASES, Scene, drive_omegas, extras, port_amplitudes, scene_omegas
 from granwork.system.material import Material
 from granwork.system.model import Model, relaxation_tolerance
@@ -35,9 +35,46 @@ class LinearEngine:
         # drive() then has its Hessian and contacts without recomputing them
         self._point: tuple | None = None
 
+    @staticmethod
+    def _key(m: Material, model: Model) -> tuple:
+        return (m.stiffness, m.rows, m.cols, model.mixing, model.contact, model.fire_ftol)
+
+    def prefetch(self, materials, model: Model) -> int:
+        """Relax ``materials`` together (granwork.linear.batch) into this engine's cache, so that
+        their ``relax`` calls are cache hits; returns how many were relaxed. The packings are bit
+        for bit those ``relax`` computes alone (same start, same Newton), so a caller may batch
+        any way it likes (a generation, a worker's share) without changing a result. Only what
+        the batch can do is taken (harmonic contacts, small lattices, Newton converging from the
+        predicted start); ``relax`` does the rest as before."""
+        if model.contact != "harmonic":
+            return 0
+        groups: dict = {}
+        for m in materials:
+            key = self._key(m, model)
+            if key not in self._relaxed and _predicted_start(m):
+                groups.setdefault((m.rows, m.cols), {}).setdefault(key, m)
+        done = 0
+        for todo in groups.values():
+            mats = list(todo.values())[: self._cache_size]
+            lat = mats[0].lattice
+            ks = np.array([m.k for m in mats])
+            starts = np.array([start.predicted(lat, m.k, model.contact) for m in mats])
+            relaxed = batch.relax_many(starts, ks, lat.diameter, lat.lx, lat.ly, model.mixing,
+                                       relaxation_tolerance(model, lat.n))
+            for key, pos in zip(todo, relaxed):
+                if pos is not None and np.all(np.isfinite(pos)):
+                    self._store(key, pos)
+                    done += 1
+        return done
+
+    def _store(self, key: tuple, pos: np.ndarray) -> None:
+        self._relaxed[key] = pos
+        if len(self._relaxed) > self._cache_size:
+            self._relaxed.popitem(last=False)
+
     def relax(self, m: Material, model: Model) -> Packing:
         t0 = time.perf_counter()
-        key = (m.stiffness, m.rows, m.cols, model.mixing, model.contact, model.fire_ftol)
+        key = self._key(m, model)
         if key in self._relaxed:
             self._relaxed.move_to_end(key)
             pos = self._relaxed[key].copy()
@@ -63,9 +100,7 @@ class LinearEngine:
                 raise SimulationFailed("linear relaxation gave non-finite positions")
             if point is not None:
                 self._point = (key, point)
-            self._relaxed[key] = pos
-            if len(self._relaxed) > self._cache_size:
-                self._relaxed.popitem(last=False)
+            self._store(key, pos)
             pos = pos.copy()
         return Packing(relaxed=pos, native=pos, seconds=time.perf_counter() - t0)
 
@@ -116,8 +151,7 @@ class LinearEngine:
         q = np.ascontiguousarray(pos, float).ravel()
         if self._point is not None:
             key, point = self._point
-            if (key == (m.stiffness, m.rows, m.cols, model.mixing, model.contact, model.fire_ftol)
-                    and point.q.tobytes() == q.tobytes()):
+            if key == self._key(m, model) and point.q.tobytes() == q.tobytes():
                 return point
         kernel = dense.Packing(m.k, lat.diameter, lat.lx, lat.ly, model.mixing, model.contact)
         point = kernel.at(q.copy())

@@ -226,30 +226,12 @@ def _newton(q, fun, hess, n, tol, maxiter=60):
     periodic box is lifted by a rank-one term, harmless since the gradient has no component
     along it.
     """
-    tt = _translation_projector(n)
     e, g = fun(q)
     converged = False
     for _ in range(maxiter):
-        h = hess(q)
-        scale = np.abs(np.diag(h)).max()
-        h = h + scale * tt  # a new array: hess may hand out a kept one
-        shift = 0.0
-        while True:
-            # LAPACK's Cholesky directly (what scipy.linalg.cho_factor calls, upper triangle),
-            # without the wrapper's checks: on 60 DOFs they cost as much as the factorisation
-            c, info = _potrf(h + shift * np.eye(2 * n) if shift else h, lower=False, clean=False)
-            if info == 0:
-                break
-            if info < 0:
-                raise ValueError(f"potrf: illegal argument {-info}")
-            if converged:
-                return None
-            shift = 1e-3 * scale if shift == 0.0 else 10 * shift
-            if shift > 1e3 * scale:
-                return None
-        step, info = _potrs(c, -g, lower=False)
-        if info != 0:
-            raise ValueError(f"potrs: illegal argument {-info}")
+        step = _newton_step(hess(q), g, n, converged)
+        if step is None:
+            return None
         if converged:
             return _last_step(fun, q, g, step)
         taken = _line_search(fun, q, e, g, step)
@@ -258,6 +240,31 @@ def _newton(q, fun, hess, n, tol, maxiter=60):
         q, e, g = taken
         converged = np.abs(g).sum() < tol
     return None
+
+
+def _newton_step(h, g, n, converged):
+    """The Newton step ``[2n]`` of ``_newton`` for Hessian h ``[2n, 2n]`` (not modified) and
+    gradient g, or None where the point is rejected (see ``_newton``)."""
+    scale = np.abs(np.diag(h)).max()
+    h = h + scale * _translation_projector(n)
+    shift = 0.0
+    while True:
+        # LAPACK's Cholesky directly (what scipy.linalg.cho_factor calls, upper triangle),
+        # without the wrapper's checks: on 60 DOFs they cost as much as the factorisation
+        c, info = _potrf(h + shift * np.eye(2 * n) if shift else h, lower=False, clean=False)
+        if info == 0:
+            break
+        if info < 0:
+            raise ValueError(f"potrf: illegal argument {-info}")
+        if converged:
+            return None
+        shift = 1e-3 * scale if shift == 0.0 else 10 * shift
+        if shift > 1e3 * scale:
+            return None
+    step, info = _potrs(c, -g, lower=False)
+    if info != 0:
+        raise ValueError(f"potrs: illegal argument {-info}")
+    return step
 
 
 def _line_search(fun, q, e, g, step):

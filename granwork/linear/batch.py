@@ -1,0 +1,166 @@
+"""Many small packings relaxed together, each bit for bit as if alone.
+
+On a 5 x 6 lattice a relaxation is ~5 Newton iterations of a few dozen numpy calls on 435
+pairs: call overhead, not arithmetic. Stacking the materials of a generation ``[b, ...]``
+shares every call among them. Each material's numbers are those of
+``packing.relax_state`` with the kernel of ``granwork.linear.dense`` (the same expressions
+element by element, ``np.bincount`` with per-material offsets so each sum runs in the same
+order, the scalar reductions and the factorisations done per material, and the same Newton
+decisions through ``packing._newton_step``), so a result does not depend on which materials
+shared the batch: serial, workers and a resumed run see the same bits.
+
+Harmonic contacts only (the WCA law goes through ``pow``, whose vector and scalar code paths
+need not agree to the last bit); the all-pairs list (n <= ``packing._ALL_PAIRS_MAX_N``).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from granwork.linear import dense, packing as linear
+
+
+class _Stack:
+    """The dense kernel's energy, gradient and Hessian for ``b`` materials of one lattice."""
+
+    def __init__(self, ks: np.ndarray, diameter: float, lx: float, ly: float, mixing: str):
+        linear._check(mixing, "harmonic")
+        ks = np.asarray(ks, float)
+        self.b, self.n = ks.shape
+        if not ly >= diameter:
+            raise ValueError(f"batch relaxation needs ly >= diameter, got {ly} < {diameter}")
+        self.diameter, self.lx, self.ly, self.radius = float(diameter), float(lx), float(ly), diameter / 2
+        self._layout = dense.layout(self.n)
+        i, j = self._layout[:2]
+        # as dense.Packing, per material (element-wise, so row by row the same numbers)
+        kij = linear.pair_stiffness(ks[:, i], ks[:, j], mixing)
+        self._per_pair = (0.5 * kij, -kij, kij / (diameter * diameter))
+        self.half_kw, self.neg_kw, self.c2w = 0.5 * ks, -ks, ks / (self.radius * self.radius)
+        self._ref = np.full((self.b, 2 * self.n), np.inf)  # per material, as dense.Packing
+
+    def _reach(self, rows: np.ndarray, q: np.ndarray) -> None:
+        """Move the references of the materials that drifted (dense.DRIFT) and evaluate every
+        pair within reach of any reference (a superset of each material's own)."""
+        drifted = np.abs(q - self._ref[rows]).max(axis=1) >= dense.DRIFT * self.diameter
+        if not drifted.any():
+            return
+        self._ref[rows[drifted]] = q[drifted]
+        _, _, gi, gj, _ = self._layout
+        sel = np.flatnonzero(dense.within_reach(self._ref, gi, gj, self.lx, self.diameter).any(axis=0))
+        self.i, self.j, self.gi, self.gj, self.flat = dense.select(sel, *self._layout)
+        self.half_k, self.neg_k, self.c2 = (v[:, sel] for v in self._per_pair)
+
+    def at(self, rows: np.ndarray, q: np.ndarray):
+        """(energies [r], gradients [r, 2n], Hessians [r, 2n, 2n]) of materials ``rows`` at q ``[r, 2n]``."""
+        n, lx, ly, cut, R = self.n, self.lx, self.ly, self.diameter, self.radius
+        b = len(rows)
+        self._reach(rows, q)
+        n2 = 2 * n
+        dxy = q[:, self.gj] - q[:, self.gi]  # [r, 2, P]
+        dx = dxy[:, 0]
+        dx -= np.rint(dx / lx) * lx
+        dy = dxy[:, 1]
+        r2 = dx * dx + dy * dy
+        on = r2 < cut * cut
+        r = np.sqrt(r2)
+        y = q[:, 1::2]
+        bot = y < R
+        y_top = ly - y
+        top = y_top < R
+        dw = np.where(bot, y, y_top)
+        wall = bot | top
+        s = 1.0 - r / cut
+        s *= on
+        e = self.half_k[rows] * s * s
+        de = self.neg_k[rows] * s / cut
+        d2e = self.c2[rows] * on
+        sw = 1.0 - dw / R
+        sw *= wall
+        ew = self.half_kw[rows] * sw * sw
+        dew = self.neg_kw[rows] * sw / R
+        d2w = self.c2w[rows] * wall
+        rb = r[:, None, :]
+        g = (de[:, None, :] * dxy / rb).reshape(b, -1)
+        off = (n2 * np.arange(b))[:, None]
+        f = (np.bincount((self.gi.reshape(1, -1) + off).ravel(), g.ravel(), b * n2)
+             - np.bincount((self.gj.reshape(1, -1) + off).ravel(), g.ravel(), b * n2)).reshape(b, n2)
+        f[:, 1::2] -= np.where(bot, dew, -dew)
+        energy = np.array([float(e[a][on[a]].sum() + np.concatenate([ew[a][bot[a]], ew[a][top[a]]]).sum())
+                           for a in range(b)])
+        # the Hessian, as dense.Packing.hessian
+        nxy = dxy / rb
+        t = de / r
+        kd = d2e[:, None, :] * nxy * nxy + t[:, None, :] * (1 - nxy * nxy)
+        kxy = (d2e - t) * nxy[:, 0] * nxy[:, 1]
+        m = r.shape[1]
+        vals = np.empty((b, 16 * m + n))
+        v = vals[:, :16 * m].reshape(b, 4, 4, m)
+        v[:, 0, 0::3] = kd
+        v[:, 0, 1:3] = kxy[:, None, :]
+        v[:, 1] = v[:, 0]
+        np.negative(v[:, :2], out=v[:, 2:])
+        vals[:, 16 * m:] = d2w
+        bins = (self.flat.reshape(1, -1) + (n2 * n2 * np.arange(b))[:, None]).ravel()
+        hess = np.bincount(bins, vals.ravel(), b * n2 * n2).reshape(b, n2, n2)
+        return energy, -f, hess
+
+
+def relax_many(starts, ks, diameter, lx, ly, mixing="published", tol=None, maxiter=60) -> list:
+    """Damped Newton (``packing._newton``) from each start ``[b, n, 2]`` for stiffnesses ``ks``
+    ``[b, n]``, harmonic contacts: a list of b relaxed positions ``[n, 2]``, None where Newton
+    fails (the caller then takes ``packing.relax``'s fallbacks)."""
+    starts = np.asarray(starts, float)
+    b, n = starts.shape[:2]
+    if tol is None:
+        tol = 1e-11 * max(1.0, n / 30)
+    stack = _Stack(ks, diameter, lx, ly, mixing)
+    q = starts.reshape(b, 2 * n).copy()
+    e, g, h = stack.at(np.arange(b), q)
+    q, e, g, h = list(q), list(e), list(g), list(h)
+    converged = [False] * b
+    iters = [0] * b
+    out: list = [None] * b
+    active = list(range(b))
+    while active:
+        # one Newton step per active material, then its trial points evaluated together
+        trial, kind, steps, alpha = [], [], {}, {}
+        for a in active:
+            if iters[a] == maxiter:
+                continue
+            iters[a] += 1
+            step = linear._newton_step(h[a], g[a], n, converged[a])
+            if step is None:
+                continue
+            steps[a] = step
+            if converged[a]:
+                trial.append((a, q[a] + step))
+                kind.append("last")
+            else:
+                alpha[a] = 1.0
+                trial.append((a, q[a] + 1.0 * step))
+                kind.append("search")
+        active = []
+        while trial:
+            rows = np.array([a for a, _ in trial])
+            e2, g2, h2 = stack.at(rows, np.array([x for _, x in trial]))
+            again, again_kind = [], []
+            for (a, x), kd, ea, ga, ha in zip(trial, kind, e2, g2, h2):
+                if kd == "last":  # packing._last_step
+                    out[a] = (x if np.abs(ga).sum() <= np.abs(g[a]).sum() else q[a]).reshape(n, 2)
+                    continue
+                # packing._line_search
+                s, al = steps[a], alpha[a]
+                if ea <= e[a] + 1e-4 * al * (g[a] @ s) or (
+                        abs(ea - e[a]) <= 1e-10 * abs(e[a]) and np.abs(ga).sum() < np.abs(g[a]).sum()):
+                    q[a], e[a], g[a], h[a] = x, float(ea), ga, ha
+                    converged[a] = np.abs(ga).sum() < tol
+                    active.append(a)
+                    continue
+                al *= 0.5
+                if al < 1e-8:
+                    continue
+                alpha[a] = al
+                again.append((a, q[a] + al * s))
+                again_kind.append("search")
+            trial, kind = again, again_kind
+        active.sort()
+    return out
