@@ -1,0 +1,141 @@
+"""The fast paths of the linear engine against the plain ones: the small-packing kernel
+(granwork.linear.dense) bit for bit against packing's functions, the batched relaxation
+(granwork.linear.batch) bit for bit against single ones, and the genome-determined start
+(granwork.linear.start) landing on the lattice start's minimum."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from granwork.evaluation import evaluate
+from granwork.linear import batch, dense, packing as L, start
+from granwork.linear.engine import LinearEngine
+from granwork.system.geometry import Lattice
+from granwork.system.material import from_dict
+from granwork.system.model import Model, relaxation_tolerance
+
+LAT = Lattice(5, 6)
+
+
+def _materials(count: int, seed: int, lat: Lattice = LAT):
+    """Random materials as bench speed draws them (stiffness on the 0.1 grid of [1, 10])."""
+    rng = np.random.default_rng(seed)
+    n = lat.n
+    allowed = [i for i in range(n) if i not in (lat.default_source, lat.default_output)]
+    out = []
+    for _ in range(count):
+        i1, i2 = rng.choice(allowed, 2, replace=False)
+        out.append(from_dict({"stiffness": np.round(rng.uniform(1, 10, n), 1).tolist(), "input1": int(i1),
+                              "input2": int(i2), "rows": lat.rows, "cols": lat.cols}))
+    return out
+
+
+def _same(a, b) -> bool:
+    return np.asarray(a).tobytes() == np.asarray(b).tobytes()
+
+
+@pytest.mark.parametrize("contact", L.CONTACTS)
+@pytest.mark.parametrize("mixing", L.MIXINGS)
+def test_kernel_is_bit_identical_to_packing(contact, mixing):
+    rng = np.random.default_rng(0)
+    lat = LAT
+    for m in _materials(6, 1):
+        k = m.k.copy()
+        k[[1, 2]] = k[0]  # equal neighbours: the published k_ij = k_i branch
+        kernel = dense.Packing(k, lat.diameter, lat.lx, lat.ly, mixing, contact)
+        q0 = lat.positions() + rng.normal(scale=2e-3, size=(lat.n, 2))
+        q0[::4, 0] += lat.lx  # unwrapped images (minimum image in x)
+        # far moves re-anchor the pairs in reach; every point must still agree to the bit
+        for shift in (0.0, 0.05 * lat.diameter, 0.3 * lat.diameter):
+            pos = q0 + shift * rng.normal(size=q0.shape) * (shift > 0)
+            p = kernel.at(pos.ravel().copy())
+            e, f = L.energy_and_forces(pos, k, lat.diameter, lat.lx, lat.ly, mixing, contact)
+            assert p.energy == e
+            assert _same(p.gradient, -f.ravel())
+            assert _same(p.hessian(), L.hessian(pos, k, lat.diameter, lat.lx, lat.ly, mixing, contact))
+            pairs, walls = p.contacts()
+            want = L.contacts(pos, lat.diameter, lat.lx, lat.ly)
+            assert all(_same(a, b) for a, b in zip(pairs, want))
+            assert all(_same(a, b) for a, b in zip(walls, L._wall_contacts(pos, lat.diameter, lat.ly)))
+
+
+def test_pairs_out_of_reach_cannot_touch():
+    """The drift bound: a pair left out at the reference stays apart while no disk has moved by
+    DRIFT in x or y, whatever the pair's direction (the diagonal one is the worst)."""
+    d, lx = LAT.diameter, LAT.lx
+    gi, gj = np.array([[0], [1]]), np.array([[2], [3]])  # one pair: disks 0 and 1
+    drift = dense.DRIFT * d * (1 - 1e-12)
+    for angle in np.linspace(0, np.pi, 37):
+        u = np.array([np.cos(angle), np.sin(angle)])
+        for gap in (1.0, 1.0 + 1e-7, 1.01):  # at the reach, then just beyond it
+            ref = np.concatenate([[1.0, 1.0], [1.0, 1.0] + gap * dense.CANDIDATE_REACH * d * u])
+            if dense.within_reach(ref, gi, gj, lx, d)[0]:
+                continue
+            # both disks moved towards each other by the most a component bound allows
+            step = drift * np.sign(np.round(u, 12))
+            moved = ref + np.concatenate([step, -step])
+            assert np.hypot(*(moved[2:] - moved[:2])) >= d
+    # and on the lattice most pairs are out of reach: the point of it
+    _, _, gi, gj, _ = dense.layout(LAT.n)
+    assert (~dense.within_reach(LAT.positions().ravel(), gi, gj, lx, d)).mean() > 0.7
+
+
+@pytest.mark.parametrize("mixing", L.MIXINGS)
+def test_batched_relaxations_equal_single_ones_bit_for_bit(mixing):
+    lat = LAT
+    model = Model()
+    mats = _materials(24, 3)
+    tol = relaxation_tolerance(model, lat.n)
+    starts = np.array([start.predicted(lat, m.k) for m in mats])
+    ks = np.array([m.k for m in mats])
+    together = batch.relax_many(starts, ks, lat.diameter, lat.lx, lat.ly, mixing, tol)
+    # batch composition must not matter either: the odd ones again, alone
+    odd = batch.relax_many(starts[1::2], ks[1::2], lat.diameter, lat.lx, lat.ly, mixing, tol)
+    for a, m in enumerate(mats):
+        alone, _ = L.relax_state(starts[a], m.k, lat.diameter, lat.lx, lat.ly, mixing, method="newton", tol=tol)
+        assert together[a] is not None and _same(together[a], alone)
+        if a % 2:
+            assert _same(odd[a // 2], alone)
+
+
+def test_prefetch_gives_the_evaluations_of_a_plain_engine():
+    model = Model()
+    mats = _materials(12, 4) + _materials(2, 5, Lattice(10, 10))  # 10 x 10: not batched, still evaluated
+    fetched = LinearEngine()
+    assert fetched.prefetch(mats, model) == 12
+    plain = LinearEngine()
+    for m in mats:
+        a, b = evaluate(m, model, [10.0, 20.0], fetched), evaluate(m, model, [10.0, 20.0], plain)
+        assert a.ok and b.ok
+        assert _same(a.relaxed, b.relaxed)
+        assert all(_same(a.gains[w], b.gains[w]) for w in (10.0, 20.0))
+
+
+def test_predicted_start_lands_on_the_lattice_start_minimum():
+    """The start moves the result only in the round-off: gains within 1e-12 of the lattice start's."""
+    lat = LAT
+    model = Model()
+    tol = relaxation_tolerance(model, lat.n)
+    worst = 0.0
+    for m in _materials(20, 6):
+        args = (m.k, lat.diameter, lat.lx, lat.ly, model.mixing, model.contact)
+        from_start = L.relax(start.predicted(lat, m.k), *args, method="newton", tol=tol)
+        from_lattice = L.relax(lat.positions(), *args, tol=tol)
+        g = [L.linear_gains(p, m.k, lat.diameter, lat.lx, lat.ly, m.source_index, m.input1, m.input2,
+                            m.output_index, [10.0, 20.0]) for p in (from_start, from_lattice)]
+        worst = max(worst, float(np.max(np.abs(g[0] / g[1] - 1))))
+        assert np.abs(from_start - from_lattice).max() < 1e-12
+    assert worst < 1e-12
+
+
+def test_predicted_start_is_a_function_of_the_genome():
+    lat = LAT
+    k = _materials(1, 7)[0].k
+    first = start.predicted(lat, k)
+    start.table.cache_clear()  # a new process builds the table again: the same bits
+    assert _same(start.predicted(lat, k), first)
+    # the minimum depends on the ratios only, and so does the start (to the round-off of log)
+    assert np.abs(start.predicted(lat, 3.0 * k) - first).max() < 1e-14
+    # a start closer than the lattice: fewer Newton iterations on average
+    assert np.abs(first - L.relax(lat.positions(), k, lat.diameter, lat.lx, lat.ly)).max() < \
+        np.abs(lat.positions() - L.relax(lat.positions(), k, lat.diameter, lat.lx, lat.ly)).max()
