@@ -50,7 +50,8 @@ class _Stack:
         self.half_k, self.neg_k, self.c2 = (v[:, sel] for v in self._per_pair)
 
     def at(self, rows: np.ndarray, q: np.ndarray):
-        """(energies [r], gradients [r, 2n], Hessians [r, 2n, 2n]) of materials ``rows`` at q ``[r, 2n]``."""
+        """(energies [r], gradients [r, 2n], the Hessians lifted as ``packing._lift``'s: r pairs
+        (scale, [2n, 2n])) of materials ``rows`` at q ``[r, 2n]``."""
         n, lx, ly, cut, R = self.n, self.lx, self.ly, self.diameter, self.radius
         b = len(rows)
         self._reach(rows, q)
@@ -101,7 +102,8 @@ class _Stack:
         vals[:, 16 * m:] = d2w
         bins = (self.flat.reshape(1, -1) + (n2 * n2 * np.arange(b))[:, None]).ravel()
         hess = np.bincount(bins, vals.ravel(), b * n2 * n2).reshape(b, n2, n2)
-        return energy, -f, hess
+        scale, lifted = linear._lift(hess, n)
+        return energy, -f, list(zip(scale, lifted))
 
 
 def relax_many(starts, ks, diameter, lx, ly, mixing="published", tol=None, maxiter=60) -> list:
@@ -115,7 +117,7 @@ def relax_many(starts, ks, diameter, lx, ly, mixing="published", tol=None, maxit
     stack = _Stack(ks, diameter, lx, ly, mixing)
     q = starts.reshape(b, 2 * n).copy()
     e, g, h = stack.at(np.arange(b), q)
-    q, e, g, h = list(q), list(e), list(g), list(h)
+    q, e, g = list(q), list(e), list(g)
     converged = [False] * b
     iters = [0] * b
     out: list = [None] * b
@@ -127,7 +129,7 @@ def relax_many(starts, ks, diameter, lx, ly, mixing="published", tol=None, maxit
             if iters[a] == maxiter:
                 continue
             iters[a] += 1
-            step = linear._newton_step(h[a], g[a], n, converged[a])
+            step = linear._newton_step(None, g[a], n, converged[a], lifted=h[a])
             if step is None:
                 continue
             steps[a] = step

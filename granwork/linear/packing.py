@@ -242,11 +242,11 @@ def _newton(q, fun, hess, n, tol, maxiter=60):
     return None
 
 
-def _newton_step(h, g, n, converged):
+def _newton_step(h, g, n, converged, lifted=None):
     """The Newton step ``[2n]`` of ``_newton`` for Hessian h ``[2n, 2n]`` (not modified) and
-    gradient g, or None where the point is rejected (see ``_newton``)."""
-    scale = np.abs(np.diag(h)).max()
-    h = h + scale * _translation_projector(n)
+    gradient g, or None where the point is rejected (see ``_newton``). ``lifted``: ``(scale,
+    h + scale t t^T)`` when the caller has it (``_lift``)."""
+    scale, h = _lift(h, n) if lifted is None else lifted
     shift = 0.0
     while True:
         # LAPACK's Cholesky directly (what scipy.linalg.cho_factor calls, upper triangle),
@@ -265,6 +265,16 @@ def _newton_step(h, g, n, converged):
     if info != 0:
         raise ValueError(f"potrs: illegal argument {-info}")
     return step
+
+
+def _lift(h, n):
+    """(scale, h + scale t t^T): the largest |diagonal| and h with the rigid x translation lifted;
+    for a stack ``[b, 2n, 2n]`` element-wise the same, matrix by matrix."""
+    if h.ndim == 2:
+        scale = np.abs(np.diag(h)).max()
+        return scale, h + scale * _translation_projector(n)
+    scale = np.abs(np.diagonal(h, axis1=1, axis2=2)).max(axis=1)
+    return scale, h + scale[:, None, None] * _translation_projector(n)
 
 
 def _line_search(fun, q, e, g, step):
