@@ -92,10 +92,14 @@ def test_batched_relaxations_equal_single_ones_bit_for_bit(mixing):
     # batch composition must not matter either: the odd ones again, alone
     odd = batch.relax_many(starts[1::2], ks[1::2], lat.diameter, lat.lx, lat.ly, mixing, tol)
     for a, m in enumerate(mats):
-        alone, _ = L.relax_state(starts[a], m.k, lat.diameter, lat.lx, lat.ly, mixing, method="newton", tol=tol)
-        assert together[a] is not None and _same(together[a], alone)
+        alone, point = L.relax_state(starts[a], m.k, lat.diameter, lat.lx, lat.ly, mixing, method="newton", tol=tol)
+        pos, there = together[a]
+        assert pos is not None and _same(pos, alone)
+        # the batch's point at the result: the drive's Hessian and contacts, as the kernel's
+        assert _same(there.hessian(), point.hessian())
+        assert all(_same(x, y) for x, y in zip(sum(there.contacts(), ()), sum(point.contacts(), ())))
         if a % 2:
-            assert _same(odd[a // 2], alone)
+            assert _same(odd[a // 2][0], alone)
 
 
 def test_prefetch_gives_the_evaluations_of_a_plain_engine():

@@ -80,10 +80,13 @@ def batch_materials(count: int, seed: int) -> list[Material]:
 
 
 def speed(model: Model, engine_name: str, count: int, omegas: list[float], seed: int = 0,
-          in_evolution: bool = False) -> dict:
+          in_evolution: bool = False, generation: int = 0) -> dict:
     """Time per material of one engine. ``in_evolution``: the materials are a mutation chain
     (``mutation_chain``, after its random start) instead of independent ones, which is what an
-    evolution feeds the engine."""
+    evolution feeds the engine. ``generation`` (linear engine): the chain is taken in batches of
+    that many materials, each relaxed together first (``LinearEngine.prefetch``, what a loop that
+    hands the engine a generation at a time gets); a material's time is then its share of its
+    batch's prefetch plus its own evaluation. CPU time (this process's) is kept beside wall time."""
     engine = make_engine(engine_name)
     if in_evolution:
         start = 50
@@ -92,42 +95,55 @@ def speed(model: Model, engine_name: str, count: int, omegas: list[float], seed:
     else:
         mats = batch_materials(count + 1, seed)
         skip = 1  # the first pays for the LAMMPS start-up
-    times, failed = [], 0
+    times, cpus, failed = [], [], 0
+    share = (0.0, 0.0)
     for i, m in enumerate(mats):
-        t0 = time.perf_counter()
+        if generation and (i - skip) % generation == 0 and i >= skip:
+            t0, c0 = time.perf_counter(), time.process_time()
+            chunk = mats[i:i + generation]
+            engine.prefetch(chunk, model.for_omegas(m.lattice, omegas))
+            share = ((time.perf_counter() - t0) / len(chunk), (time.process_time() - c0) / len(chunk))
+        t0, c0 = time.perf_counter(), time.process_time()
         ev = evaluate(m, model, omegas, engine)
-        dt = time.perf_counter() - t0
+        dt, dc = time.perf_counter() - t0, time.process_time() - c0
         failed += not ev.ok
         if i >= skip:
-            times.append(dt)
+            times.append(dt + share[0])
+            cpus.append(dc + share[1])
     errors = []
     for m, ref in reference_materials():
         ev = evaluate(m, model, [w for w in omegas if w in ref], engine)
         for w in ev.gains:
             errors.append(np.max(np.abs(ev.gains[w] / ref[w] - 1)))
     t = np.array(times)
-    label = engine_name + (" (evolution)" if in_evolution else "")
-    return {"engine": engine_name, "label": label, "in_evolution": in_evolution,
+    label = engine_name + (" (evolution)" if in_evolution else "") + (f" (batches of {generation})" if generation else "")
+    return {"engine": engine_name, "label": label, "in_evolution": in_evolution, "generation": generation,
             "materials": len(times), "omegas": omegas, "failed": failed, "mean_s": float(np.mean(t)),
-            "median_s": float(np.median(t)), "q25_s": float(np.percentile(t, 25)),
+            "median_s": float(np.median(t)), "median_cpu_s": float(np.median(cpus)),
+            "q25_s": float(np.percentile(t, 25)),
             "q75_s": float(np.percentile(t, 75)),
             "max_rel_error_vs_published": float(max(errors)) if errors else None,
             "speedup_vs_published": PUBLISHED_SECONDS * len(omegas) / float(np.median(t))}
 
 
 def format_speed(rows: list[dict]) -> str:
-    head = (f"{'engine':30s} {'omegas':>8s} {'n':>4s} {'median s':>10s} {'q25-q75 s':>17s} {'mean s':>8s} "
+    head = (f"{'engine':42s} {'omegas':>8s} {'n':>4s} {'median s':>10s} {'cpu s':>8s} {'q25-q75 s':>17s} {'mean s':>8s} "
             f"{'x published':>11s} {'max |rel err| vs published gains':>33s}")
     lines = [head, "-" * len(head)]
     for r in rows:
         err = "n/a" if r["max_rel_error_vs_published"] is None else f"{r['max_rel_error_vs_published']:.2e}"
-        lines.append(f"{r.get('label', r['engine']):30s} {','.join(f'{w:g}' for w in r['omegas']):>8s} "
-                     f"{r['materials']:4d} {r['median_s']:10.4f} {r['q25_s']:8.4f}-{r['q75_s']:<8.4f} {r['mean_s']:8.4f} "
+        cpu = r.get("median_cpu_s")
+        lines.append(f"{r.get('label', r['engine']):42s} {','.join(f'{w:g}' for w in r['omegas']):>8s} "
+                     f"{r['materials']:4d} {r['median_s']:10.5f} {'' if cpu is None else format(cpu, '8.5f'):>8s} "
+                     f"{r['q25_s']:8.4f}-{r['q75_s']:<8.4f} {r['mean_s']:8.4f} "
                      f"{r['speedup_vs_published']:11.0f} {err:>33s}")
     lines.append(f"published simulator: {PUBLISHED_SECONDS} s per material and omega (measured on this machine kind)")
     if any(r.get("in_evolution") for r in rows):
         lines.append("(evolution): a mutation chain (each material a mutation of one of the last 50, as in a run; "
                      "the 50 random ones first are not timed)")
+    if any(r.get("generation") for r in rows):
+        lines.append("(batches of G): the chain relaxed G at a time first (LinearEngine.prefetch, bit-identical "
+                     "packings), each material charged its share of that")
     return "\n".join(lines)
 
 

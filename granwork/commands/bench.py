@@ -104,6 +104,8 @@ def run(args) -> int:
     rows = [bench.speed(model, e, args.materials, args.omegas, args.seed) for e in engines]
     if "linear" in engines:  # what an evolution feeds the linear engine: a mutation chain
         rows.append(bench.speed(model, "linear", args.materials, args.omegas, args.seed, in_evolution=True))
+        rows.append(bench.speed(model, "linear", args.materials, args.omegas, args.seed, in_evolution=True,
+                                generation=50))  # a loop handing the engine a generation (prefetch)
     if args.json:
         for r in rows:
             print(json.dumps(r))

@@ -103,24 +103,35 @@ class _Stack:
         bins = (self.flat.reshape(1, -1) + (n2 * n2 * np.arange(b))[:, None]).ravel()
         hess = np.bincount(bins, vals.ravel(), b * n2 * n2).reshape(b, n2, n2)
         scale, lifted = linear._lift(hess, n)
-        return energy, -f, list(zip(scale, lifted))
+        pairs = (self.i, self.j, self.gi, self.gj, self.flat)
+
+        def point(a: int, qa: np.ndarray) -> dense.Point:
+            """Row a as the dense kernel's point (its Hessian and contacts, for the drive)."""
+            p = dense.Point()
+            p.packing, p.q, p.pairs, p.energy, p.gradient, p._hessian = None, qa, pairs, energy[a], -f[a], hess[a]
+            p.on, p.dx, p.r, p.de, p.d2e = on[a], dxy[a], r[a], de[a], d2e[a]
+            p.bot, p.top, p.dw, p.d2w = bot[a], top[a], dw[a], d2w[a]
+            return p
+
+        return energy, -f, list(zip(scale, lifted)), point
 
 
 def relax_many(starts, ks, diameter, lx, ly, mixing="published", tol=None, maxiter=60) -> list:
     """Damped Newton (``packing._newton``) from each start ``[b, n, 2]`` for stiffnesses ``ks``
-    ``[b, n]``, harmonic contacts: a list of b relaxed positions ``[n, 2]``, None where Newton
-    fails (the caller then takes ``packing.relax``'s fallbacks)."""
+    ``[b, n]``, harmonic contacts: a list of b ``(relaxed positions [n, 2], dense.Point there)``,
+    ``(None, None)`` where Newton fails (the caller then takes ``packing.relax``'s fallbacks)."""
     starts = np.asarray(starts, float)
     b, n = starts.shape[:2]
     if tol is None:
         tol = 1e-11 * max(1.0, n / 30)
     stack = _Stack(ks, diameter, lx, ly, mixing)
     q = starts.reshape(b, 2 * n).copy()
-    e, g, h = stack.at(np.arange(b), q)
+    e, g, h, point = stack.at(np.arange(b), q)
     q, e, g = list(q), list(e), list(g)
+    here = [(point, a) for a in range(b)]  # where each material's current point was evaluated
     converged = [False] * b
     iters = [0] * b
-    out: list = [None] * b
+    out: list = [(None, None)] * b
     active = list(range(b))
     while active:
         # one Newton step per active material, then its trial points evaluated together
@@ -143,17 +154,21 @@ def relax_many(starts, ks, diameter, lx, ly, mixing="published", tol=None, maxit
         active = []
         while trial:
             rows = np.array([a for a, _ in trial])
-            e2, g2, h2 = stack.at(rows, np.array([x for _, x in trial]))
+            e2, g2, h2, point = stack.at(rows, np.array([x for _, x in trial]))
             again, again_kind = [], []
-            for (a, x), kd, ea, ga, ha in zip(trial, kind, e2, g2, h2):
+            for row, ((a, x), kd, ea, ga, ha) in enumerate(zip(trial, kind, e2, g2, h2)):
                 if kd == "last":  # packing._last_step
-                    out[a] = (x if np.abs(ga).sum() <= np.abs(g[a]).sum() else q[a]).reshape(n, 2)
+                    if np.abs(ga).sum() <= np.abs(g[a]).sum():
+                        out[a] = (x.reshape(n, 2), point(row, x))
+                    else:
+                        out[a] = (q[a].reshape(n, 2), here[a][0](here[a][1], q[a]))
                     continue
                 # packing._line_search
                 s, al = steps[a], alpha[a]
                 if ea <= e[a] + 1e-4 * al * (g[a] @ s) or (
                         abs(ea - e[a]) <= 1e-10 * abs(e[a]) and np.abs(ga).sum() < np.abs(g[a]).sum()):
                     q[a], e[a], g[a], h[a] = x, float(ea), ga, ha
+                    here[a] = (point, row)
                     converged[a] = np.abs(ga).sum() < tol
                     active.append(a)
                     continue

@@ -81,10 +81,18 @@ class Point:
                  "gradient", "_hessian")
 
     def hessian(self) -> np.ndarray:
-        return self.packing.hessian(self)
+        """The Hessian ``[2n, 2n]`` here (computed once; do not modify it)."""
+        return self._hessian if self._hessian is not None else self.packing.hessian(self)
 
     def contacts(self):
-        return self.packing.contacts(self)
+        """``packing.contacts`` and ``packing._wall_contacts`` here: ``(i, j, dx, dy, r)`` and
+        ``(w, d, sign)``, in their orders."""
+        on = self.on
+        bot, top = np.flatnonzero(self.bot), np.flatnonzero(self.top)
+        w = np.concatenate([bot, top])
+        sign = np.concatenate([np.ones(len(bot)), -np.ones(len(top))])
+        i, j = self.pairs[:2]
+        return (i[on], j[on], self.dx[0, on], self.dx[1, on], self.r[on]), (w, self.dw[w], sign)
 
 
 class Packing:
@@ -194,11 +202,5 @@ class Packing:
         return p._hessian
 
     def contacts(self, p: Point):
-        """``packing.contacts`` and ``packing._wall_contacts`` at ``p``: ``(i, j, dx, dy, r)`` and
-        ``(w, d, sign)``, in their orders."""
-        on = p.on
-        bot, top = np.flatnonzero(p.bot), np.flatnonzero(p.top)
-        w = np.concatenate([bot, top])
-        sign = np.concatenate([np.ones(len(bot)), -np.ones(len(top))])
-        i, j = p.pairs[:2]
-        return (i[on], j[on], p.dx[0, on], p.dx[1, on], p.r[on]), (w, p.dw[w], sign)
+        """``p.contacts()``."""
+        return p.contacts()

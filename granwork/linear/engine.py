@@ -34,6 +34,7 @@ class LinearEngine:
         # the small-packing kernel's state at the last relaxed packing (granwork.linear.dense):
         # drive() then has its Hessian and contacts without recomputing them
         self._point: tuple | None = None
+        self._prefetched: dict = {}  # key -> that point, for the packings prefetch() relaxed
 
     @staticmethod
     def _key(m: Material, model: Model) -> tuple:
@@ -48,6 +49,7 @@ class LinearEngine:
         predicted start); ``relax`` does the rest as before."""
         if model.contact != "harmonic":
             return 0
+        self._prefetched.clear()  # the points of the last batch only: a generation's worth of memory
         groups: dict = {}
         for m in materials:
             key = self._key(m, model)
@@ -61,9 +63,10 @@ class LinearEngine:
             starts = np.array([start.predicted(lat, m.k, model.contact) for m in mats])
             relaxed = batch.relax_many(starts, ks, lat.diameter, lat.lx, lat.ly, model.mixing,
                                        relaxation_tolerance(model, lat.n))
-            for key, pos in zip(todo, relaxed):
+            for key, (pos, point) in zip(todo, relaxed):
                 if pos is not None and np.all(np.isfinite(pos)):
                     self._store(key, pos)
+                    self._prefetched[key] = point
                     done += 1
         return done
 
@@ -78,6 +81,8 @@ class LinearEngine:
         if key in self._relaxed:
             self._relaxed.move_to_end(key)
             pos = self._relaxed[key].copy()
+            if key in self._prefetched:
+                self._point = (key, self._prefetched.pop(key))
         else:
             lat = m.lattice
             tol = relaxation_tolerance(model, m.n)
