@@ -546,30 +546,31 @@ def steady_state_cases(H, mass, damping, omegas, source, input1, input2, amplitu
     up = _case_amplitudes(amplitude, phase)
     ports = [source, input1, input2]
     n = H.shape[0] // 2
-    out = np.empty((len(omegas), 4, n, 2), complex)
     if not isinstance(H, np.ndarray) and scipy.sparse.issparse(H):
+        out = np.empty((len(omegas), 4, n, 2), complex)
         for w, omega in enumerate(omegas):
             out[w] = _Solver(H, mass, damping, omega, ports).solve(up).T.reshape(4, n, 2)
         return out
     # dense: _Solver's arithmetic (bit for bit) with the blocks taken once for every frequency
-    ports, free, ff, fp = _dense_blocks(2 * n, (int(source), int(input1), int(input2)))
+    key = (2 * n, (int(source), int(input1), int(input2)))
+    # cached where it pays (a few ms per material) and stays small (64 x 25 kB at 5 x 6)
+    ports, free, ff, fp = _dense_blocks(*key) if 2 * n <= _DENSE_NEWTON_MAX_DOF else _dense_blocks.__wrapped__(*key)
     h = np.ascontiguousarray(H, float).ravel()
     nf = len(free)
     hff = h.take(ff).reshape(nf, nf)
     rhs = -(h.take(fp).reshape(nf, len(ports)) @ up)
     m = _dof_vector(mass, n)[free]
     b = _dof_vector(damping, n)[free]
+    out = np.zeros((len(omegas), 4, 2 * n), complex)  # [w, case, DOF]; a port's y stays 0
+    out[:, :, 2 * ports] = up.T
     for w, omega in enumerate(omegas):
         a = hff.astype(complex)
-        a.flat[:: nf + 1] += -omega * omega * m + 1j * omega * b
-        u = np.zeros((2 * n, up.shape[1]), complex)
-        u[free] = np.linalg.solve(a, rhs)
-        u[2 * ports] = up
-        out[w] = u.T.reshape(4, n, 2)
-    return out
+        a.reshape(-1)[:: nf + 1] += -omega * omega * m + 1j * omega * b
+        out[w][:, free] = np.linalg.solve(a, rhs).T
+    return out.reshape(len(omegas), 4, n, 2)
 
 
-@functools.lru_cache(maxsize=256)
+@functools.lru_cache(maxsize=64)
 def _dense_blocks(n2: int, ports: tuple):
     """(ports, free DOFs, flat indices of the free-free and free-port-x blocks of a ``[n2, n2]``
     matrix), read-only; the ports as given, the free DOFs ascending."""
