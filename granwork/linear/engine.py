@@ -7,6 +7,11 @@ at omega 10 and 20). Same contract as the LAMMPS engine (``granwork.system.state
 copy's trace is the exact phasor at each frequency of its drive (superposition: a summed drive's
 response at w_j is the response to the w_j term), or, with noise on the ports, the time series
 of the steady state plus the causal linear response to the noise.
+
+Cost (5 x 6): the relaxation starts from a genome-determined prediction (granwork.linear.start)
+and runs on the small-packing kernel (granwork.linear.dense); the drive reuses the relaxation's
+Hessian and contacts. A caller holding many materials (a generation) can ``prefetch`` them: one
+batched relaxation (granwork.linear.batch), bit for bit the single ones.
 """
 from __future__ import annotations
 
