@@ -7,6 +7,11 @@ at omega 10 and 20). Same contract as the LAMMPS engine (``granwork.system.state
 copy's trace is the exact phasor at each frequency of its drive (superposition: a summed drive's
 response at w_j is the response to the w_j term), or, with noise on the ports, the time series
 of the steady state plus the causal linear response to the noise.
+
+Cost (5 x 6): the relaxation starts from a genome-determined prediction (granwork.linear.start)
+and runs on the small-packing kernel (granwork.linear.dense); the drive reuses the relaxation's
+Hessian and contacts. A caller holding many materials (a generation) can ``prefetch`` them: one
+batched relaxation (granwork.linear.batch), bit for bit the single ones.
 """
 from __future__ import annotations
 
@@ -16,7 +21,7 @@ from collections import OrderedDict
 import numpy as np
 
 from granwork.errors import SimulationFailed
-from granwork.linear import packing as linear
+from granwork.linear import batch, dense, packing as linear, start
 from granwork.system.drive import CASES, Scene, drive_omegas, extras, port_amplitudes, scene_omegas
 from granwork.system.material import Material
 from granwork.system.model import Model, relaxation_tolerance
@@ -31,25 +36,81 @@ class LinearEngine:
         # paper's mutations move an input, and their children reuse the parent's relaxation.
         self._relaxed: OrderedDict[tuple, np.ndarray] = OrderedDict()
         self._cache_size = cache_size
+        # the small-packing kernel's state at the last relaxed packing (granwork.linear.dense):
+        # drive() then has its Hessian and contacts without recomputing them
+        self._point: tuple | None = None
+        self._prefetched: dict = {}  # key -> that point, for the packings prefetch() relaxed
+
+    @staticmethod
+    def _key(m: Material, model: Model) -> tuple:
+        return (m.stiffness, m.rows, m.cols, model.mixing, model.contact, model.fire_ftol)
+
+    def prefetch(self, materials, model: Model) -> int:
+        """Relax ``materials`` together (granwork.linear.batch) into this engine's cache, so that
+        their ``relax`` calls are cache hits; returns how many were relaxed. The packings are bit
+        for bit those ``relax`` computes alone (same start, same Newton), so a caller may batch
+        any way it likes (a generation, a worker's share) without changing a result. Only what
+        the batch can do is taken (harmonic contacts, small lattices, Newton converging from the
+        predicted start); ``relax`` does the rest as before."""
+        if model.contact != "harmonic":
+            return 0
+        self._prefetched.clear()  # the points of the last batch only: a generation's worth of memory
+        groups: dict = {}
+        for m in materials:
+            key = self._key(m, model)
+            if key not in self._relaxed and _predicted_start(m):
+                groups.setdefault((m.rows, m.cols), {}).setdefault(key, m)
+        done = 0
+        for todo in groups.values():
+            mats = list(todo.values())[: self._cache_size]
+            lat = mats[0].lattice
+            ks = np.array([m.k for m in mats])
+            starts = np.array([start.predicted(lat, m.k, model.contact) for m in mats])
+            relaxed = batch.relax_many(starts, ks, lat.diameter, lat.lx, lat.ly, model.mixing,
+                                       relaxation_tolerance(model, lat.n))
+            for key, (pos, point) in zip(todo, relaxed):
+                if pos is not None and np.all(np.isfinite(pos)):
+                    self._store(key, pos)
+                    self._prefetched[key] = point
+                    done += 1
+        return done
+
+    def _store(self, key: tuple, pos: np.ndarray) -> None:
+        self._relaxed[key] = pos
+        if len(self._relaxed) > self._cache_size:
+            self._relaxed.popitem(last=False)
 
     def relax(self, m: Material, model: Model) -> Packing:
         t0 = time.perf_counter()
-        key = (m.stiffness, m.rows, m.cols, model.mixing, model.contact, model.fire_ftol)
+        key = self._key(m, model)
         if key in self._relaxed:
             self._relaxed.move_to_end(key)
             pos = self._relaxed[key].copy()
+            if key in self._prefetched:
+                self._point = (key, self._prefetched.pop(key))
         else:
             lat = m.lattice
+            tol = relaxation_tolerance(model, m.n)
+            args = (m.k, lat.diameter, lat.lx, lat.ly, model.mixing, model.contact)
             try:
-                pos = linear.relax(lat.positions(), m.k, lat.diameter, lat.lx, lat.ly, model.mixing,
-                                   model.contact, tol=relaxation_tolerance(model, m.n))
+                pos = point = None
+                if _predicted_start(m):
+                    # a start fixed by the genome (granwork.linear.start): closer than the lattice,
+                    # and the same in every process; the lattice start stays the fallback
+                    try:
+                        pos, point = linear.relax_state(start.predicted(lat, m.k, model.contact), *args,
+                                                        method="newton", tol=tol)
+                    except linear.RelaxationFailed:
+                        pass
+                if pos is None:
+                    pos, point = linear.relax_state(lat.positions(), *args, tol=tol)
             except linear.RelaxationFailed as err:
                 raise SimulationFailed(str(err)) from None
             if not np.all(np.isfinite(pos)):
                 raise SimulationFailed("linear relaxation gave non-finite positions")
-            self._relaxed[key] = pos
-            if len(self._relaxed) > self._cache_size:
-                self._relaxed.popitem(last=False)
+            if point is not None:
+                self._point = (key, point)
+            self._store(key, pos)
             pos = pos.copy()
         return Packing(relaxed=pos, native=pos, seconds=time.perf_counter() - t0)
 
@@ -59,14 +120,20 @@ class LinearEngine:
         pos = packing.relaxed
         tracked = list(tracked)
         phase = m.phase if m.phase is not None else model.phase
-        H = linear._hessian_auto(pos, m.k, lat.diameter, lat.lx, lat.ly, model.mixing, model.contact)
+        point = self._point_at(m, model, pos)
+        if point is not None:  # the same Hessian and contacts, bit for bit, without recomputing
+            H, contacts_at = point.hessian(), point.contacts()
+        else:
+            H = linear._hessian_auto(pos, m.k, lat.diameter, lat.lx, lat.ly, model.mixing, model.contact)
+            contacts_at = None
         omegas = scene_omegas(scene)
         u = linear.steady_state_cases(H, model.mass, model.damping, omegas, m.source_index, m.input1,
                                       m.input2, model.amplitude, phase)  # [n_omega, 4, n, 2]
         # the drive amplitude over the one at which a contact first opens: the linear model's
         # validity, read off the responses already solved (the error estimate of a linear run)
         a = model.amplitude
-        opening = {w: float(a / np.min(linear.opening_amplitude(pos, lat.diameter, lat.lx, lat.ly, u[j], a)))
+        opening = {w: float(a / np.min(linear.opening_amplitude(pos, lat.diameter, lat.lx, lat.ly, u[j], a,
+                                                                contacts_at)))
                    for j, w in enumerate(omegas)}
         transfer = None
         traces = []
@@ -83,6 +150,30 @@ class LinearEngine:
                                                  port_amplitudes(item[0], model.amplitude), *transfer)))
         return Run(packing, tuple(scene), tracked, traces, model, time.perf_counter() - t0,
                    meta={"opening_ratio": opening})
+
+
+    def _point_at(self, m: Material, model: Model, pos: np.ndarray):
+        """The dense kernel's point at ``pos`` [n, 2] for this material, or None where
+        ``linear._hessian_auto`` would not build a dense all-pairs Hessian."""
+        lat = m.lattice
+        if m.n > linear._ALL_PAIRS_MAX_N or 2 * m.n > linear._DENSE_MAX_DOF or not lat.ly >= lat.diameter:
+            return None
+        q = np.ascontiguousarray(pos, float).ravel()
+        if self._point is not None:
+            key, point = self._point
+            if key == self._key(m, model) and point.q.tobytes() == q.tobytes():
+                return point
+        kernel = dense.Packing(m.k, lat.diameter, lat.lx, lat.ly, model.mixing, model.contact)
+        point = kernel.at(q.copy())
+        return point
+
+
+def _predicted_start(m: Material) -> bool:
+    """Relax from ``granwork.linear.start.predicted``: where the small-packing kernel runs (its
+    table costs one relaxation and 2n gradients per lattice, once per process)."""
+    lat = m.lattice
+    return (2 * m.n <= linear._DENSE_NEWTON_MAX_DOF and m.n <= linear._ALL_PAIRS_MAX_N
+            and lat.ly >= lat.diameter and bool(np.all(m.k > 0)))
 
 
 def _noise_transfer(H, model: Model, m: Material, tracked: list[int]):

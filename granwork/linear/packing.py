@@ -204,6 +204,19 @@ class RelaxationFailed(RuntimeError):
     """The minimisation ended above the relaxation tolerance."""
 
 
+_potrf, _potrs = scipy.linalg.get_lapack_funcs(("potrf", "potrs"), (np.zeros(1),))
+
+
+@functools.lru_cache(maxsize=16)
+def _translation_projector(n: int) -> np.ndarray:
+    """t t^T ``[2n, 2n]`` with t the unit rigid x translation (read-only)."""
+    t = np.zeros(2 * n)
+    t[0::2] = 1.0 / math.sqrt(n)
+    tt = np.outer(t, t)
+    tt.setflags(write=False)
+    return tt
+
+
 def _newton(q, fun, hess, n, tol, maxiter=60):
     """Damped Newton from ``q`` [2n]; returns the minimum [2n] or None when it fails.
 
@@ -213,28 +226,12 @@ def _newton(q, fun, hess, n, tol, maxiter=60):
     periodic box is lifted by a rank-one term, harmless since the gradient has no component
     along it.
     """
-    t = np.zeros(2 * n)
-    t[0::2] = 1.0 / math.sqrt(n)
-    tt = np.outer(t, t)
     e, g = fun(q)
     converged = False
     for _ in range(maxiter):
-        h = hess(q)
-        scale = np.abs(np.diag(h)).max()
-        h += scale * tt
-        shift = 0.0
-        while True:
-            try:
-                # the matrices are finite by construction: skip scipy's finiteness scans
-                cho = scipy.linalg.cho_factor(h + shift * np.eye(2 * n) if shift else h, check_finite=False)
-                break
-            except np.linalg.LinAlgError:
-                if converged:
-                    return None
-                shift = 1e-3 * scale if shift == 0.0 else 10 * shift
-                if shift > 1e3 * scale:
-                    return None
-        step = scipy.linalg.cho_solve(cho, -g, check_finite=False)
+        step = _newton_step(hess(q), g, n, converged)
+        if step is None:
+            return None
         if converged:
             return _last_step(fun, q, g, step)
         taken = _line_search(fun, q, e, g, step)
@@ -245,16 +242,52 @@ def _newton(q, fun, hess, n, tol, maxiter=60):
     return None
 
 
+def _newton_step(h, g, n, converged, lifted=None):
+    """The Newton step ``[2n]`` of ``_newton`` for Hessian h ``[2n, 2n]`` (not modified) and
+    gradient g, or None where the point is rejected (see ``_newton``). ``lifted``: ``(scale,
+    h + scale t t^T)`` when the caller has it (``_lift``)."""
+    scale, h = _lift(h, n) if lifted is None else lifted
+    shift = 0.0
+    while True:
+        # LAPACK's Cholesky directly (what scipy.linalg.cho_factor calls, upper triangle),
+        # without the wrapper's checks: on 60 DOFs they cost as much as the factorisation
+        c, info = _potrf(h + shift * np.eye(2 * n) if shift else h, lower=False, clean=False)
+        if info == 0:
+            break
+        if info < 0:
+            raise ValueError(f"potrf: illegal argument {-info}")
+        if converged:
+            return None
+        shift = 1e-3 * scale if shift == 0.0 else 10 * shift
+        if shift > 1e3 * scale:
+            return None
+    step, info = _potrs(c, -g, lower=False)
+    if info != 0:
+        raise ValueError(f"potrs: illegal argument {-info}")
+    return step
+
+
+def _lift(h, n):
+    """(scale, h + scale t t^T): the largest |diagonal| and h with the rigid x translation lifted;
+    for a stack ``[b, 2n, 2n]`` element-wise the same, matrix by matrix."""
+    if h.ndim == 2:
+        scale = np.abs(np.diag(h)).max()
+        return scale, h + scale * _translation_projector(n)
+    scale = np.abs(np.diagonal(h, axis1=1, axis2=2)).max(axis=1)
+    return scale, h + scale[:, None, None] * _translation_projector(n)
+
+
 def _line_search(fun, q, e, g, step):
     """(q + a step, its energy, its gradient) for the largest a in 1, 1/2, ... that lowers the
     energy enough, or None. Near the minimum the energy change drowns in round-off: there a
     lower force is enough."""
     a = 1.0
     while True:
-        e2, g2 = fun(q + a * step)
+        x = q + a * step
+        e2, g2 = fun(x)
         if e2 <= e + 1e-4 * a * (g @ step) or (
                 abs(e2 - e) <= 1e-10 * abs(e) and np.abs(g2).sum() < np.abs(g).sum()):
-            return q + a * step, e2, g2
+            return x, e2, g2
         a *= 0.5
         if a < 1e-8:
             return None
@@ -262,8 +295,9 @@ def _line_search(fun, q, e, g, step):
 
 def _last_step(fun, q, g, step):
     """One step past the tolerance lands on round-off; kept unless it raises the force."""
-    g2 = fun(q + step)[1]
-    return q + step if np.abs(g2).sum() <= np.abs(g).sum() else q
+    x = q + step
+    g2 = fun(x)[1]
+    return x if np.abs(g2).sum() <= np.abs(g).sum() else q
 
 
 def _newton_sparse(q, fun, hess, n, tol, maxiter=60):
@@ -330,6 +364,15 @@ def relax(pos0, k, diameter, lx, ly, mixing="published", contact="harmonic", met
     From the lattice start all three land on the published FIRE minimum (to ~1e-14 for the
     materials of tests/data/relaxed_positions.json).
     """
+    return relax_state(pos0, k, diameter, lx, ly, mixing, contact, method, tol)[0]
+
+
+def relax_state(pos0, k, diameter, lx, ly, mixing="published", contact="harmonic", method="auto", tol=None):
+    """:func:`relax`, returning ``(positions [n, 2], point)``: ``point`` is the
+    ``granwork.linear.dense.Point`` at the result when the small-packing kernel ran (its
+    ``hessian()`` and ``contacts()`` then come without recomputing the contacts), else None."""
+    from granwork.linear import dense
+
     pos0 = np.asarray(pos0, float)
     k = np.asarray(k, float)
     n = len(pos0)
@@ -337,6 +380,33 @@ def relax(pos0, k, diameter, lx, ly, mixing="published", contact="harmonic", met
         tol = 1e-11 * max(1.0, n / 30)
     if method not in ("auto", "newton", "lbfgs"):
         raise ValueError(f"method must be auto, newton or lbfgs, got {method!r}")
+    _check(mixing, contact)
+
+    if 2 * n <= _DENSE_NEWTON_MAX_DOF and n <= _ALL_PAIRS_MAX_N and ly >= diameter:
+        # the same functions through the per-lattice index arrays (bit-identical, a third of the calls)
+        kernel = dense.Packing(k, diameter, lx, ly, mixing, contact)
+        seen: list = []  # the last two points: Newton's result is one of them
+
+        def point(q):
+            key = q.tobytes()  # cheaper than array_equal; a -0.0 only costs a recomputation
+            for kp in seen:
+                if kp[0] == key:
+                    return kp[1]
+            seen.insert(0, (key, kernel.at(q.copy())))
+            del seen[2:]
+            return seen[0][1]
+
+        def fun(q):
+            p = point(q)
+            return p.energy, p.gradient
+
+        def hess(q):
+            return point(q).hessian()
+
+        def finish(q):
+            return q.reshape(n, 2), point(q)
+
+        return _minimise(pos0, fun, hess, _newton, n, tol, method, finish)
 
     last = [None, None]  # the terms of the last point: Newton takes the Hessian where the line search stopped
 
@@ -358,10 +428,15 @@ def relax(pos0, k, diameter, lx, ly, mixing="published", contact="harmonic", met
         def newton(q, fun, _hess, n, tol, maxiter=60):
             return _newton_sparse(q, fun, lambda x: hessian_sparse(x.reshape(n, 2), k, diameter, lx, ly,
                                                                    mixing, contact), n, tol, maxiter)
+    return _minimise(pos0, fun, hess, newton, n, tol, method, lambda q: (q.reshape(n, 2), None))
+
+
+def _minimise(pos0, fun, hess, newton, n, tol, method, finish):
+    """relax()'s strategy: Newton, else (auto, lbfgs) L-BFGS-B with a Newton polish; checked."""
     if method in ("auto", "newton"):
         q = newton(pos0.ravel().copy(), fun, hess, n, tol)
         if q is not None:
-            return q.reshape(n, 2)
+            return finish(q)
         if method == "newton":
             raise RelaxationFailed("Newton relaxation left the convex basin; use method='lbfgs'")
     res = minimize(fun, pos0.ravel(), jac=True, method="L-BFGS-B",
@@ -373,7 +448,7 @@ def relax(pos0, k, diameter, lx, ly, mixing="published", contact="harmonic", met
     residual = float(np.abs(fun(q)[1]).sum())
     if not residual < tol:
         raise RelaxationFailed(f"relaxation did not converge (sum |F| {residual:.3g} >= {tol:.3g})")
-    return q.reshape(n, 2)
+    return finish(q)
 
 
 def _dof_vector(value, n: int) -> np.ndarray:
@@ -383,12 +458,14 @@ def _dof_vector(value, n: int) -> np.ndarray:
 
 
 def _port_dofs(ports, n2: int):
+    """(ports ``[p]`` as given, the other DOFs ascending)."""
     ports = np.asarray(ports, int).ravel()
-    fixed = np.sort(np.concatenate([2 * ports, 2 * ports + 1]))
-    if len(np.unique(fixed)) != len(fixed):
+    if len(set(ports.tolist())) != len(ports):
         raise ValueError(f"ports must be distinct, got {ports.tolist()}")
-    free = np.setdiff1d(np.arange(n2), fixed)
-    return ports, free
+    keep = np.ones(n2, bool)
+    keep[2 * ports] = False
+    keep[2 * ports + 1] = False
+    return ports, np.flatnonzero(keep)
 
 
 class _Solver:
@@ -444,14 +521,17 @@ def steady_state(H, mass, damping, omega, ports, port_amplitudes) -> np.ndarray:
     return u[:, 0] if up.ndim == 1 else u
 
 
+@functools.lru_cache(maxsize=64)
 def _case_amplitudes(amplitude: float, phase: float) -> np.ndarray:
-    """Port amplitudes ``[3, 4]`` (source, input1, input2) x cases 00, 01, 10, 11.
+    """Port amplitudes ``[3, 4]`` (source, input1, input2) x cases 00, 01, 10, 11 (read-only).
 
     ``phase`` is the phase of input 2 against input 1 and the source (granwork.system.model.Model).
     """
     bits = np.array(CASES, float).T  # [2, 4]
-    return np.vstack([np.full(4, amplitude), amplitude * bits[0],
-                      amplitude * bits[1] * np.exp(1j * phase)]).astype(complex)
+    up = np.vstack([np.full(4, amplitude), amplitude * bits[0],
+                    amplitude * bits[1] * np.exp(1j * phase)]).astype(complex)
+    up.setflags(write=False)
+    return up
 
 
 def steady_state_cases(H, mass, damping, omegas, source, input1, input2, amplitude=1e-3,
@@ -466,10 +546,40 @@ def steady_state_cases(H, mass, damping, omegas, source, input1, input2, amplitu
     up = _case_amplitudes(amplitude, phase)
     ports = [source, input1, input2]
     n = H.shape[0] // 2
-    out = np.empty((len(omegas), 4, n, 2), complex)
+    if not isinstance(H, np.ndarray) and scipy.sparse.issparse(H):
+        out = np.empty((len(omegas), 4, n, 2), complex)
+        for w, omega in enumerate(omegas):
+            out[w] = _Solver(H, mass, damping, omega, ports).solve(up).T.reshape(4, n, 2)
+        return out
+    # dense: _Solver's arithmetic (bit for bit) with the blocks taken once for every frequency
+    key = (2 * n, (int(source), int(input1), int(input2)))
+    # cached where it pays (a few ms per material) and stays small (64 x 25 kB at 5 x 6)
+    ports, free, ff, fp = _dense_blocks(*key) if 2 * n <= _DENSE_NEWTON_MAX_DOF else _dense_blocks.__wrapped__(*key)
+    h = np.ascontiguousarray(H, float).ravel()
+    nf = len(free)
+    hff = h.take(ff).reshape(nf, nf)
+    rhs = -(h.take(fp).reshape(nf, len(ports)) @ up)
+    m = _dof_vector(mass, n)[free]
+    b = _dof_vector(damping, n)[free]
+    out = np.zeros((len(omegas), 4, 2 * n), complex)  # [w, case, DOF]; a port's y stays 0
+    out[:, :, 2 * ports] = up.T
     for w, omega in enumerate(omegas):
-        out[w] = _Solver(H, mass, damping, omega, ports).solve(up).T.reshape(4, n, 2)
-    return out
+        a = hff.astype(complex)
+        a.reshape(-1)[:: nf + 1] += -omega * omega * m + 1j * omega * b
+        out[w][:, free] = np.linalg.solve(a, rhs).T
+    return out.reshape(len(omegas), 4, n, 2)
+
+
+@functools.lru_cache(maxsize=64)
+def _dense_blocks(n2: int, ports: tuple):
+    """(ports, free DOFs, flat indices of the free-free and free-port-x blocks of a ``[n2, n2]``
+    matrix), read-only; the ports as given, the free DOFs ascending."""
+    ports, free = _port_dofs(ports, n2)
+    ff = (free[:, None] * n2 + free[None, :]).ravel()
+    fp = (free[:, None] * n2 + 2 * ports[None, :]).ravel()
+    for arr in (ports, free, ff, fp):
+        arr.setflags(write=False)
+    return ports, free, ff, fp
 
 
 def _hessian_auto(pos, k, diameter, lx, ly, mixing, contact):
@@ -506,7 +616,7 @@ def linear_gains(pos, k, diameter, lx, ly, source, input1, input2, output, omega
                             phase, damping, mass, mixing, contact)[..., output]
 
 
-def opening_amplitude(pos, diameter, lx, ly, u, amplitude) -> np.ndarray:
+def opening_amplitude(pos, diameter, lx, ly, u, amplitude, contacts_at=None) -> np.ndarray:
     """Drive amplitude at which the linear response first opens a contact (pair or wall).
 
     ``u`` complex ``[..., n, 2]`` is a response computed with drive ``amplitude`` (e.g. one case
@@ -514,13 +624,15 @@ def opening_amplitude(pos, diameter, lx, ly, u, amplitude) -> np.ndarray:
     contacts only while every contact stays closed, so this is the validity limit of the linear
     engine: against converged MD the gains stay within ~0.5% below it and typically break away
     by a few % at 1.1-1.5 times it (scratch study on the reference materials).
+    ``contacts_at``: ``(contacts(...), _wall_contacts(...))`` at ``pos`` when the caller has them.
     """
     pos = np.asarray(pos, float)
     u = np.asarray(u) / amplitude
-    i, j, dx, dy, r = contacts(pos, diameter, lx, ly)
+    if contacts_at is None:
+        contacts_at = contacts(pos, diameter, lx, ly), _wall_contacts(pos, diameter, ly)
+    (i, j, dx, dy, r), (w, d, _) = contacts_at
     du = u[..., j, :] - u[..., i, :]
     dr = np.abs(du[..., 0] * (dx / r) + du[..., 1] * (dy / r))  # overlap change per unit drive
-    w, d, _ = _wall_contacts(pos, diameter, ly)
     gap = np.concatenate([diameter - r, diameter / 2 - d])
     change = np.concatenate([dr, np.abs(u[..., w, 1])], axis=-1)
     with np.errstate(divide="ignore"):
