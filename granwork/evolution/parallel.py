@@ -81,9 +81,32 @@ def evaluate_task(task: Task, engine=None) -> dict:
                 "seconds": time.perf_counter() - t0, "engine": task.engine}
 
 
+def evaluate_tasks(tasks, engine=None) -> list[dict]:
+    """``evaluate_task`` over ``tasks``, the linear engine's relaxations done together first
+    (``LinearEngine.prefetch``: bit for bit what each gets alone, so how tasks are grouped never
+    changes a result)."""
+    linear = [t for t in tasks if t.engine == "linear"]
+    if len(linear) > 1:
+        eng = engine if engine is not None else _engine("linear")
+        if hasattr(eng, "prefetch"):
+            from granwork.system.material import from_dict
+            from granwork.system.model import Model
+            by_model: dict = {}
+            for t in linear:  # a batch shares one model dict (loop._run_tasks)
+                by_model.setdefault(id(t.model), (t.model, []))[1].append(t)
+            for model, group in by_model.values():
+                try:
+                    eng.prefetch([from_dict(t.material) for t in group], Model(**model))
+                except Exception:  # noqa: BLE001 - only a cache: each task relaxes alone and reports
+                    pass
+    return [evaluate_task(t, engine) for t in tasks]
+
+
 def _ignore_sigint() -> None:
     # Ctrl-C is the master's to handle (checkpoint and exit); a worker finishes its task quietly.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # what every task needs, imported while the master starts the run (spawned workers begin empty)
+    import granwork.evaluation  # noqa: F401
 
 
 class SerialRunner:
@@ -95,7 +118,7 @@ class SerialRunner:
         self.engine = engine
 
     def map(self, tasks):
-        return [evaluate_task(t, self.engine) for t in tasks]
+        return evaluate_tasks(tasks, self.engine)
 
     def close(self, cancel: bool = False):
         pass
@@ -123,12 +146,47 @@ class PoolRunner:
         this changes nothing), at most ``RETRIES`` times per batch; then ``WorkerLost``."""
         for attempt in range(self.RETRIES + 1):
             try:
-                return list(self._pool.map(evaluate_task, tasks, chunksize=1))
+                return self._map(tasks)
             except BrokenProcessPool:
                 self._pool.shutdown(wait=False, cancel_futures=True)
                 self._pool = self._new_pool()
                 self.restarts += 1
         raise WorkerLost(f"worker processes died {self.RETRIES + 1} times in one batch of evaluations")
+
+    def _map(self, tasks):
+        """The batch in chunks (one MD task each; linear tasks, whose evaluation costs about a
+        millisecond, several per chunk so the transfer is amortised). Each worker is kept two chunks
+        ahead, taken from the front; while chunks are left, the master, instead of waiting,
+        evaluates one from the back, then tops the workers up again. So the master's core is not
+        idle, and it covers the workers' start-up (a spawned worker imports granwork and starts
+        LAMMPS before its first result). Futures are never cancelled: a pool that breaks would
+        then trip over them (concurrent.futures' InvalidStateError)."""
+        from collections import deque
+        from concurrent.futures import FIRST_COMPLETED, wait
+        size = 1
+        if tasks and all(t.engine == "linear" for t in tasks):
+            size = max(1, -(-len(tasks) // (4 * (self.workers + 1))))
+        chunks = [tasks[i:i + size] for i in range(0, len(tasks), size)]
+        out: list = [None] * len(chunks)
+        todo = deque(range(len(chunks)))
+        running: dict = {}
+
+        def collect(futures):
+            for f in futures:
+                out[running.pop(f)] = f.result()
+
+        while todo or running:
+            while todo and len(running) < 2 * self.workers:
+                i = todo.popleft()
+                running[self._pool.submit(evaluate_tasks, chunks[i])] = i
+            if todo:
+                i = todo.pop()
+                out[i] = evaluate_tasks(chunks[i])
+                collect([f for f in running if f.done()])
+            else:
+                done, _ = wait(running, return_when=FIRST_COMPLETED)
+                collect(done)
+        return [r for chunk in out for r in chunk]
 
     def close(self, cancel: bool = False):
         self._pool.shutdown(wait=True, cancel_futures=cancel)
