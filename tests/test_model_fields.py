@@ -30,9 +30,9 @@ def test_every_experiment_key_has_an_option():
     top = {k for k in e._TOP_KEYS if k not in ("lattice", "evolve", "model", "selection", "polish")}
     assert {option(k) for k in top | set(e._LATTICE_KEYS) | set(SPECS)} <= opts
     assert {"--omega-range", "--omega-sigma", "--phase-sigma", "--evolve"} <= opts  # [evolve]; genes via --evolve
-    assert {f"--selection-{k}" for k in e._SELECTION_KEYS} <= opts
+    assert {"--selection" + option(k)[1:] for k in e._SELECTION_KEYS} <= opts
     from granwork.evolution.memetic import DEFAULTS
-    assert {f"--polish-{k}" for k in DEFAULTS} <= opts
+    assert {"--polish" + option(k)[1:] for k in DEFAULTS} <= opts
 
 
 def test_evolve_options_reach_the_experiment():
