@@ -81,6 +81,33 @@ def _halves(m: Material, run: Run, omegas) -> dict:
     return out
 
 
+def _windows(m: Material, run: Run, omegas) -> dict:
+    """``{omega: ([3, 4] gains, lag)}``: the run's own gains over three consecutive windows of
+    whole periods ending with the run (g[0] the latest), each as long as the whole periods of the
+    recorded window or of a third of the run, whichever is shorter, and the lag between them in
+    time units. The traces hold every step from 0, so the earlier windows reach into the settle.
+    Raises ValueError where a window would hold no whole period."""
+    model = run.model
+    dt = model.timestep(m.lattice)
+    start, stop = model.record_start(), model.steps
+    out = {}
+    for w in omegas:
+        period = 2 * math.pi / w
+        periods = int(min(stop - start, stop // 3) * dt / period)
+        if periods < 1:
+            raise ValueError(f"the run is shorter than three periods at omega {w:g}")
+        n = int(round(periods * period / dt))
+        rows = []
+        for k in range(3):
+            b = stop - k * n
+            part = Run(run.packing, run.scene, run.tracked,
+                       [Trace(x=t.x[:, :b], discrete=False) for t in run.traces],
+                       replace(model, steps=b, discard=(b - n) / b))
+            rows.append(gains_mod.gain_parts(m, part, [w])[0][w][:, 0])
+        out[w] = (np.array(rows), n * dt)
+    return out
+
+
 def md_estimates(m: Material, run: Run, raw: dict, corr: dict | None, lin: Linear) -> dict:
     """{omega: error estimate} of an MD run (``raw``, ``corr``: ``gain_parts``, [4, k] per omega)."""
     model = run.model
@@ -92,6 +119,10 @@ def md_estimates(m: Material, run: Run, raw: dict, corr: dict | None, lin: Linea
         halves = _halves(m, run, ws)
     except ValueError:  # a half window too short for the estimator at the lowest omega
         halves = None
+    try:
+        wins = _windows(m, run, ws)
+    except ValueError:
+        wins = None
     out = {}
     for w in ws:
         g = raw[w][:, 0] + (corr[w][:, 0] if corr else 0.0)
@@ -106,8 +137,14 @@ def md_estimates(m: Material, run: Run, raw: dict, corr: dict | None, lin: Linea
             proj = gains_mod.gain_parts(m, replace(run, model=replace(model, spectral="projection")), [w])[0]
             gap = errors.relative(raw[w][:, 0], proj[w][:, 0], g)
         linear_part = float(np.max(lin.linear_part[w] / errors.scale(g)))
+        tail = 0.0
+        if wins and model.warm_start:
+            dev_c = np.abs(raw[w][:, 0] - lin.discrete[w]) / errors.scale(g)
+            tail = float(np.max(errors.window_tail(wins[w][0], wins[w][1], lin.rate, g, dev_c, settle,
+                                                   lin.opening_ratio[w])))
         out[w] = errors.md_estimate(dev, drift, settle, lin.rate, w, dt, corrected=corr is not None,
-                                    linear_part=linear_part, scheme=model.damping_scheme, spectral_gap=gap)
+                                    linear_part=linear_part, scheme=model.damping_scheme, spectral_gap=gap,
+                                    tail=tail)
     return out
 
 

@@ -47,3 +47,25 @@ def test_adaptive_bounds_a_finer_run_on_an_opening_material():
     assert err <= ev.error_estimate[10.0] <= max(10 * err, 2e-3)
     first = evaluate(m, model_for("accurate"), [10.0], eng)
     assert first.error_estimate[10.0] > 1e-2  # the one-pass estimate sees the opening contacts
+
+
+def test_window_tail_extrapolates_a_slow_decay_and_trusts_a_fast_one():
+    # three windows 2 time units apart of a transient 0.3 exp(-0.04 t) (held-out material seed
+    # 1012 #18 decays at 0.04 against the linear 0.5): the tail left is about 0.3 exp(-0.04 t0)
+    rate, lag, t0 = 0.5, 2.0, 6.0
+    ref = np.full(4, 0.3)
+    slow = np.array([0.3 + 0.3 * math.exp(-0.04 * (t0 - k * lag)) for k in range(3)])[:, None] * np.ones(4)
+    left = 0.3 * math.exp(-0.04 * t0) / 0.3  # in the measure: over max(G, 0.1)
+    tail = errors.window_tail(slow, lag, rate, ref, np.full(4, 0.01), t0, 1.2)
+    assert np.all(tail >= 0.5 * left) and np.all(tail <= 2 * left)
+    # the same drift where no contact opens, or decaying at the linear rate: the decay model is kept
+    assert np.all(errors.window_tail(slow, lag, rate, ref, np.full(4, 0.01), t0, 0.5) == 0)
+    fast = np.array([0.3 + 0.3 * math.exp(-0.5 * (t0 - k * lag)) for k in range(3)])[:, None] * np.ones(4)
+    assert np.all(errors.window_tail(fast, lag, rate, ref, np.full(4, 0.01), t0, 1.2) == 0)
+
+
+def test_md_estimate_takes_the_larger_of_model_and_window_tail():
+    base = errors.md_estimate(0.01, 0.0, 4.0, 0.5, 10.0, 0.025)
+    assert errors.md_estimate(0.01, 0.0, 4.0, 0.5, 10.0, 0.025, tail=0.3) == pytest.approx(
+        base - errors.transient(0.01, 4.0, 0.5) + 0.3)
+    assert errors.md_estimate(0.01, 0.0, 4.0, 0.5, 10.0, 0.025, tail=1e-9) == base

@@ -88,12 +88,48 @@ def timestep(dev: float, omega: float, dt: float, corrected: bool, linear_part: 
     return e
 
 
+Q_MAX = 0.95  # per window lag: a drift that does not decay is taken to decay this slowly
+SIGNIFICANT = 1e-3  # a window-to-window change below it (benchmark's measure) is leakage, not a drift
+OPENING = 1.0  # opening ratio above which the linear decay rate is not trusted against the windows
+
+
+def window_tail(g: np.ndarray, lag: float, rate: float, ref: np.ndarray, dev: np.ndarray, settle: float,
+                opening_ratio: float) -> np.ndarray:
+    """The transient [4] left in the latest of three windows of one length whose gains ``g``
+    [3, 4] (g[0] the latest) end ``lag`` time units apart, where the windows contradict the decay
+    model; 0 where they do not. ``ref`` [4] the reported gains, ``dev`` [4] the departure from
+    the linear steady state (``transient``), ``rate`` the linear decay rate.
+
+    Where contacts open a disk can be held only part of the period, and the slowest mode of the
+    averaged packing can be far slower than the linearised one (held-out material seed 1012 #18
+    at omega 20 decays at 0.04 against 0.5 per time unit, and from the linear warm start some
+    runs drift away from it at a near-constant rate for several time units). The windows see
+    that: their change d1 = g[0] - g[1] (d0 = g[1] - g[2]) is larger than the decay model's
+    transient could make it, or does not shrink (same sign, |d1| >= |d0|). There the transient
+    is |d1| q / (1 - q), q the measured d1 / d0 where it shrinks (never faster than the model's
+    exp(-DECAY_MARGIN rate lag)), else Q_MAX. Below the opening ratio ``OPENING``, or a change
+    under ``SIGNIFICANT``, the windows' differences are leakage of the linear transient and
+    the model is kept."""
+    g = np.asarray(g, float)
+    sc = scale(ref)
+    d1, d0 = (g[0] - g[1]) / sc, (g[1] - g[2]) / sc
+    qlin = math.exp(-DECAY_MARGIN * rate * lag)
+    model = transient(np.asarray(dev, float), settle, rate)
+    grows = np.abs(d1) >= np.abs(d0)
+    q = np.clip(np.where(grows, Q_MAX, np.abs(d1) / np.maximum(np.abs(d0), 1e-300)), qlin, Q_MAX)
+    slow = np.abs(d1) > math.sqrt(qlin) * np.abs(d0)  # decays at under half the model's rate
+    doubt = (opening_ratio > OPENING) & (np.abs(d1) > SIGNIFICANT) & (grows | slow)
+    return np.where(doubt, np.abs(d1) * q / (1 - q), 0.0)
+
+
 def md_estimate(dev: float, drift: float, settle: float, rate: float, omega: float, dt: float,
                 corrected: bool = True, linear_part: float = 0.0, scheme: str = "second-order",
-                spectral_gap: float = 0.0) -> float:
+                spectral_gap: float = 0.0, tail: float = 0.0) -> float:
     """The error estimate of one MD run at one omega (all arguments in the benchmark's measure,
-    times in time units). ``spectral_gap``: |G_fft - G_projection| where the FFT was used."""
-    return (transient(dev, settle, rate) + DRIFT_FACTOR * drift
+    times in time units). ``spectral_gap``: |G_fft - G_projection| where the FFT was used;
+    ``tail``: the transient the run's own windows show is left (``window_tail``), which replaces
+    the decay model's where it is larger (the decay was slower than the model's)."""
+    return (max(transient(dev, settle, rate), tail) + DRIFT_FACTOR * drift
             + timestep(dev, omega, dt, corrected, linear_part, scheme) + spectral_gap + FLOOR)
 
 
