@@ -2,7 +2,9 @@
 
 Truth is the converged model: the second-order scheme at dt = D/640, 40 time units from rest with
 the first 28 discarded (the transient has decayed by exp(-14)), amplitude by exact projection on
-whole periods. Every other configuration -- damping scheme, time step, cold or warm start, run
+whole periods; checked against itself (``checked_truth``: the transient its own earlier windows
+say is left), run longer where that exceeds 1e-4 and flagged where 160 time units do not settle it.
+Every other configuration -- damping scheme, time step, cold or warm start, run
 length and settle time, spectral estimator -- is scored by its worst gain error against truth,
 e = |G - G_truth| / max(G_truth, 0.1) over materials, omegas and cases (so e <= 1e-3 means 0.1%
 of truth, or 1e-4 absolute for gains under 0.1). The worst error is reported over all materials
@@ -53,6 +55,70 @@ def truth(m: Material, omegas: list[float], engine: LammpsEngine) -> dict[float,
     return {w: v[:, 0] for w, v in g.items()}
 
 
+TRUTH_UNCERTAINTY = 1e-4  # a truth whose own windows leave more than this is run longer
+TRUTH_MAX_TIME = 160.0  # time units; a truth still unsettled there is flagged, not extended further
+TRUTH_Q_MAX = 0.95  # per window lag: a change that does not shrink is taken to shrink this slowly
+
+
+def window_uncertainty(g: np.ndarray) -> float:
+    """The transient left in the latest of three equal windows from their gains ``g`` [3, 4]
+    (g[0] the latest), in the benchmark's measure: |d1| q / (1 - q), d1 = g[0] - g[1], q the
+    measured shrink |d1| / |d0| of the change (d0 = g[1] - g[2]), TRUTH_Q_MAX where it does not
+    shrink. Worst over the cases."""
+    g = np.asarray(g, float)
+    sc = np.maximum(g[0], 0.1)
+    d1, d0 = np.abs(g[0] - g[1]) / sc, np.abs(g[1] - g[2]) / sc
+    q = np.where(d1 < d0, d1 / np.maximum(d0, 1e-300), TRUTH_Q_MAX)
+    q = np.minimum(q, TRUTH_Q_MAX)
+    return float(np.max(d1 * q / (1 - q)))
+
+
+def _windows(m: Material, run: Run, omega: float, length: float) -> np.ndarray:
+    """Gains [3, 4] of ``run`` at ``omega`` over three consecutive windows of whole periods, each
+    as close to ``length`` time units as whole periods allow, the latest ending with the run (the
+    traces hold every step from 0)."""
+    dt = run.model.timestep(m.lattice)
+    period = 2 * np.pi / omega
+    n = int(round(int(length / period) * period / dt))
+    stop = run.model.steps
+    rows = []
+    for k in range(3):
+        b = stop - k * n
+        part = Run(run.packing, run.scene, run.tracked, [Trace(x=t.x[:, :b], discrete=True) for t in run.traces],
+                   replace(run.model, steps=b, discard=(b - n) / b, linear_correction=False))
+        rows.append(gains_mod.gains(m, part, [omega])[omega][:, 0])
+    return np.array(rows)
+
+
+def checked_truth(m: Material, omegas: list[float], engine: LammpsEngine, tolerance: float = TRUTH_UNCERTAINTY,
+                  max_time: float = TRUTH_MAX_TIME) -> tuple[dict[float, np.ndarray], dict[float, dict]]:
+    """(truth gains ``{omega: [4]}``, ``{omega: {"uncertainty", "time", "settled"}}``): ``truth``,
+    checked against itself. The run from rest is read over three windows of TRUTH_TIME -
+    TRUTH_SETTLE time units (the truth's own window and the two before it); where the transient
+    they leave (``window_uncertainty``) exceeds ``tolerance`` that omega is run again twice as
+    long (the same window at its end), up to ``max_time``; still over it there, it is reported
+    with ``settled`` False. Contacts that open can decay at a tenth of the linearised rate
+    (held-out material seed 1012 #18 at omega 20: the 28..40 truth is 3.4% off), and the
+    benchmark must not score against such a truth silently."""
+    record = TRUTH_TIME - TRUTH_SETTLE
+    out, check = {}, {}
+    todo, t_run = [float(w) for w in omegas], TRUTH_TIME
+    while todo:
+        n = _samples(m, TRUTH_DT_RATIO, t_run)
+        model = replace(truth_model(), steps=n, discard=(_samples(m, TRUTH_DT_RATIO, t_run - record) - 1) / n)
+        run = run_scene(engine, m, model, full_scene(todo))
+        g = gains_mod.gains(m, run, todo)
+        again = []
+        for w in todo:
+            u = window_uncertainty(_windows(m, run, w, record))
+            out[w] = g[w][:, 0]
+            check[w] = {"uncertainty": u, "time": t_run, "settled": u <= tolerance}
+            if u > tolerance and 2 * t_run <= max_time:
+                again.append(w)
+        todo, t_run = again, 2 * t_run
+    return out, check
+
+
 @dataclass
 class Config:
     scheme: str
@@ -90,13 +156,17 @@ def study(materials: list[Material], omegas: list[float], schemes=SCHEMES, dt_ra
     engine, lin = LammpsEngine(), LinearEngine()
     truths, info = [], []
     for i, m in enumerate(materials):
-        tr = truth(m, omegas, engine)
+        tr, chk = checked_truth(m, omegas, engine)
         truths.append(tr)
         gl, _ = engine_gains(lin, m, model_for("published"), omegas)
         lin_err = max(error(gl[w][:, 0], tr[w]) for w in omegas)
-        info.append({"material": i, "linear_vs_truth": lin_err, "linear_regime": lin_err < LINEAR_REGIME})
+        info.append({"material": i, "linear_vs_truth": lin_err, "linear_regime": lin_err < LINEAR_REGIME,
+                     "truth_uncertainty": max(c["uncertainty"] for c in chk.values()),
+                     "truth_time": max(c["time"] for c in chk.values()),
+                     "truth_settled": all(c["settled"] for c in chk.values())})
         if progress:
-            progress(f"truth {i + 1}/{len(materials)} (linear engine off by {lin_err:.1e})")
+            progress(f"truth {i + 1}/{len(materials)} (linear engine off by {lin_err:.1e}; own uncertainty "
+                     f"{info[-1]['truth_uncertainty']:.1e} after {info[-1]['truth_time']:g} time units)")
     errors: dict[tuple, list[float]] = {}
     seconds: dict[tuple, list[float]] = {}
     longest = max(t for t, _ in windows)

@@ -71,7 +71,11 @@ def run_accuracy(args) -> int:
     nl = [i["material"] for i in info if not i["linear_regime"]]
     print(f"linear regime (linear engine within 1% of truth): {len(info) - len(nl)} materials; "
           f"contacts opening (apart): {nl or 'none'} "
-          f"(linear off by {', '.join(format(i['linear_vs_truth'], '.1e') for i in info if not i['linear_regime'])})\n")
+          f"(linear off by {', '.join(format(i['linear_vs_truth'], '.1e') for i in info if not i['linear_regime'])})")
+    print("truth's own uncertainty (transient its windows leave): worst "
+          f"{max(i['truth_uncertainty'] for i in info):.1e}; run longer: "
+          f"{[(i['material'], i['truth_time']) for i in info if i['truth_time'] > accuracy.TRUTH_TIME] or 'none'}; "
+          f"NOT settled (scored against anyway): {[i['material'] for i in info if not i['truth_settled']] or 'none'}\n")
     print("the presets as users run them (measured: median time of one material at one omega):")
     print(accuracy.format_presets(preset_rows))
     print("\nPareto front of the study (no faster configuration is as accurate in the linear regime):")
