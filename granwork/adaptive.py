@@ -30,7 +30,7 @@ from granwork.system.state import Run, Trace
 MAX_PASSES = 3
 MAX_SETTLE = 40.0  # time units; beyond it the estimate is reported as it is (no silent cost blow-up)
 MAX_DT_RATIO = 160.0  # finest time step a second run takes (D/160)
-TARGET_SHARE = 0.45  # each of transient and time step aims at this share of the tolerance
+TARGET_SHARE = 0.4  # each of transient and time step aims at this share of the tolerance
 
 
 @dataclass
