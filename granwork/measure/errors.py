@@ -104,8 +104,8 @@ def window_tail(g: np.ndarray, lag: float, rate: float, ref: np.ndarray, dev: np
     averaged packing can be far slower than the linearised one (held-out material seed 1012 #18
     at omega 20 decays at 0.04 against 0.5 per time unit, and from the linear warm start some
     runs drift away from it at a near-constant rate for several time units). The windows see
-    that: their change d1 = g[0] - g[1] (d0 = g[1] - g[2]) is larger than the decay model's
-    transient could make it, or does not shrink (same sign, |d1| >= |d0|). There the transient
+    that: their change d1 = g[0] - g[1] (d0 = g[1] - g[2]) shrinks at under half the decay
+    model's rate, or does not shrink at all (|d1| >= |d0|). There the transient
     is |d1| q / (1 - q), q the measured d1 / d0 where it shrinks (never faster than the model's
     exp(-DECAY_MARGIN rate lag)), else Q_MAX. Below the opening ratio ``OPENING``, or a change
     under ``SIGNIFICANT``, the windows' differences are leakage of the linear transient and
@@ -114,7 +114,6 @@ def window_tail(g: np.ndarray, lag: float, rate: float, ref: np.ndarray, dev: np
     sc = scale(ref)
     d1, d0 = (g[0] - g[1]) / sc, (g[1] - g[2]) / sc
     qlin = math.exp(-DECAY_MARGIN * rate * lag)
-    model = transient(np.asarray(dev, float), settle, rate)
     grows = np.abs(d1) >= np.abs(d0)
     q = np.clip(np.where(grows, Q_MAX, np.abs(d1) / np.maximum(np.abs(d0), 1e-300)), qlin, Q_MAX)
     slow = np.abs(d1) > math.sqrt(qlin) * np.abs(d0)  # decays at under half the model's rate
