@@ -39,6 +39,7 @@ of two materials with the same age and the same published rounded F the one near
 """
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
 
@@ -134,17 +135,19 @@ def _mutate_stiffness(k: list[float], space: GenomeSpace, rng: np.random.Generat
 def mutate(m: Material, space: GenomeSpace, rng: np.random.Generator) -> Material:
     """A copy of ``m`` with one gene changed (see the module docstring); never equal to ``m``."""
     k = list(m.stiffness)
-    in1, in2, out, omega, phase = m.input1, m.input2, m.output_index, m.omega, m.phase
+    # the output (a Lattice is made to find the default) only where it is used
+    in1, in2, omega, phase = m.input1, m.input2, m.omega, m.phase
+    out = m.output_index if space.evolve_output else None
     n = len(k)
-    src = space.source_index
     if rng.random() < space.p_stiffness:
         _mutate_stiffness(k, space, rng)
     else:
         genes = space.other_genes()
         gene = genes[int(rng.integers(len(genes)))]
         if gene in ("input1", "input2", "output"):
+            out = m.output_index
             current = {"input1": in1, "input2": in2, "output": out}[gene]
-            taken = {src, in1, in2, out}
+            taken = {space.source_index, in1, in2, out}
             allowed = [i for i in range(n) if i not in taken]
             if not allowed:  # a lattice too small to move the port: change a stiffness instead
                 _mutate_stiffness(k, space, rng)
@@ -177,10 +180,12 @@ def mutate(m: Material, space: GenomeSpace, rng: np.random.Generator) -> Materia
     return child
 
 
+_KEY_ENCODER = json.JSONEncoder(sort_keys=True, separators=(",", ":"))  # made once: see runstore.dumps
+
+
 def genome_key(m: Material) -> str:
     """Canonical text of a genome: the cache key (equal genomes, equal keys)."""
-    import json
-    return json.dumps(m.to_dict() | {"rows": m.rows, "cols": m.cols}, sort_keys=True, separators=(",", ":"))
+    return _KEY_ENCODER.encode(m.to_dict() | {"rows": m.rows, "cols": m.cols})
 
 
 # --- selection -------------------------------------------------------------------------------

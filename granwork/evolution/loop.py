@@ -63,43 +63,111 @@ class Individual:
     rank: int = 0
     selected: bool = False
     pareto: bool = False
+    # JSON text made once per individual (a member is recorded and checkpointed every generation
+    # it lives; only its age, selection, rank and timing change): ``_texts`` of the material, and
+    # the result-dependent parts, made again when ``auto`` replaces the result with MD's
     _material_dict: dict | None = field(default=None, repr=False, compare=False)
+    _fixed_json: tuple | None = field(default=None, repr=False, compare=False)
+    _tail: tuple | None = field(default=None, repr=False, compare=False)
+    _state_tail: tuple | None = field(default=None, repr=False, compare=False)
 
     def material_dict(self) -> dict:
-        """``material.to_dict()`` plus rows and cols, made once (a member is recorded every
-        generation it lives; the material never changes). Callers must not modify it."""
+        """``material.to_dict()`` plus rows and cols, made once (the material never changes).
+        Callers must not modify it."""
         if self._material_dict is None:
             m = self.material
             self._material_dict = m.to_dict() | {"rows": m.rows, "cols": m.cols}
         return self._material_dict
 
-    _scored: tuple | None = field(default=None, repr=False, compare=False)
+    def _fixed(self) -> tuple:
+        """(lineage text, the record's material-and-output text, the checkpoint's material text,
+        genome key, output index)."""
+        if self._fixed_json is None:
+            record_m, state_m, key = material_texts(self.material)
+            out = self.material.output_index
+            self._fixed_json = (f'{{"id":{int(self.id)},"parent":{int(self.parent)},"clade":{int(self.clade)}',
+                                f'"material":{record_m},"output":{int(out)}', state_m, key, out)
+        return self._fixed_json
 
-    def _scored_parts(self) -> tuple:
-        """The record's JSON-ready material, objectives and gains, made again only when the
-        result or the scores were replaced (``auto`` confirms some with MD); a member is recorded
-        every generation it lives."""
+    def key(self) -> str:
+        """``afpo.genome_key`` of the material."""
+        return self._fixed()[3]
+
+    def output_index(self) -> int:
+        return self._fixed()[4]
+
+    def _json_tail(self) -> str:
+        """The record's text from ``status`` to ``error_estimate``."""
         src = (self.result, self.objectives, self.gains)
-        if self._scored is None or any(a is not b for a, b in zip(self._scored[0], src)):
+        if self._tail is None or any(a is not b for a, b in zip(self._tail[0], src)):
+            r = self.result
             g = [[None if math.isnan(v) else float(v) for v in row] for row in self.gains]
-            self._scored = (src, self.material.to_dict(), [float(v) for v in self.objectives], g)
-        return self._scored[1:]
+            text = dumps({"status": r["status"], "reason": r["reason"], "engine": r["engine"],
+                          "objectives": [float(v) for v in self.objectives], "gains": g,
+                          "error_estimate": r.get("error_estimate")})[1:-1]
+            self._tail = (src, text)
+        return self._tail[1]
 
     def record(self) -> dict:
-        material, objectives, gains = self._scored_parts()
+        g = [[None if math.isnan(v) else float(v) for v in row] for row in self.gains]
         return {"id": self.id, "parent": self.parent, "clade": self.clade, "age": self.age,
-                "material": material, "output": self.material.output_index,
+                "material": self.material.to_dict(), "output": self.material.output_index,
                 "selected": self.selected, "rank": self.rank, "pareto": self.pareto,
                 "evaluated": self.evaluated, "status": self.result["status"],
                 "reason": self.result["reason"], "engine": self.result["engine"],
-                "objectives": objectives, "gains": gains,
+                "objectives": [float(v) for v in self.objectives], "gains": g,
                 "error_estimate": self.result.get("error_estimate"),
                 "seconds": round(self.seconds, 6)}
+
+    def record_json(self) -> str:
+        """``dumps(self.record())``, the same text, from the fragments."""
+        lineage, material = self._fixed()[:2]
+        return (f'{lineage},"age":{int(self.age)},{material},"selected":{_JSON_BOOL[self.selected]},'
+                f'"rank":{int(self.rank)},"pareto":{_JSON_BOOL[self.pareto]},'
+                f'"evaluated":{_JSON_BOOL[self.evaluated]},{self._json_tail()},'
+                f'"seconds":{float.__repr__(round(float(self.seconds), 6))}}}')
 
     def state(self) -> dict:
         """What the checkpoint keeps of a population member."""
         return {"id": self.id, "parent": self.parent, "clade": self.clade, "age": self.age,
                 "material": self.material_dict(), "result": result_to_json(self.result)}
+
+    def state_json(self) -> str:
+        """``dumps(self.state())``, the same text, from the fragments."""
+        if self._state_tail is None or self._state_tail[0] is not self.result:
+            self._state_tail = (self.result, dumps(result_to_json(self.result)))
+        lineage, _, material = self._fixed()[:3]
+        return f'{lineage},"age":{int(self.age)},"material":{material},"result":{self._state_tail[1]}}}'
+
+
+def material_texts(m: Material) -> tuple[str, str, str]:
+    """``dumps(m.to_dict())``, ``dumps(m.to_dict() | {"rows": m.rows, "cols": m.cols})`` and
+    ``afpo.genome_key(m)``, the same texts, with the stiffnesses encoded once (they are most of
+    each; ``float.__repr__`` is how json writes a float)."""
+    try:
+        if m.scoring is not None:
+            raise TypeError
+        k = ",".join(map(float.__repr__, m.stiffness))
+        opt = [(name, dumps(v)) for name in ("source", "output", "omega", "phase")
+               if (v := getattr(m, name)) is not None]
+        ports = f'"input1":{int.__repr__(m.input1)},"input2":{int.__repr__(m.input2)}'
+        shape = f'"rows":{int.__repr__(m.rows)},"cols":{int.__repr__(m.cols)}'
+    except TypeError:  # anything json would write otherwise (not a float, a numpy scalar, scoring)
+        d = m.to_dict()
+        return dumps(d), dumps(d | {"rows": m.rows, "cols": m.cols}), afpo.genome_key(m)
+    extra = "".join(f',"{name}":{v}' for name, v in opt)
+    if (m.rows, m.cols) != (5, 6):
+        record = state = f'{{"stiffness":[{k}],{ports},{shape}{extra}}}'
+    else:
+        record = f'{{"stiffness":[{k}],{ports}{extra}}}'
+        state = f'{{"stiffness":[{k}],{ports}{extra},{shape}}}'
+    named = dict(opt, cols=int.__repr__(m.cols), rows=int.__repr__(m.rows), input1=int.__repr__(m.input1),
+                 input2=int.__repr__(m.input2), stiffness=f"[{k}]")
+    key = "{" + ",".join(f'"{name}":{named[name]}' for name in sorted(named)) + "}"
+    return record, state, key
+
+
+_JSON_BOOL = {False: "false", True: "true"}
 
 
 def result_to_json(r: dict) -> dict:
@@ -252,8 +320,8 @@ class Evolution:
         for p in st["population"]:
             m = from_dict(p["material"])
             ind = Individual(p["id"], p["parent"], p["clade"], p["age"], m, result_from_json(p["result"]))
-            self._score(ind)
             self.population.append(ind)
+        self._score_all(self.population)
         rebuild_results(self.folder.results_path, self.header(), gens, self.k, self.n, self.folder.on_event)
         self.folder.log(f"resumed at generation {self.generation} ({self.runner.kind}, {self.runner.workers} workers)")
 
@@ -288,14 +356,20 @@ class Evolution:
         return (self.exp.engine,)
 
     def _score(self, ind: Individual) -> None:
-        r = ind.result
-        gains = None if r["status"] != "ok" else {w: np.asarray(g) for w, g in r["gains"].items()}
-        ind.objectives, ind.gains = objmod.score(self.objectives, gains, ind.material.omega,
-                                                 self.model.omega, self.model.rounding)
-        if self.exp.selection_fitness() == "rounded":
-            ind.raw = None  # selection and the generation's best use the rounded values only
-        else:
-            ind.raw, _ = objmod.score(self.objectives, gains, ind.material.omega, self.model.omega, None)
+        self._score_all([ind])
+
+    def _score_all(self, inds: list[Individual]) -> None:
+        """Objectives (rounded as the model says), gains and, unless selection uses only the
+        rounded values, the unrounded objectives of every individual, from its result."""
+        gains = [i.result["gains"] if i.result["status"] == "ok" else None for i in inds]
+        ws = [i.material.omega for i in inds]
+        obj, g = objmod.score_many(self.objectives, gains, ws, self.model.omega, self.model.rounding)
+        raw = None
+        if self.exp.selection_fitness() != "rounded":  # rounded: selection and the best use only those
+            raw = objmod.score_many(self.objectives, gains, ws, self.model.omega, None)[0]
+        for j, ind in enumerate(inds):
+            ind.objectives, ind.gains = obj[j], g[j]
+            ind.raw = None if raw is None else raw[j]
 
     def _select(self, pool: list[Individual]) -> afpo.Selection:
         """AFPO selection on (age, objectives) as ``[selection] fitness`` says (experiment.py)."""
@@ -317,7 +391,7 @@ class Evolution:
         model = self.model.to_dict()  # one dict shared by the batch's tasks (nobody modifies it)
         drives: dict = {}  # material omega -> the frequencies to run
         for ind in inds:
-            key = afpo.genome_key(ind.material)
+            key = ind.key()
             keys.append(key)
             if self._cached(key, use_cache) is None and key not in todo:
                 w_m = ind.material.omega
@@ -347,7 +421,7 @@ class Evolution:
                 ind.evaluated = False
                 ind.seconds = 0.0
                 self.counters["cache_hits"] += 1
-            self._score(ind)
+        self._score_all(inds)
 
     def _evaluate(self, inds: list[Individual]) -> None:
         engines = self._engines()
@@ -423,23 +497,71 @@ class Evolution:
         for i in front:
             survivors[i].pareto = True
         self.population = survivors
-        record = {"generation": self.generation, "pool": [ind.record() for ind in pool],
-                  "seconds": round(time.perf_counter() - t0, 6), **self.counters}
+        # the journal line is dumps({"generation", "pool": records, "seconds", **counters}), made
+        # from each member's JSON fragments; run.h5 gets the same rows as columns made here
+        # (rebuild_results makes them from the journal's records: tests check both agree)
+        gen = {"generation": self.generation, "seconds": round(time.perf_counter() - t0, 6), **self.counters}
+        rest = dumps({k: v for k, v in gen.items() if k != "generation"})
+        line = f'{{"generation":{self.generation},"pool":[{",".join(i.record_json() for i in pool)}],{rest[1:]}\n'
+        columns, row_seconds = self._columns(pool)
         with self.interrupts.critical():
-            self.journal_bytes = self.folder.append_journal(record)
-            append_results(self.folder.results_path, record, self.k, self.n, self.folder.on_event)
-            self.folder.write_checkpoint(self.state())
+            self.journal_bytes = self.folder.append_journal_line(line.encode(), self.generation)
+            append_results(self.folder.results_path, gen, self.k, self.n, self.folder.on_event,
+                           columns=columns, row_seconds=row_seconds)
+            self.folder.write_checkpoint_text(self.state_json(), self.generation)
         self._session_gens += 1
-        self._progress(record)
+        self._progress(gen)
 
-    def state(self) -> dict:
+    def _columns(self, pool: list[Individual]) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """run.h5's columns of one generation's rows (``runstore._columns`` of its journal
+        record: the same names, dtypes and values) and the rows' seconds."""
+        m = len(pool)
+        mats = [i.material for i in pool]
+        res = [i.result for i in pool]
+        cols = {
+            "generation": np.full(m, self.generation, dtype=np.int32),
+            "id": np.array([i.id for i in pool], dtype=np.int64),
+            "parent": np.array([i.parent for i in pool], dtype=np.int64),
+            "clade": np.array([i.clade for i in pool], dtype=np.int64),
+            "age": np.array([i.age for i in pool], dtype=np.int32),
+            "selected": np.array([i.selected for i in pool], dtype=np.uint8),
+            "rank": np.array([i.rank for i in pool], dtype=np.int32),
+            "pareto": np.array([i.pareto for i in pool], dtype=np.uint8),
+            "evaluated": np.array([i.evaluated for i in pool], dtype=np.uint8),
+            "failed": np.array([r["status"] != "ok" for r in res], dtype=np.uint8),
+            "engine": np.array([r["engine"] for r in res], dtype=object),
+            "stiffness": np.array([x.stiffness for x in mats], dtype=float).reshape(m, self.n),
+            "input1": np.array([x.input1 for x in mats], dtype=np.int32),
+            "input2": np.array([x.input2 for x in mats], dtype=np.int32),
+            "output": np.array([i.output_index() for i in pool], dtype=np.int32),
+            "omega": np.array([x.omega for x in mats], dtype=float).reshape(m),
+            "phase": np.array([x.phase for x in mats], dtype=float).reshape(m),
+            "objectives": np.array([i.objectives for i in pool], dtype=float).reshape(m, self.k),
+            "gains": np.array([i.gains for i in pool], dtype=float).reshape(m, self.k, 4),
+            "error_estimate": np.array([r.get("error_estimate") for r in res], dtype=float).reshape(m),
+        }
+        return cols, np.array([round(i.seconds, 6) for i in pool], dtype=float)
+
+    def _state_parts(self) -> tuple[dict, dict]:
+        """The checkpoint's entries before and after ``population``."""
         from granwork.evolution.runstore import FORMAT, FORMAT_VERSION
-        return {"format": FORMAT, "version": FORMAT_VERSION, "experiment": self.exp.to_dict(),
+        head = {"format": FORMAT, "version": FORMAT_VERSION, "experiment": self.exp.to_dict(),
                 "generation": self.generation, "next_id": self.next_id,
                 "rng": self.rng.bit_generator.state, "counters": self.counters,
                 "journal_bytes": self.journal_bytes,
-                "complete": self.generation >= self.exp.generations,
-                "population": [i.state() for i in self.population], **versions()}
+                "complete": self.generation >= self.exp.generations}
+        return head, versions()
+
+    def state(self) -> dict:
+        head, tail = self._state_parts()
+        return head | {"population": [i.state() for i in self.population]} | tail
+
+    def state_json(self) -> str:
+        """``dumps(self.state())``, the same text, with the members' from their fragments."""
+        head, tail = self._state_parts()
+        members = ",".join(i.state_json() for i in self.population)
+        after = dumps(tail)
+        return f'{dumps(head)[:-1]},"population":[{members}]{"}" if after == "{}" else "," + after[1:]}'
 
     # --- progress ----------------------------------------------------------------------------
     def _progress(self, record: dict) -> None:

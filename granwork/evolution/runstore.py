@@ -119,8 +119,13 @@ def _json_default(v):
     raise TypeError(f"not JSON-able: {type(v).__name__}")
 
 
+# one encoder for every call: json.dumps with options builds a new one each time, which costs
+# more than encoding a material (the journal and checkpoint encode thousands per generation)
+_ENCODER = json.JSONEncoder(default=_json_default, allow_nan=False, separators=(",", ":"))
+
+
 def dumps(obj) -> str:
-    return json.dumps(obj, default=_json_default, allow_nan=False, separators=(",", ":"))
+    return _ENCODER.encode(obj)
 
 
 class ResumeError(ValueError):
@@ -356,17 +361,24 @@ class RunFolder:
         return json.loads(self.checkpoint_path.read_text())
 
     def write_checkpoint(self, state: dict) -> None:
-        write_atomic(self.checkpoint_path, dumps(state).encode(), state.get("generation", -1), self.on_event)
+        self.write_checkpoint_text(dumps(state), state.get("generation", -1))
+
+    def write_checkpoint_text(self, text: str, generation: int) -> None:
+        """``write_checkpoint`` of a state already in JSON (``dumps``)."""
+        write_atomic(self.checkpoint_path, text.encode(), generation, self.on_event)
 
     # journal
     def append_journal(self, record: dict) -> int:
         """Append one generation's line, fsynced; returns the journal's new length in bytes."""
-        line = (dumps(record) + "\n").encode()
+        return self.append_journal_line((dumps(record) + "\n").encode(), record["generation"])
+
+    def append_journal_line(self, line: bytes, generation: int) -> int:
+        """``append_journal`` of a record already in JSON (``dumps``, newline-terminated)."""
         with open(self.journal_path, "ab") as f:
             half = len(line) // 2
             f.write(line[:half])
             f.flush()
-            self.on_event("journal", record["generation"])
+            self.on_event("journal", generation)
             f.write(line[half:])
             f.flush()
             os.fsync(f.fileno())
@@ -420,8 +432,8 @@ def _columns(gen: dict, k: int, n: int) -> dict[str, np.ndarray]:
 
 def _append(group, name: str, values: np.ndarray) -> int:
     import h5py
-    ds = group.get(name)  # one lookup (``in`` and then ``[]`` would be two)
-    if ds is None:
+    bname = name.encode()
+    if bname not in group.id:
         kwargs = {}
         if values.dtype == object:
             kwargs["dtype"] = h5py.string_dtype()
@@ -431,17 +443,18 @@ def _append(group, name: str, values: np.ndarray) -> int:
                              **kwargs)
         return 0
     if values.dtype == object:
+        ds = group[name]
         start = ds.shape[0]
         ds.resize(start + len(values), axis=0)
         ds[start:] = values
         return start
-    # numeric columns through the low-level API: h5py's slicing machinery costs more than the
-    # write itself for a generation's few hundred rows (run.h5 has ~45 datasets)
-    dsid = ds.id
+    # numeric columns through the low-level API: h5py's high-level lookups and slicing cost more
+    # than the write itself for a generation's rows (run.h5 has ~45 datasets)
+    dsid = h5py.h5d.open(group.id, bname)
     shape = dsid.shape
     start = shape[0]
     dsid.set_extent((start + len(values),) + shape[1:])
-    data = np.ascontiguousarray(values, dtype=ds.dtype)
+    data = np.ascontiguousarray(values, dtype=dsid.dtype)
     file_space = dsid.get_space()
     file_space.select_hyperslab((start,) + (0,) * (data.ndim - 1), data.shape)
     dsid.write(h5py.h5s.create_simple(data.shape), file_space, data)
@@ -453,6 +466,10 @@ def generation_stats(gen: dict, k: int) -> tuple[np.ndarray, np.ndarray]:
     sel = [r for r in gen["pool"] if r["selected"]]
     objs = np.array([r["objectives"] for r in sel], dtype=float).reshape(len(sel), k)
     ok = np.array([r["status"] == "ok" for r in sel])
+    return _stats(objs, ok, k)
+
+
+def _stats(objs: np.ndarray, ok: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     best = objs.min(axis=0)
     mean = objs[ok].mean(axis=0) if ok.any() else np.full(k, np.nan)
     return best, mean
@@ -477,11 +494,21 @@ def init_results(path: Path, header: dict) -> None:
                 p.attrs[key] = value
 
 
-def append_results(path: Path, gen: dict, k: int, n: int, on_event=no_event) -> None:
-    """Append one generation (a journal record) to run.h5."""
+def append_results(path: Path, gen: dict, k: int, n: int, on_event=no_event,
+                   columns: dict[str, np.ndarray] | None = None, row_seconds: np.ndarray | None = None) -> None:
+    """Append one generation (a journal record) to run.h5. ``columns`` and ``row_seconds``: the
+    rows already as ``_columns`` and the seconds of ``gen["pool"]`` make them (``gen`` then needs
+    no pool)."""
     import h5py
-    cols = _columns(gen, k, n)
-    best, mean = generation_stats(gen, k)
+    if columns is None:
+        cols = _columns(gen, k, n)
+        best, mean = generation_stats(gen, k)
+        row_seconds = np.array([r["seconds"] for r in gen["pool"]], dtype=float)
+    else:
+        cols = columns
+        sel = cols["selected"] == 1
+        best, mean = _stats(cols["objectives"][sel], cols["failed"][sel] == 0, k)
+    rows = len(cols["id"])
     g = gen["generation"]
     with h5py.File(path, "a") as f:
         ind = f.require_group("individuals")
@@ -494,7 +521,7 @@ def append_results(path: Path, gen: dict, k: int, n: int, on_event=no_event) -> 
         gens = f.require_group("generations")
         _append(gens, "step", np.array([g], dtype=np.int32))
         _append(gens, "offset", np.array([offset], dtype=np.int64))
-        _append(gens, "count", np.array([len(gen["pool"])], dtype=np.int64))
+        _append(gens, "count", np.array([rows], dtype=np.int64))
         obs = f.require_group("observables")
         for name, value in (("best_objectives", best[None, :]), ("mean_objectives", mean[None, :]),
                             ("evaluations", np.array([gen["evaluations"]], dtype=np.int64)),
@@ -509,7 +536,7 @@ def append_results(path: Path, gen: dict, k: int, n: int, on_event=no_event) -> 
             _append(grp, "value", np.array([gen["polish_evaluations"]], dtype=np.int64))
         t = f.require_group("timing")
         _append(t, "generation_seconds", np.array([gen["seconds"]]))
-        _append(t, "seconds", np.array([r["seconds"] for r in gen["pool"]], dtype=float))
+        _append(t, "seconds", np.asarray(row_seconds, dtype=float))
 
 
 def rebuild_results(path: Path, header: dict, generations: list[dict], k: int, n: int,

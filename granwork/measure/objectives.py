@@ -112,3 +112,30 @@ def score(objectives, gains_by_omega: dict[float, np.ndarray] | None, material_o
         gains[j] = g
         values[j] = gate_fitness(g, o.gate, decimals)
     return values, gains
+
+
+def score_many(objectives, gains_by_omega: list, material_omegas: list, model_omega: float,
+               decimals: int | None) -> tuple[np.ndarray, np.ndarray]:
+    """``score`` of p individuals at once: objective values ``[p, k]`` and gains ``[p, k, 4]``.
+
+    ``gains_by_omega`` ``[p]`` of ``{omega: [4]}`` or None (failed), ``material_omegas`` ``[p]``
+    (None: not evolved). The same numbers as ``score`` row by row: numpy rounds the gains
+    elementwise, and the fitness is rounded by Python's ``round`` as ``gate_fitness`` does.
+    """
+    p, k = len(gains_by_omega), len(objectives)
+    values = np.full((p, k), WORST)
+    gains = np.full((p, k, 4), np.nan)
+    ok = np.array([g is not None for g in gains_by_omega], dtype=bool).reshape(p)
+    rows = [[g[o.drive(w, model_omega)] for o in objectives]
+            for g, w in zip(gains_by_omega, material_omegas) if g is not None]
+    if not rows:
+        return values, gains
+    good = np.array(rows, dtype=float).reshape(len(rows), k, 4)
+    gains[ok] = good
+    g = good if decimals is None else np.round(good, decimals)
+    truth = np.array([GATES[o.gate] for o in objectives], dtype=float)  # [k, 4]
+    f = np.max(np.abs(truth - g), axis=2)  # [q, k]
+    if decimals is not None:
+        f = np.array([round(v, decimals) for v in f.ravel().tolist()]).reshape(f.shape)
+    values[ok] = np.where(np.all(np.isfinite(g), axis=2), f, WORST)
+    return values, gains
