@@ -27,6 +27,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from importlib import metadata
+from json.encoder import encode_basestring_ascii
 
 import numpy as np
 
@@ -100,12 +101,7 @@ class Individual:
         """The record's text from ``status`` to ``error_estimate``."""
         src = (self.result, self.objectives, self.gains)
         if self._tail is None or any(a is not b for a, b in zip(self._tail[0], src)):
-            r = self.result
-            g = [[None if math.isnan(v) else float(v) for v in row] for row in self.gains]
-            text = dumps({"status": r["status"], "reason": r["reason"], "engine": r["engine"],
-                          "objectives": [float(v) for v in self.objectives], "gains": g,
-                          "error_estimate": r.get("error_estimate")})[1:-1]
-            self._tail = (src, text)
+            self._tail = (src, _tail_text(self.result, self.objectives, self.gains))
         return self._tail[1]
 
     def record(self) -> dict:
@@ -140,6 +136,27 @@ class Individual:
         return f'{lineage},"age":{int(self.age)},"material":{material},"result":{self._state_tail[1]}}}'
 
 
+def _tail_text(r: dict, objectives: np.ndarray, gains: np.ndarray) -> str:
+    """``dumps`` of the record's entries status ... error_estimate, without the braces, written
+    directly (json writes a float as ``float.__repr__``, NaN gains as null)."""
+    obj = objectives.tolist()
+    est = r.get("error_estimate")
+    if not (all(map(math.isfinite, obj)) and not np.isinf(gains).any() and (est is None or (type(est) is float and math.isfinite(est)))
+            and all(type(r[key]) is str or r[key] is None for key in ("status", "reason", "engine"))):
+        g = [[None if math.isnan(v) else v for v in row] for row in gains.tolist()]
+        return dumps({"status": r["status"], "reason": r["reason"], "engine": r["engine"],
+                      "objectives": obj, "gains": g, "error_estimate": est})[1:-1]
+    rows = ",".join("[" + ",".join("null" if v != v else float.__repr__(v) for v in row) + "]"
+                    for row in gains.tolist())
+    return (f'"status":{_json_str(r["status"])},"reason":{_json_str(r["reason"])},'
+            f'"engine":{_json_str(r["engine"])},"objectives":[{",".join(map(float.__repr__, obj))}],'
+            f'"gains":[{rows}],"error_estimate":{"null" if est is None else float.__repr__(est)}')
+
+
+def _json_str(v: str | None) -> str:
+    return "null" if v is None else encode_basestring_ascii(v)
+
+
 def material_texts(m: Material) -> tuple[str, str, str]:
     """``dumps(m.to_dict())``, ``dumps(m.to_dict() | {"rows": m.rows, "cols": m.cols})`` and
     ``afpo.genome_key(m)``, the same texts, with the stiffnesses encoded once (they are most of
@@ -161,9 +178,12 @@ def material_texts(m: Material) -> tuple[str, str, str]:
     else:
         record = f'{{"stiffness":[{k}],{ports}{extra}}}'
         state = f'{{"stiffness":[{k}],{ports}{extra},{shape}}}'
-    named = dict(opt, cols=int.__repr__(m.cols), rows=int.__repr__(m.rows), input1=int.__repr__(m.input1),
-                 input2=int.__repr__(m.input2), stiffness=f"[{k}]")
-    key = "{" + ",".join(f'"{name}":{named[name]}' for name in sorted(named)) + "}"
+    # genome_key's sorted keys: cols, input1, input2, omega, output, phase, rows, source, stiffness
+    o = dict(opt)
+    mid = "".join(f'"{name}":{o[name]},' for name in ("omega", "output", "phase") if name in o)
+    src = f'"source":{o["source"]},' if "source" in o else ""
+    key = (f'{{"cols":{int.__repr__(m.cols)},{ports},{mid}"rows":{int.__repr__(m.rows)},{src}'
+           f'"stiffness":[{k}]}}')
     return record, state, key
 
 

@@ -433,24 +433,27 @@ def _columns(gen: dict, k: int, n: int) -> dict[str, np.ndarray]:
 def _append(group, name: str, values: np.ndarray) -> int:
     import h5py
     bname = name.encode()
-    if bname not in group.id:
+    try:
+        dsid = h5py.h5d.open(group.id, bname)
+    except KeyError:
         kwargs = {}
         if values.dtype == object:
             kwargs["dtype"] = h5py.string_dtype()
+        if values.ndim > 1:
+            # level 1: at population 2000 the default level (4) costs 40 ms a generation, level 1
+            # 3 times less, for a file 3% larger (measured; readers see no difference)
+            kwargs.update(compression="gzip", compression_opts=1, shuffle=True)
         chunk = (max(256, len(values)),) + values.shape[1:]
-        group.create_dataset(name, data=values, maxshape=(None,) + values.shape[1:], chunks=chunk,
-                             compression="gzip" if values.ndim > 1 else None, shuffle=values.ndim > 1,
-                             **kwargs)
+        group.create_dataset(name, data=values, maxshape=(None,) + values.shape[1:], chunks=chunk, **kwargs)
         return 0
     if values.dtype == object:
-        ds = group[name]
+        ds = h5py.Dataset(dsid)
         start = ds.shape[0]
         ds.resize(start + len(values), axis=0)
         ds[start:] = values
         return start
     # numeric columns through the low-level API: h5py's high-level lookups and slicing cost more
     # than the write itself for a generation's rows (run.h5 has ~45 datasets)
-    dsid = h5py.h5d.open(group.id, bname)
     shape = dsid.shape
     start = shape[0]
     dsid.set_extent((start + len(values),) + shape[1:])
