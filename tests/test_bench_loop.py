@@ -16,7 +16,10 @@ def test_loop_rows_for_every_configuration(capsys):
     for r in rows:
         assert 0 < r["select_median_s"] < r["median_s"]
         assert r["q25_s"] <= r["median_s"] <= r["q75_s"]
-        assert all(r[key] > 0 for key in ("records_s", "journal_json_s", "h5_append_s", "checkpoint_json_s"))
+        parts = ("scoring_s", "journal_s", "h5_append_s", "checkpoint_s", "other_s")
+        assert all(r[key] > 0 for key in parts)
+        assert r["select_median_s"] + sum(r[key] for key in parts) <= 1.5 * r["cpu_median_s"]
+        assert r["disk_wait_s"] >= 0
 
 
 def test_synthetic_runner_is_deterministic_and_gives_gains_for_every_omega():

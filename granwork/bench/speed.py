@@ -254,6 +254,10 @@ class SyntheticRunner:
         pass
 
 
+LOOP_PARTS = (("selection", "_select"), ("scoring", "_score_all"), ("journal", "_journal_line"),
+              ("run.h5", "_append_results"), ("checkpoint", "state_json"))
+
+
 def loop(populations=LOOP_POPULATIONS, objectives=LOOP_OBJECTIVES, generations: int = 5, seed: int = 0,
          fitness: str = "rounded", fill: str = "fronts") -> list[dict]:
     """The master's time per generation (mutation, selection, scoring, journal, run.h5 append,
@@ -261,8 +265,12 @@ def loop(populations=LOOP_POPULATIONS, objectives=LOOP_OBJECTIVES, generations: 
 
     For each (population, k) a run of ``generations`` generations after generation 0 is made in a
     temporary folder; a generation's master time is its wall time less the time in the runner.
-    Returns one dict per configuration with medians (and quartiles) over the generations, and
-    the selection's share (``afpo.select`` alone).
+    Returns one dict per configuration with medians (and quartiles) over the generations, and the
+    medians of its parts: CPU seconds of selection (``afpo.select``), scoring, the journal line,
+    the run.h5 append and the checkpoint's text; ``other`` the rest of the CPU time (mutation,
+    bookkeeping, writing the journal line); ``disk_wait`` the wall time the master waited for the
+    previous generation's fsyncs and checkpoint (``runstore.Durability``; they overlap the next
+    generation's evaluations, here none).
     """
     import tempfile
 
@@ -270,40 +278,33 @@ def loop(populations=LOOP_POPULATIONS, objectives=LOOP_OBJECTIVES, generations: 
     from granwork.evolution.experiment import from_dict as experiment_from_dict
     from granwork.evolution.runstore import RunFolder
 
-    class _TimedEvolution(Evolution):
-        def _select(self, pool):
-            t0 = time.perf_counter()
-            try:
-                return super()._select(pool)
-            finally:
-                self.select_seconds.append(time.perf_counter() - t0)
+    def timed(name: str, part: str):
+        base = getattr(Evolution, name)
 
-        select_seconds: list[float]
-
-        def start(self):
-            self.select_seconds = []
-            super().start()
-
-        def _finish_generation(self, pool, t0):
-            self.last_pool = pool
-            super()._finish_generation(pool, t0)
-
-    def parts(evo, folder) -> dict:
-        """The pieces of the last generation's bookkeeping timed again one by one (CPU seconds)."""
-        from granwork.evolution.runstore import append_results, dumps
-
-        def cpu(fn):
+        def method(self, *args, **kwargs):
             t0 = time.process_time()
-            out = fn()
-            return time.process_time() - t0, out
+            try:
+                return base(self, *args, **kwargs)
+            finally:
+                self.parts[part] += time.process_time() - t0
+        return method
 
-        pool = evo.last_pool
-        t_rec, recs = cpu(lambda: [ind.record() for ind in pool])
-        record = {"generation": evo.generation, "pool": recs, "seconds": 0.0, **evo.counters}
-        t_json, _ = cpu(lambda: dumps(record))
-        t_h5, _ = cpu(lambda: append_results(folder.path / "again.h5", record, evo.k, evo.n))
-        t_ck, _ = cpu(lambda: dumps(evo.state()))
-        return {"records_s": t_rec, "journal_json_s": t_json, "h5_append_s": t_h5, "checkpoint_json_s": t_ck}
+    class _TimedEvolution(Evolution):
+        parts: dict
+        locals().update({name: timed(name, part) for part, name in LOOP_PARTS})
+
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self.parts = dict.fromkeys([p for p, _ in LOOP_PARTS] + ["disk_wait"], 0.0)
+            wait = self._durability.wait
+
+            def timed_wait():
+                t0 = time.perf_counter()
+                try:
+                    wait()
+                finally:
+                    self.parts["disk_wait"] += time.perf_counter() - t0
+            self._durability.wait = timed_wait
 
     rows = []
     labels = ("nand@10", "nand@20", "xor@30")
@@ -318,45 +319,47 @@ def loop(populations=LOOP_POPULATIONS, objectives=LOOP_OBJECTIVES, generations: 
                 folder.create()
                 evo = _TimedEvolution(exp, folder, runner, stream=None)
                 evo.start()
-                master, cpu = [], []
+                master, cpu, parts = [], [], []
                 for _ in range(generations):
                     waited = runner.seconds_in_map
+                    evo.parts = dict.fromkeys(evo.parts, 0.0)
                     t0, c0 = time.perf_counter(), time.process_time()
                     evo.step()
                     inside = runner.seconds_in_map - waited
                     master.append(time.perf_counter() - t0 - inside)
                     cpu.append(time.process_time() - c0 - inside)
-                from granwork.evolution.runstore import init_results
-                init_results(folder.path / "again.h5", evo.header())
-                evo.generation -= 1  # the re-timed append is the run's last generation again
-                append_once = parts(evo, folder)  # the first append creates the datasets
-                evo.generation += 1
-                detail = parts(evo, folder)
-                del append_once
-            select_times = evo.select_seconds[1:]  # generation 0's selection is not in a step
+                    parts.append(dict(evo.parts))
+                evo.flush()
             m = np.array(master)
+            med = {key: float(np.median([p[key] for p in parts])) for key in parts[0]}
+            other = float(np.median([c - sum(v for key, v in p.items() if key != "disk_wait")
+                                     for c, p in zip(cpu, parts)]))
             rows.append({"population": pop, "objectives": k, "generations": generations,
                          "fitness": fitness, "fill": fill,
                          "median_s": float(np.median(m)), "q25_s": float(np.percentile(m, 25)),
                          "q75_s": float(np.percentile(m, 75)), "cpu_median_s": float(np.median(cpu)),
-                         "select_median_s": float(np.median(select_times)), **detail})
+                         "select_median_s": med["selection"], "scoring_s": med["scoring"],
+                         "journal_s": med["journal"], "h5_append_s": med["run.h5"],
+                         "checkpoint_s": med["checkpoint"], "other_s": other, "disk_wait_s": med["disk_wait"]})
     return rows
 
 
 def format_loop(rows: list[dict]) -> str:
     head = (f"{'population':>10s} {'objectives':>10s} {'master ms/gen':>13s} {'q25-q75 ms':>15s} "
-            f"{'cpu ms/gen':>10s} {'selection':>9s} {'records':>7s} {'journal':>7s} {'run.h5':>6s} "
-            f"{'checkpt':>7s}")
+            f"{'cpu ms/gen':>10s} {'select':>7s} {'scoring':>7s} {'journal':>7s} {'run.h5':>6s} "
+            f"{'checkpt':>7s} {'other':>6s} {'disk wait':>9s}")
     lines = [head, "-" * len(head)]
     for r in rows:
         lines.append(f"{r['population']:10d} {r['objectives']:10d} {r['median_s'] * 1e3:13.1f} "
                      f"{r['q25_s'] * 1e3:7.1f}-{r['q75_s'] * 1e3:<7.1f} {r['cpu_median_s'] * 1e3:10.1f} "
-                     f"{r['select_median_s'] * 1e3:9.1f} {r['records_s'] * 1e3:7.1f} "
-                     f"{r['journal_json_s'] * 1e3:7.1f} {r['h5_append_s'] * 1e3:6.1f} {r['checkpoint_json_s'] * 1e3:7.1f}")
+                     f"{r['select_median_s'] * 1e3:7.1f} {r['scoring_s'] * 1e3:7.1f} {r['journal_s'] * 1e3:7.1f} "
+                     f"{r['h5_append_s'] * 1e3:6.1f} {r['checkpoint_s'] * 1e3:7.1f} {r['other_s'] * 1e3:6.1f} "
+                     f"{r['disk_wait_s'] * 1e3:9.1f}")
     r0 = rows[0]
     lines.append(f"median over {r0['generations']} generations each; selection fitness {r0['fitness']}, "
-                 f"fill {r0['fill']}; synthetic evaluations (their time excluded); master = wall clock "
-                 f"(the fsyncs of journal and checkpoint included), cpu = this process's CPU time; "
-                 f"selection (wall) and, re-timed once on the last generation (CPU ms): the records, "
-                 f"the journal line's JSON, the run.h5 append, the checkpoint's JSON")
+                 f"fill {r0['fill']}; synthetic evaluations (their time excluded); master = wall clock, "
+                 f"cpu = this process's CPU time; its parts (CPU ms): selection, scoring, the journal "
+                 f"line's text, the run.h5 append, the checkpoint's text, other (mutation, bookkeeping); "
+                 f"disk wait (wall ms): waiting for the previous generation's fsyncs and checkpoint, "
+                 f"which in a run overlap the evaluations")
     return "\n".join(lines)

@@ -37,7 +37,7 @@ from granwork.measure import objectives as objmod
 from granwork.evolution.experiment import Experiment
 from granwork.system.material import Material, from_dict
 from granwork.evolution.parallel import Task
-from granwork.evolution.runstore import RunFolder, append_results, dumps, init_results, rebuild_results
+from granwork.evolution.runstore import Durability, RunFolder, append_results, dumps, init_results, rebuild_results
 
 CONFIRM_ENGINE = "lammps"
 SCREEN_ENGINE = "linear"
@@ -296,6 +296,7 @@ class Evolution:
         self._session_start = time.perf_counter()
         self._session_gens = 0
         self._live = False
+        self._durability = Durability(folder)
 
     # --- setup -------------------------------------------------------------------------------
     def header(self) -> dict:
@@ -319,7 +320,10 @@ class Evolution:
         self.generation = 0
         pool = [self._new(None, afpo.random_genome(self.space, self.rng), 0) for _ in range(self.exp.population)]
         self._evaluate(pool)
-        self._finish_generation(pool, t0)
+        try:
+            self._finish_generation(pool, t0)
+        finally:
+            self.flush()  # the run exists (its checkpoint is on disk) once start returns or is interrupted
 
     def resume(self) -> None:
         """State from the checkpoint; journal truncated to it and run.h5 rebuilt from it."""
@@ -517,20 +521,28 @@ class Evolution:
         for i in front:
             survivors[i].pareto = True
         self.population = survivors
-        # the journal line is dumps({"generation", "pool": records, "seconds", **counters}), made
-        # from each member's JSON fragments; run.h5 gets the same rows as columns made here
-        # (rebuild_results makes them from the journal's records: tests check both agree)
         gen = {"generation": self.generation, "seconds": round(time.perf_counter() - t0, 6), **self.counters}
-        rest = dumps({k: v for k, v in gen.items() if k != "generation"})
-        line = f'{{"generation":{self.generation},"pool":[{",".join(i.record_json() for i in pool)}],{rest[1:]}\n'
-        columns, row_seconds = self._columns(pool)
+        line = self._journal_line(pool, gen)
         with self.interrupts.critical():
-            self.journal_bytes = self.folder.append_journal_line(line.encode(), self.generation)
-            append_results(self.folder.results_path, gen, self.k, self.n, self.folder.on_event,
-                           columns=columns, row_seconds=row_seconds)
-            self.folder.write_checkpoint_text(self.state_json(), self.generation)
+            self.journal_bytes = self.folder.append_journal_line(line, self.generation, sync=False)
+            self._append_results(pool, gen)
+            # journal fsync and checkpoint in a thread, overlapping the next generation (runstore.Durability)
+            self._durability.submit(self.state_json(), self.generation)
         self._session_gens += 1
         self._progress(gen)
+
+    def _journal_line(self, pool: list[Individual], gen: dict) -> bytes:
+        """``dumps(gen | {"pool": records})`` (generation, pool, seconds, counters) and a newline,
+        made from each member's JSON fragments."""
+        rest = dumps({k: v for k, v in gen.items() if k != "generation"})
+        return f'{{"generation":{gen["generation"]},"pool":[{",".join(i.record_json() for i in pool)}],{rest[1:]}\n'.encode()
+
+    def _append_results(self, pool: list[Individual], gen: dict) -> None:
+        """The generation's rows to run.h5 as columns made here (``rebuild_results`` makes the
+        same from the journal's records: tests check both agree)."""
+        columns, row_seconds = self._columns(pool)
+        append_results(self.folder.results_path, gen, self.k, self.n, self.folder.on_event,
+                       columns=columns, row_seconds=row_seconds)
 
     def _columns(self, pool: list[Individual]) -> tuple[dict[str, np.ndarray], np.ndarray]:
         """run.h5's columns of one generation's rows (``runstore._columns`` of its journal
@@ -612,7 +624,22 @@ class Evolution:
             self.stream.write("\n")
             self._live = False
 
+    def flush(self) -> None:
+        """Wait until the last generation's checkpoint is on disk (``Durability``)."""
+        with self.interrupts.critical():
+            self._durability.wait()
+
     def run(self) -> None:
-        while self.generation < self.exp.generations:
-            self.step()
+        try:
+            while self.generation < self.exp.generations:
+                self.step()
+        except BaseException:
+            # the checkpoint in flight lands before the caller reports where the run stands;
+            # an error of its own is secondary (the one before it stands)
+            try:
+                self.flush()
+            except Exception:  # noqa: BLE001
+                pass
+            raise
+        self.flush()
         self.end_line()

@@ -12,7 +12,8 @@
 
 Crash safety. Per generation the master (1) appends the generation's line to the journal and
 fsyncs it, (2) appends the generation to run.h5, (3) replaces checkpoint.json atomically
-(temporary file, fsync, ``os.replace``, fsync of the folder). A kill at any moment leaves a
+(temporary file, fsync, ``os.replace``, fsync of the folder); the evolution loop does the fsyncs
+of (1) and all of (3) in a thread (``Durability``) while it goes on with the next generation. A kill at any moment leaves a
 checkpoint that is complete and names a journal prefix that is complete; ``--resume`` truncates
 the journal to that prefix and rebuilds run.h5 from it (into a temporary file, renamed), so a
 half-written journal line or a half-appended run.h5 never survives. Nothing is pickled.
@@ -372,8 +373,9 @@ class RunFolder:
         """Append one generation's line, fsynced; returns the journal's new length in bytes."""
         return self.append_journal_line((dumps(record) + "\n").encode(), record["generation"])
 
-    def append_journal_line(self, line: bytes, generation: int) -> int:
-        """``append_journal`` of a record already in JSON (``dumps``, newline-terminated)."""
+    def append_journal_line(self, line: bytes, generation: int, sync: bool = True) -> int:
+        """``append_journal`` of a record already in JSON (``dumps``, newline-terminated);
+        ``sync`` False: not fsynced (``sync_journal`` does it, before the checkpoint naming it)."""
         with open(self.journal_path, "ab") as f:
             half = len(line) // 2
             f.write(line[:half])
@@ -381,8 +383,16 @@ class RunFolder:
             self.on_event("journal", generation)
             f.write(line[half:])
             f.flush()
-            os.fsync(f.fileno())
+            if sync:
+                os.fsync(f.fileno())
             return f.tell()
+
+    def sync_journal(self) -> None:
+        fd = os.open(self.journal_path, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
 
     def read_journal(self, nbytes: int) -> list[dict]:
         """The valid journal prefix; the file is truncated to it (dropping any torn tail)."""
@@ -396,6 +406,46 @@ class RunFolder:
     def log(self, text: str) -> None:
         with open(self.log_path, "a") as f:
             f.write(time.strftime("%Y-%m-%d %H:%M:%S ") + text + "\n")
+
+
+class Durability:
+    """Each generation made durable off the master's thread: the journal fsynced, then the
+    checkpoint replaced atomically (``write_atomic``), in a thread, while the master goes on.
+
+    The order on disk is the one the master would make alone (journal line written, then run.h5,
+    then the checkpoint naming that journal prefix), and a kill at any moment leaves what a kill
+    of the serial writer could leave, so resume is unchanged. The waits on the disk (three
+    fsyncs and a rename, 1 to 15 ms a generation here) overlap the next generation's evaluations.
+    One job at a time: ``submit`` first waits for the previous one; ``wait`` for the last; an
+    error of a job (a full disk) is raised by the next ``submit`` or ``wait``.
+    """
+
+    def __init__(self, folder: RunFolder):
+        self.folder = folder
+        self._thread = None
+        self._error: BaseException | None = None
+
+    def submit(self, checkpoint_text: str, generation: int) -> None:
+        import threading
+        self.wait()
+        self._thread = threading.Thread(target=self._job, args=(checkpoint_text, generation),
+                                        name=f"granwork-checkpoint-{generation}")
+        self._thread.start()
+
+    def _job(self, text: str, generation: int) -> None:
+        try:
+            self.folder.sync_journal()
+            self.folder.write_checkpoint_text(text, generation)
+        except BaseException as err:  # noqa: BLE001 - handed to the master's thread
+            self._error = err
+
+    def wait(self) -> None:
+        if self._thread is not None:
+            self._thread.join()
+            self._thread = None
+        if self._error is not None:
+            err, self._error = self._error, None
+            raise err
 
 
 # --- run.h5 -----------------------------------------------------------------------------------
