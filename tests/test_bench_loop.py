@@ -18,7 +18,6 @@ def test_loop_rows_for_every_configuration(capsys):
         assert r["q25_s"] <= r["median_s"] <= r["q75_s"]
         parts = ("scoring_s", "journal_s", "h5_append_s", "checkpoint_s", "other_s")
         assert all(r[key] > 0 for key in parts)
-        assert r["select_median_s"] + sum(r[key] for key in parts) <= 1.5 * r["cpu_median_s"]
         assert r["disk_wait_s"] >= 0
 
 

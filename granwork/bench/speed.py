@@ -331,35 +331,113 @@ def loop(populations=LOOP_POPULATIONS, objectives=LOOP_OBJECTIVES, generations: 
                     parts.append(dict(evo.parts))
                 evo.flush()
             m = np.array(master)
-            med = {key: float(np.median([p[key] for p in parts])) for key in parts[0]}
-            other = float(np.median([c - sum(v for key, v in p.items() if key != "disk_wait")
-                                     for c, p in zip(cpu, parts)]))
+            # means: run.h5 is written every few fast generations (loop.RESULTS_INTERVAL), so a
+            # generation's share of it is the mean, which the median would miss
+            mean = {key: float(np.mean([p[key] for p in parts])) for key in parts[0]}
+            other = float(np.mean(cpu)) - sum(v for key, v in mean.items() if key != "disk_wait")
             rows.append({"population": pop, "objectives": k, "generations": generations,
-                         "fitness": fitness, "fill": fill,
+                         "fitness": fitness, "fill": fill, "mean_s": float(np.mean(m)),
                          "median_s": float(np.median(m)), "q25_s": float(np.percentile(m, 25)),
-                         "q75_s": float(np.percentile(m, 75)), "cpu_median_s": float(np.median(cpu)),
-                         "select_median_s": med["selection"], "scoring_s": med["scoring"],
-                         "journal_s": med["journal"], "h5_append_s": med["run.h5"],
-                         "checkpoint_s": med["checkpoint"], "other_s": other, "disk_wait_s": med["disk_wait"]})
+                         "q75_s": float(np.percentile(m, 75)), "cpu_mean_s": float(np.mean(cpu)),
+                         "cpu_median_s": float(np.median(cpu)),
+                         "select_median_s": float(np.median([p["selection"] for p in parts])),
+                         "select_s": mean["selection"], "scoring_s": mean["scoring"],
+                         "journal_s": mean["journal"], "h5_append_s": mean["run.h5"],
+                         "checkpoint_s": mean["checkpoint"], "other_s": other, "disk_wait_s": mean["disk_wait"]})
     return rows
 
 
 def format_loop(rows: list[dict]) -> str:
-    head = (f"{'population':>10s} {'objectives':>10s} {'master ms/gen':>13s} {'q25-q75 ms':>15s} "
+    head = (f"{'population':>10s} {'objectives':>10s} {'master ms/gen':>13s} {'median':>7s} {'q25-q75 ms':>15s} "
             f"{'cpu ms/gen':>10s} {'select':>7s} {'scoring':>7s} {'journal':>7s} {'run.h5':>6s} "
             f"{'checkpt':>7s} {'other':>6s} {'disk wait':>9s}")
     lines = [head, "-" * len(head)]
     for r in rows:
-        lines.append(f"{r['population']:10d} {r['objectives']:10d} {r['median_s'] * 1e3:13.1f} "
-                     f"{r['q25_s'] * 1e3:7.1f}-{r['q75_s'] * 1e3:<7.1f} {r['cpu_median_s'] * 1e3:10.1f} "
-                     f"{r['select_median_s'] * 1e3:7.1f} {r['scoring_s'] * 1e3:7.1f} {r['journal_s'] * 1e3:7.1f} "
+        lines.append(f"{r['population']:10d} {r['objectives']:10d} {r['mean_s'] * 1e3:13.1f} {r['median_s'] * 1e3:7.1f} "
+                     f"{r['q25_s'] * 1e3:7.1f}-{r['q75_s'] * 1e3:<7.1f} {r['cpu_mean_s'] * 1e3:10.1f} "
+                     f"{r['select_s'] * 1e3:7.1f} {r['scoring_s'] * 1e3:7.1f} {r['journal_s'] * 1e3:7.1f} "
                      f"{r['h5_append_s'] * 1e3:6.1f} {r['checkpoint_s'] * 1e3:7.1f} {r['other_s'] * 1e3:6.1f} "
                      f"{r['disk_wait_s'] * 1e3:9.1f}")
     r0 = rows[0]
-    lines.append(f"median over {r0['generations']} generations each; selection fitness {r0['fitness']}, "
-                 f"fill {r0['fill']}; synthetic evaluations (their time excluded); master = wall clock, "
-                 f"cpu = this process's CPU time; its parts (CPU ms): selection, scoring, the journal "
-                 f"line's text, the run.h5 append, the checkpoint's text, other (mutation, bookkeeping); "
-                 f"disk wait (wall ms): waiting for the previous generation's fsyncs and checkpoint, "
-                 f"which in a run overlap the evaluations")
+    lines.append(f"mean over {r0['generations']} generations each (median and quartiles beside it); selection "
+                 f"fitness {r0['fitness']}, fill {r0['fill']}; synthetic evaluations (their time excluded); "
+                 f"master = wall clock, cpu = this process's CPU time; its parts (CPU ms): selection, scoring, "
+                 f"the journal line's text, the run.h5 append (fast generations written together), the "
+                 f"checkpoint's text, other (mutation, bookkeeping); disk wait (wall ms): waiting for the "
+                 f"previous generation's fsyncs and checkpoint, which in a run overlap the evaluations")
+    return "\n".join(lines)
+
+
+# --- a linear run against the same evaluations as one batch (granwork bench loop --versus-batch) --
+
+def run_vs_batch(generations: int = 200, population: int = 50, seed: int = 1, experiment: str = "single_nand") -> dict:
+    """Wall and CPU time of a linear-engine run (``start`` and ``run`` in this process, serial,
+    into a temporary folder) against evaluating the materials it evaluated, in its order, as one
+    batch in this process (``evaluate`` with one new ``LinearEngine``, as ``granwork evaluate``
+    does), and the time the run spent inside its runner's ``map``.
+    """
+    import tempfile
+
+    from granwork.evolution import experiment as experiments
+    from granwork.evolution.loop import Evolution
+    from granwork.evolution.parallel import SerialRunner
+    from granwork.evolution.runstore import RunFolder
+    from granwork.linear.engine import LinearEngine
+
+    exp = experiments.with_overrides(experiments.load(experiments.builtin(experiment)),
+                                     top={"engine": "linear", "generations": generations,
+                                          "population": population, "seed": seed})
+
+    class _Recording(SerialRunner):
+        def __init__(self):
+            super().__init__()
+            self.tasks, self.wall, self.cpu = [], 0.0, 0.0
+
+        def map(self, tasks):
+            t0, c0 = time.perf_counter(), time.process_time()
+            try:
+                return super().map(tasks)
+            finally:
+                self.wall += time.perf_counter() - t0
+                self.cpu += time.process_time() - c0
+                self.tasks += tasks
+
+    runner = _Recording()
+    with tempfile.TemporaryDirectory(prefix="granwork-bench-run-") as tmp:
+        folder = RunFolder(Path(tmp) / "run")
+        folder.create()
+        evo = Evolution(exp, folder, runner, stream=None)
+        t0, c0 = time.perf_counter(), time.process_time()
+        evo.start()
+        evo.run()
+        run_wall, run_cpu = time.perf_counter() - t0, time.process_time() - c0
+    mats = [from_dict(t.material) for t in runner.tasks]
+    model, omegas = evo.model, [list(t.omegas) for t in runner.tasks]
+    engine = LinearEngine()
+    t0, c0 = time.perf_counter(), time.process_time()
+    for m, ws in zip(mats, omegas):
+        evaluate(m, model, ws, engine)
+    batch_wall, batch_cpu = time.perf_counter() - t0, time.process_time() - c0
+    return {"experiment": experiment, "generations": generations, "population": population, "seed": seed,
+            "evaluations": len(mats), "run_s": run_wall, "run_cpu_s": run_cpu, "in_map_s": runner.wall,
+            "in_map_cpu_s": runner.cpu, "batch_s": batch_wall, "batch_cpu_s": batch_cpu,
+            "ratio": run_wall / batch_wall, "cpu_ratio": run_cpu / batch_cpu}
+
+
+def format_run_vs_batch(rows: list[dict]) -> str:
+    r0 = rows[0]
+    head = (f"{'':>6s} {'run s':>8s} {'in map s':>9s} {'master s':>9s} {'batch s':>8s} {'run/batch':>9s} "
+            f"{'ms/eval run':>11s} {'ms/eval batch':>13s}")
+    lines = [f"linear {r0['experiment']} run, population {r0['population']}, {r0['generations']} generations, "
+             f"against its {r0['evaluations']} evaluations as one batch (wall; CPU below each)", head, "-" * len(head)]
+    for i, r in enumerate(rows):
+        n = r["evaluations"]
+        lines.append(f"{'wall':>6s} {r['run_s']:8.2f} {r['in_map_s']:9.2f} {r['run_s'] - r['in_map_s']:9.2f} "
+                     f"{r['batch_s']:8.2f} {r['ratio']:9.3f} {r['in_map_s'] / n * 1e3:11.3f} {r['batch_s'] / n * 1e3:13.3f}")
+        lines.append(f"{'cpu':>6s} {r['run_cpu_s']:8.2f} {r['in_map_cpu_s']:9.2f} "
+                     f"{r['run_cpu_s'] - r['in_map_cpu_s']:9.2f} {r['batch_cpu_s']:8.2f} {r['cpu_ratio']:9.3f} "
+                     f"{r['in_map_cpu_s'] / n * 1e3:11.3f} {r['batch_cpu_s'] / n * 1e3:13.3f}")
+    if len(rows) > 1:
+        lines.append(f"median run/batch over {len(rows)} repeats: wall {np.median([r['ratio'] for r in rows]):.3f}, "
+                     f"cpu {np.median([r['cpu_ratio'] for r in rows]):.3f}")
     return "\n".join(lines)

@@ -37,7 +37,7 @@ from granwork.measure import objectives as objmod
 from granwork.evolution.experiment import Experiment
 from granwork.system.material import Material, from_dict
 from granwork.evolution.parallel import Task
-from granwork.evolution.runstore import Durability, RunFolder, append_results, dumps, init_results, rebuild_results
+from granwork.evolution.runstore import Durability, RunFolder, append_generations, dumps, init_results, rebuild_results
 
 CONFIRM_ENGINE = "lammps"
 SCREEN_ENGINE = "linear"
@@ -46,6 +46,10 @@ SCREEN_ENGINE = "linear"
 # the amplitude at which a contact first opens: beyond it the linear gains drift from MD by up
 # to 1.2 (ratio - 0.8), measured on the tuning materials of the accuracy study.
 LINEAR_TRUST = 0.02
+# run.h5 gets fast generations together, at most this many seconds after the first of them (its
+# cost is mostly per dataset, ~5 ms a generation at population 50; a generation that takes
+# longer is written when it ends, and so is the last one and any before a stop)
+RESULTS_INTERVAL = 0.5
 
 
 @dataclass
@@ -146,8 +150,11 @@ def _tail_text(r: dict, objectives: np.ndarray, gains: np.ndarray) -> str:
         g = [[None if math.isnan(v) else v for v in row] for row in gains.tolist()]
         return dumps({"status": r["status"], "reason": r["reason"], "engine": r["engine"],
                       "objectives": obj, "gains": g, "error_estimate": est})[1:-1]
-    rows = ",".join("[" + ",".join("null" if v != v else float.__repr__(v) for v in row) + "]"
-                    for row in gains.tolist())
+    flat = gains.tolist()
+    if np.isnan(gains).any():
+        rows = ",".join("[" + ",".join("null" if v != v else float.__repr__(v) for v in row) + "]" for row in flat)
+    else:
+        rows = "[" + "],[".join(",".join(map(float.__repr__, row)) for row in flat) + "]"
     return (f'"status":{_json_str(r["status"])},"reason":{_json_str(r["reason"])},'
             f'"engine":{_json_str(r["engine"])},"objectives":[{",".join(map(float.__repr__, obj))}],'
             f'"gains":[{rows}],"error_estimate":{"null" if est is None else float.__repr__(est)}')
@@ -297,6 +304,8 @@ class Evolution:
         self._session_gens = 0
         self._live = False
         self._durability = Durability(folder)
+        self._results_pending: list[tuple] = []
+        self._results_written = time.perf_counter()
 
     # --- setup -------------------------------------------------------------------------------
     def header(self) -> dict:
@@ -347,6 +356,7 @@ class Evolution:
             self.population.append(ind)
         self._score_all(self.population)
         rebuild_results(self.folder.results_path, self.header(), gens, self.k, self.n, self.folder.on_event)
+        self._results_written = time.perf_counter()
         self.folder.log(f"resumed at generation {self.generation} ({self.runner.kind}, {self.runner.workers} workers)")
 
     def _key_of(self, material: dict) -> str:
@@ -538,11 +548,19 @@ class Evolution:
         return f'{{"generation":{gen["generation"]},"pool":[{",".join(i.record_json() for i in pool)}],{rest[1:]}\n'.encode()
 
     def _append_results(self, pool: list[Individual], gen: dict) -> None:
-        """The generation's rows to run.h5 as columns made here (``rebuild_results`` makes the
-        same from the journal's records: tests check both agree)."""
-        columns, row_seconds = self._columns(pool)
-        append_results(self.folder.results_path, gen, self.k, self.n, self.folder.on_event,
-                       columns=columns, row_seconds=row_seconds)
+        """The generation's rows for run.h5, as columns made here (``rebuild_results`` makes the
+        same from the journal's records: tests check both agree), written at once with the
+        others pending when ``RESULTS_INTERVAL`` has passed or the run is at its end."""
+        self._results_pending.append((gen, *self._columns(pool)))
+        if (self.generation >= self.exp.generations
+                or time.perf_counter() - self._results_written >= RESULTS_INTERVAL):
+            self._write_results()
+
+    def _write_results(self) -> None:
+        if self._results_pending:
+            append_generations(self.folder.results_path, self._results_pending, self.k, self.folder.on_event)
+            self._results_pending = []
+        self._results_written = time.perf_counter()
 
     def _columns(self, pool: list[Individual]) -> tuple[dict[str, np.ndarray], np.ndarray]:
         """run.h5's columns of one generation's rows (``runstore._columns`` of its journal
@@ -625,9 +643,12 @@ class Evolution:
             self._live = False
 
     def flush(self) -> None:
-        """Wait until the last generation's checkpoint is on disk (``Durability``)."""
+        """run.h5 written to the last generation and its checkpoint on disk (``Durability``)."""
         with self.interrupts.critical():
-            self._durability.wait()
+            try:
+                self._write_results()
+            finally:
+                self._durability.wait()
 
     def run(self) -> None:
         try:

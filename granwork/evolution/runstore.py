@@ -2,7 +2,9 @@
 
 ``runs/NAME/``::
 
-    run.h5           results (layout below), appended after every generation
+    run.h5           results (layout below), appended after every generation (fast generations
+                     together, at most ``loop.RESULTS_INTERVAL`` = 0.5 s late, and always the
+                     last one and those before a stop)
     checkpoint.json  the state to continue from: population, RNG state, counters, journal length
     journal.jsonl    one JSON line per generation with every candidate (the source of run.h5 and
                      of the evaluation cache); only its first ``journal_bytes`` bytes are valid
@@ -552,17 +554,30 @@ def append_results(path: Path, gen: dict, k: int, n: int, on_event=no_event,
     """Append one generation (a journal record) to run.h5. ``columns`` and ``row_seconds``: the
     rows already as ``_columns`` and the seconds of ``gen["pool"]`` make them (``gen`` then needs
     no pool)."""
-    import h5py
     if columns is None:
-        cols = _columns(gen, k, n)
-        best, mean = generation_stats(gen, k)
+        columns = _columns(gen, k, n)
         row_seconds = np.array([r["seconds"] for r in gen["pool"]], dtype=float)
-    else:
-        cols = columns
+    append_generations(path, [(gen, columns, row_seconds)], k, on_event)
+
+
+def append_generations(path: Path, items: list[tuple[dict, dict, np.ndarray]], k: int, on_event=no_event) -> None:
+    """Append generations to run.h5 in one go, each ``(gen, columns, row_seconds)`` as for
+    ``append_results`` with columns (consecutive generations, in order): one write per dataset
+    however many generations (the file's cost per append is mostly per dataset)."""
+    import h5py
+    if not items:
+        return
+    steps = np.array([gen["generation"] for gen, _, _ in items], dtype=np.int32)
+    counts = np.array([len(cols["id"]) for _, cols, _ in items], dtype=np.int64)
+    stats = []
+    for _, cols, _ in items:
         sel = cols["selected"] == 1
-        best, mean = _stats(cols["objectives"][sel], cols["failed"][sel] == 0, k)
-    rows = len(cols["id"])
-    g = gen["generation"]
+        stats.append(_stats(cols["objectives"][sel], cols["failed"][sel] == 0, k))
+    first = items[0][1]
+    if len(items) == 1:
+        cols = first
+    else:
+        cols = {name: np.concatenate([c[name] for _, c, _ in items]) for name in first}
     with h5py.File(path, "a") as f:
         ind = f.require_group("individuals")
         offset = None
@@ -570,26 +585,25 @@ def append_results(path: Path, gen: dict, k: int, n: int, on_event=no_event,
             start = _append(ind, name, values)
             offset = start if offset is None else offset
             if name == "id":
-                on_event("h5", g)
+                for g in steps.tolist():
+                    on_event("h5", g)
         gens = f.require_group("generations")
-        _append(gens, "step", np.array([g], dtype=np.int32))
-        _append(gens, "offset", np.array([offset], dtype=np.int64))
-        _append(gens, "count", np.array([rows], dtype=np.int64))
+        _append(gens, "step", steps)
+        _append(gens, "offset", offset + np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64))
+        _append(gens, "count", counts)
         obs = f.require_group("observables")
-        for name, value in (("best_objectives", best[None, :]), ("mean_objectives", mean[None, :]),
-                            ("evaluations", np.array([gen["evaluations"]], dtype=np.int64)),
-                            ("failures", np.array([gen["failures"]], dtype=np.int64)),
-                            ("cache_hits", np.array([gen["cache_hits"]], dtype=np.int64))):
+        values = [("best_objectives", np.array([b for b, _ in stats]).reshape(len(items), k)),
+                  ("mean_objectives", np.array([m for _, m in stats]).reshape(len(items), k))]
+        for name in ("evaluations", "failures", "cache_hits", "polish_evaluations"):
+            if name in items[0][0]:  # polish_evaluations: memetic runs (memetic.py)
+                values.append((name, np.array([gen[name] for gen, _, _ in items], dtype=np.int64)))
+        for name, value in values:
             grp = obs.require_group(name)
-            _append(grp, "step", np.array([g], dtype=np.int32))
+            _append(grp, "step", steps)
             _append(grp, "value", value)
-        if "polish_evaluations" in gen:  # memetic runs: the polish's linear evaluations (memetic.py)
-            grp = obs.require_group("polish_evaluations")
-            _append(grp, "step", np.array([g], dtype=np.int32))
-            _append(grp, "value", np.array([gen["polish_evaluations"]], dtype=np.int64))
         t = f.require_group("timing")
-        _append(t, "generation_seconds", np.array([gen["seconds"]]))
-        _append(t, "seconds", np.asarray(row_seconds, dtype=float))
+        _append(t, "generation_seconds", np.array([gen["seconds"] for gen, _, _ in items], dtype=float))
+        _append(t, "seconds", np.concatenate([np.asarray(r, dtype=float) for _, _, r in items]))
 
 
 def rebuild_results(path: Path, header: dict, generations: list[dict], k: int, n: int,
