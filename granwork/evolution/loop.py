@@ -648,7 +648,7 @@ class Evolution:
             try:
                 self._write_results()
             finally:
-                self._durability.wait()
+                self._durability.close()
 
     def run(self) -> None:
         try:

@@ -419,35 +419,66 @@ class Durability:
     of the serial writer could leave, so resume is unchanged. The waits on the disk (three
     fsyncs and a rename, 1 to 15 ms a generation here) overlap the next generation's evaluations.
     One job at a time: ``submit`` first waits for the previous one; ``wait`` for the last; an
-    error of a job (a full disk) is raised by the next ``submit`` or ``wait``.
+    error of a job (a full disk) is raised by the next ``submit`` or ``wait``. One thread serves
+    the jobs (starting a thread per job costs a scheduling delay, 2-3 ms here); ``close`` ends it.
     """
 
     def __init__(self, folder: RunFolder):
+        import threading
         self.folder = folder
+        self._cv = threading.Condition()
+        self._job: tuple | None = None  # (checkpoint text, generation) queued or being written
+        self._stop = False
         self._thread = None
         self._error: BaseException | None = None
 
     def submit(self, checkpoint_text: str, generation: int) -> None:
         import threading
         self.wait()
-        self._thread = threading.Thread(target=self._job, args=(checkpoint_text, generation),
-                                        name=f"granwork-checkpoint-{generation}")
-        self._thread.start()
+        with self._cv:
+            self._job = (checkpoint_text, generation)
+            self._cv.notify_all()
+        if self._thread is None:
+            self._stop = False
+            self._thread = threading.Thread(target=self._serve, name="granwork-checkpoint", daemon=True)
+            self._thread.start()
 
-    def _job(self, text: str, generation: int) -> None:
-        try:
-            self.folder.sync_journal()
-            self.folder.write_checkpoint_text(text, generation)
-        except BaseException as err:  # noqa: BLE001 - handed to the master's thread
-            self._error = err
+    def _serve(self) -> None:
+        while True:
+            with self._cv:
+                while self._job is None and not self._stop:
+                    self._cv.wait()
+                if self._job is None:
+                    return
+                text, generation = self._job
+            try:
+                self.folder.sync_journal()
+                self.folder.write_checkpoint_text(text, generation)
+            except BaseException as err:  # noqa: BLE001 - handed to the master's thread
+                self._error = err
+            with self._cv:
+                self._job = None
+                self._cv.notify_all()
 
     def wait(self) -> None:
-        if self._thread is not None:
-            self._thread.join()
-            self._thread = None
+        with self._cv:
+            while self._job is not None:
+                self._cv.wait()
         if self._error is not None:
             err, self._error = self._error, None
             raise err
+
+    def close(self) -> None:
+        """``wait``, then end the thread (a later ``submit`` starts another)."""
+        try:
+            self.wait()
+        finally:
+            if self._thread is not None:
+                with self._cv:
+                    self._stop = True
+                    self._cv.notify_all()
+                self._thread.join()
+                self._thread = None
 
 
 # --- run.h5 -----------------------------------------------------------------------------------
