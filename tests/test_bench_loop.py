@@ -37,3 +37,16 @@ def test_loop_bad_options_refused(args, capsys):
     with pytest.raises(SystemExit) as err:
         cli.main(["bench", "loop", *args])
     assert err.value.code == 2
+
+
+def test_versus_batch_times_a_run_and_its_evaluations(capsys):
+    assert cli.main(["bench", "loop", "--populations", "4", "--objectives", "1", "--generations", "2",
+                     "--versus-batch", "3", "--json"]) == 0
+    rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert len(rows) == 2
+    v = rows[1]
+    assert v["generations"] == 3 and v["population"] == 50
+    # generation 0's 50 random materials and at most 50 new ones (49 offspring, the newcomer) a generation
+    assert 50 < v["evaluations"] <= 50 + 3 * 50
+    assert 0 < v["in_map_s"] < v["run_s"] and v["batch_s"] > 0
+    assert v["ratio"] == pytest.approx(v["run_s"] / v["batch_s"])

@@ -16,6 +16,7 @@ EXAMPLES = """examples:
   granwork bench memory --materials 1000     # resident memory of one process over a long batch
   granwork bench loop                        # the evolution master's time per generation (no physics)
   granwork bench loop --populations 50 2000 --objectives 2 --fill objectives
+  granwork bench loop --populations 50 --objectives 1 --versus-batch 200 --repeats 3
   granwork bench speed --materials 100 --omegas 10 20
   granwork bench speed --engine lammps --json"""
 
@@ -40,6 +41,12 @@ def add_parser(sub):
                     help="[selection] fitness (default rounded)")
     lp.add_argument("--fill", choices=["fronts", "objectives"], default="fronts",
                     help="[selection] fill (default fronts)")
+    lp.add_argument("--versus-batch", type=positive_int("--versus-batch", 1), nargs="?", const=200, default=None,
+                    metavar="GENERATIONS",
+                    help="also time a linear single_nand run, population 50, of GENERATIONS generations "
+                         "(default 200) against its evaluations as one batch in one process (about a minute)")
+    lp.add_argument("--repeats", type=positive_int("--repeats", 1), default=1,
+                    help="--versus-batch: runs and batches timed (the median ratio is printed; default 1)")
     p.add_argument("--json", action="store_true")
     add_model_options(p, omega=False)
     p.set_defaults(engine=None)
@@ -128,10 +135,14 @@ def run_loop(args) -> int:
     rows = bench.loop(tuple(args.populations or bench.LOOP_POPULATIONS),
                       tuple(args.objectives or bench.LOOP_OBJECTIVES), args.generations, args.seed,
                       args.fitness, args.fill)
+    versus = [bench.run_vs_batch(args.versus_batch) for _ in range(args.repeats)] if args.versus_batch else []
     if args.json:
-        for r in rows:
+        for r in rows + versus:
             print(json.dumps(r))
         return 0
     print("the evolution master's time per generation: mutation, selection, scoring, journal, run.h5, checkpoint")
     print(bench.format_loop(rows))
+    if versus:
+        print()
+        print(bench.format_run_vs_batch(versus))
     return 0
