@@ -219,7 +219,12 @@ def test_sigint_while_checkpointing_waits_for_the_checkpoint(reference, tmp_path
     # the signal arrives with the temporary checkpoint of generation 3 written, not yet renamed
     code, err = _start_and_signal(tmp_path, "checkpoint@3:sleep=3", signal.SIGINT, 3)
     assert code == 130 and "Traceback" not in err, err
-    assert json.loads((tmp_path / "run" / "checkpoint.json").read_text())["generation"] == 3
+    # 3, or 4: the checkpoint is written in a thread (runstore.Durability) while the master goes
+    # on, and a master that had finished generation 4 (its journal line and run.h5 rows, waiting
+    # to hand over its checkpoint) checkpoints it too before it stops
+    st = RunFolder(tmp_path / "run").check_resumable()
+    assert st["generation"] in (3, 4)
+    assert not (tmp_path / "run" / "checkpoint.json.tmp").exists()
     evolve(["--resume", "run"], tmp_path)
     same(content(reference / "run.h5"), content(tmp_path / "run" / "run.h5"))
 

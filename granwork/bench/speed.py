@@ -331,8 +331,7 @@ def loop(populations=LOOP_POPULATIONS, objectives=LOOP_OBJECTIVES, generations: 
                     parts.append(dict(evo.parts))
                 evo.flush()
             m = np.array(master)
-            # means: run.h5 is written every few fast generations (loop.RESULTS_INTERVAL), so a
-            # generation's share of it is the mean, which the median would miss
+            # means: what a long run pays per generation (the median hides a dear one)
             mean = {key: float(np.mean([p[key] for p in parts])) for key in parts[0]}
             other = float(np.mean(cpu)) - sum(v for key, v in mean.items() if key != "disk_wait")
             rows.append({"population": pop, "objectives": k, "generations": generations,
@@ -362,7 +361,7 @@ def format_loop(rows: list[dict]) -> str:
     lines.append(f"mean over {r0['generations']} generations each (median and quartiles beside it); selection "
                  f"fitness {r0['fitness']}, fill {r0['fill']}; synthetic evaluations (their time excluded); "
                  f"master = wall clock, cpu = this process's CPU time; its parts (CPU ms): selection, scoring, "
-                 f"the journal line's text, the run.h5 append (fast generations written together), the "
+                 f"the journal line's text, the run.h5 append, the "
                  f"checkpoint's text, other (mutation, bookkeeping); disk wait (wall ms): waiting for the "
                  f"previous generation's fsyncs and checkpoint, which in a run overlap the evaluations")
     return "\n".join(lines)

@@ -46,10 +46,6 @@ SCREEN_ENGINE = "linear"
 # the amplitude at which a contact first opens: beyond it the linear gains drift from MD by up
 # to 1.2 (ratio - 0.8), measured on the tuning materials of the accuracy study.
 LINEAR_TRUST = 0.02
-# run.h5 gets fast generations together, at most this many seconds after the first of them (its
-# cost is mostly per dataset, ~5 ms a generation at population 50; a generation that takes
-# longer is written when it ends, and so is the last one and any before a stop)
-RESULTS_INTERVAL = 0.5
 
 
 @dataclass
@@ -304,8 +300,6 @@ class Evolution:
         self._session_gens = 0
         self._live = False
         self._durability = Durability(folder)
-        self._results_pending: list[tuple] = []
-        self._results_written = time.perf_counter()
 
     # --- setup -------------------------------------------------------------------------------
     def header(self) -> dict:
@@ -356,7 +350,6 @@ class Evolution:
             self.population.append(ind)
         self._score_all(self.population)
         rebuild_results(self.folder.results_path, self.header(), gens, self.k, self.n, self.folder.on_event)
-        self._results_written = time.perf_counter()
         self.folder.log(f"resumed at generation {self.generation} ({self.runner.kind}, {self.runner.workers} workers)")
 
     def _key_of(self, material: dict) -> str:
@@ -548,19 +541,9 @@ class Evolution:
         return f'{{"generation":{gen["generation"]},"pool":[{",".join(i.record_json() for i in pool)}],{rest[1:]}\n'.encode()
 
     def _append_results(self, pool: list[Individual], gen: dict) -> None:
-        """The generation's rows for run.h5, as columns made here (``rebuild_results`` makes the
-        same from the journal's records: tests check both agree), written at once with the
-        others pending when ``RESULTS_INTERVAL`` has passed or the run is at its end."""
-        self._results_pending.append((gen, *self._columns(pool)))
-        if (self.generation >= self.exp.generations
-                or time.perf_counter() - self._results_written >= RESULTS_INTERVAL):
-            self._write_results()
-
-    def _write_results(self) -> None:
-        if self._results_pending:
-            append_generations(self.folder.results_path, self._results_pending, self.k, self.folder.on_event)
-            self._results_pending = []
-        self._results_written = time.perf_counter()
+        """The generation's rows to run.h5 as columns made here (``rebuild_results`` makes the
+        same from the journal's records: tests check both agree)."""
+        append_generations(self.folder.results_path, [(gen, *self._columns(pool))], self.k, self.folder.on_event)
 
     def _columns(self, pool: list[Individual]) -> tuple[dict[str, np.ndarray], np.ndarray]:
         """run.h5's columns of one generation's rows (``runstore._columns`` of its journal
@@ -643,12 +626,9 @@ class Evolution:
             self._live = False
 
     def flush(self) -> None:
-        """run.h5 written to the last generation and its checkpoint on disk (``Durability``)."""
+        """Wait until the last generation's checkpoint is on disk (``Durability``)."""
         with self.interrupts.critical():
-            try:
-                self._write_results()
-            finally:
-                self._durability.close()
+            self._durability.close()
 
     def run(self) -> None:
         try:

@@ -2,9 +2,7 @@
 
 ``runs/NAME/``::
 
-    run.h5           results (layout below), appended after every generation (fast generations
-                     together, at most ``loop.RESULTS_INTERVAL`` = 0.5 s late, and always the
-                     last one and those before a stop)
+    run.h5           results (layout below), appended after every generation
     checkpoint.json  the state to continue from: population, RNG state, counters, journal length
     journal.jsonl    one JSON line per generation with every candidate (the source of run.h5 and
                      of the evaluation cache); only its first ``journal_bytes`` bytes are valid
@@ -594,7 +592,8 @@ def append_results(path: Path, gen: dict, k: int, n: int, on_event=no_event,
 def append_generations(path: Path, items: list[tuple[dict, dict, np.ndarray]], k: int, on_event=no_event) -> None:
     """Append generations to run.h5 in one go, each ``(gen, columns, row_seconds)`` as for
     ``append_results`` with columns (consecutive generations, in order): one write per dataset
-    however many generations (the file's cost per append is mostly per dataset)."""
+    however many generations (the file's cost is mostly per dataset written: ``rebuild_results``
+    writes many generations at a time)."""
     import h5py
     if not items:
         return
@@ -637,14 +636,26 @@ def append_generations(path: Path, items: list[tuple[dict, dict, np.ndarray]], k
         _append(t, "seconds", np.concatenate([np.asarray(r, dtype=float) for _, _, r in items]))
 
 
+REBUILD_ROWS = 20000  # rows of run.h5 rebuilt per write (memory: ~7 MB of columns for 5 x 6 disks)
+
+
 def rebuild_results(path: Path, header: dict, generations: list[dict], k: int, n: int,
                     on_event=no_event) -> None:
     """run.h5 made again from journal records, into a temporary file that replaces it."""
     tmp = path.with_name(path.name + ".tmp")
     init_results(tmp, header)
-    for gen in generations:
-        append_results(tmp, gen, k, n, on_event)
-        on_event("rebuild", gen["generation"])
+    batch, rows = [], 0
+    for i, gen in enumerate(generations):
+        cols = _columns(gen, k, n)
+        batch.append((gen, cols, np.array([r["seconds"] for r in gen["pool"]], dtype=float)))
+        rows += len(cols["id"])
+        # generation 0 alone (it sizes the datasets' chunks, as in the run), then up to
+        # REBUILD_ROWS rows per write
+        if i == 0 or rows >= REBUILD_ROWS or i == len(generations) - 1:
+            append_generations(tmp, batch, k, on_event)
+            for g, _, _ in batch:
+                on_event("rebuild", g["generation"])
+            batch, rows = [], 0
     with open(tmp, "rb") as f:
         os.fsync(f.fileno())
     os.replace(tmp, path)
