@@ -527,21 +527,19 @@ def _append(group, name: str, values: np.ndarray) -> int:
         chunk = (max(256, len(values)),) + values.shape[1:]
         group.create_dataset(name, data=values, maxshape=(None,) + values.shape[1:], chunks=chunk, **kwargs)
         return 0
-    if values.dtype == object:
-        ds = h5py.Dataset(dsid)
-        start = ds.shape[0]
-        ds.resize(start + len(values), axis=0)
-        ds[start:] = values
-        return start
-    # numeric columns through the low-level API: h5py's high-level lookups and slicing cost more
-    # than the write itself for a generation's rows (run.h5 has ~45 datasets)
+    # through the low-level API: h5py's high-level lookups and slicing cost more than the write
+    # itself for a generation's rows (run.h5 has ~45 datasets)
     shape = dsid.shape
     start = shape[0]
     dsid.set_extent((start + len(values),) + shape[1:])
-    data = np.ascontiguousarray(values, dtype=dsid.dtype)
+    if values.dtype == object:  # strings (the engine column), as h5py's own slicing writes them
+        data = np.asarray(values, dtype=h5py.string_dtype())
+        mtype = h5py.h5t.py_create(data.dtype)
+    else:
+        data, mtype = np.ascontiguousarray(values, dtype=dsid.dtype), None
     file_space = dsid.get_space()
     file_space.select_hyperslab((start,) + (0,) * (data.ndim - 1), data.shape)
-    dsid.write(h5py.h5s.create_simple(data.shape), file_space, data)
+    dsid.write(h5py.h5s.create_simple(data.shape), file_space, data, mtype=mtype)
     return start
 
 
