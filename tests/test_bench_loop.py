@@ -16,7 +16,9 @@ def test_loop_rows_for_every_configuration(capsys):
     for r in rows:
         assert 0 < r["select_median_s"] < r["median_s"]
         assert r["q25_s"] <= r["median_s"] <= r["q75_s"]
-        assert all(r[key] > 0 for key in ("records_s", "journal_json_s", "h5_append_s", "checkpoint_json_s"))
+        parts = ("scoring_s", "journal_s", "h5_append_s", "checkpoint_s", "other_s")
+        assert all(r[key] > 0 for key in parts)
+        assert r["disk_wait_s"] >= 0
 
 
 def test_synthetic_runner_is_deterministic_and_gives_gains_for_every_omega():
@@ -35,3 +37,16 @@ def test_loop_bad_options_refused(args, capsys):
     with pytest.raises(SystemExit) as err:
         cli.main(["bench", "loop", *args])
     assert err.value.code == 2
+
+
+def test_versus_batch_times_a_run_and_its_evaluations(capsys):
+    assert cli.main(["bench", "loop", "--populations", "4", "--objectives", "1", "--generations", "2",
+                     "--versus-batch", "3", "--json"]) == 0
+    rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert len(rows) == 2
+    v = rows[1]
+    assert v["generations"] == 3 and v["population"] == 50
+    # generation 0's 50 random materials and at most 50 new ones (49 offspring, the newcomer) a generation
+    assert 50 < v["evaluations"] <= 50 + 3 * 50
+    assert 0 < v["in_map_s"] < v["run_s"] and v["batch_s"] > 0
+    assert v["ratio"] == pytest.approx(v["run_s"] / v["batch_s"])

@@ -12,7 +12,8 @@
 
 Crash safety. Per generation the master (1) appends the generation's line to the journal and
 fsyncs it, (2) appends the generation to run.h5, (3) replaces checkpoint.json atomically
-(temporary file, fsync, ``os.replace``, fsync of the folder). A kill at any moment leaves a
+(temporary file, fsync, ``os.replace``, fsync of the folder); the evolution loop does the fsyncs
+of (1) and all of (3) in a thread (``Durability``) while it goes on with the next generation. A kill at any moment leaves a
 checkpoint that is complete and names a journal prefix that is complete; ``--resume`` truncates
 the journal to that prefix and rebuilds run.h5 from it (into a temporary file, renamed), so a
 half-written journal line or a half-appended run.h5 never survives. Nothing is pickled.
@@ -119,8 +120,13 @@ def _json_default(v):
     raise TypeError(f"not JSON-able: {type(v).__name__}")
 
 
+# one encoder for every call: json.dumps with options builds a new one each time, which costs
+# more than encoding a material (the journal and checkpoint encode thousands per generation)
+_ENCODER = json.JSONEncoder(default=_json_default, allow_nan=False, separators=(",", ":"))
+
+
 def dumps(obj) -> str:
-    return json.dumps(obj, default=_json_default, allow_nan=False, separators=(",", ":"))
+    return _ENCODER.encode(obj)
 
 
 class ResumeError(ValueError):
@@ -356,21 +362,37 @@ class RunFolder:
         return json.loads(self.checkpoint_path.read_text())
 
     def write_checkpoint(self, state: dict) -> None:
-        write_atomic(self.checkpoint_path, dumps(state).encode(), state.get("generation", -1), self.on_event)
+        self.write_checkpoint_text(dumps(state), state.get("generation", -1))
+
+    def write_checkpoint_text(self, text: str, generation: int) -> None:
+        """``write_checkpoint`` of a state already in JSON (``dumps``)."""
+        write_atomic(self.checkpoint_path, text.encode(), generation, self.on_event)
 
     # journal
     def append_journal(self, record: dict) -> int:
         """Append one generation's line, fsynced; returns the journal's new length in bytes."""
-        line = (dumps(record) + "\n").encode()
+        return self.append_journal_line((dumps(record) + "\n").encode(), record["generation"])
+
+    def append_journal_line(self, line: bytes, generation: int, sync: bool = True) -> int:
+        """``append_journal`` of a record already in JSON (``dumps``, newline-terminated);
+        ``sync`` False: not fsynced (``sync_journal`` does it, before the checkpoint naming it)."""
         with open(self.journal_path, "ab") as f:
             half = len(line) // 2
             f.write(line[:half])
             f.flush()
-            self.on_event("journal", record["generation"])
+            self.on_event("journal", generation)
             f.write(line[half:])
             f.flush()
-            os.fsync(f.fileno())
+            if sync:
+                os.fsync(f.fileno())
             return f.tell()
+
+    def sync_journal(self) -> None:
+        fd = os.open(self.journal_path, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
 
     def read_journal(self, nbytes: int) -> list[dict]:
         """The valid journal prefix; the file is truncated to it (dropping any torn tail)."""
@@ -384,6 +406,77 @@ class RunFolder:
     def log(self, text: str) -> None:
         with open(self.log_path, "a") as f:
             f.write(time.strftime("%Y-%m-%d %H:%M:%S ") + text + "\n")
+
+
+class Durability:
+    """Each generation made durable off the master's thread: the journal fsynced, then the
+    checkpoint replaced atomically (``write_atomic``), in a thread, while the master goes on.
+
+    The order on disk is the one the master would make alone (journal line written, then run.h5,
+    then the checkpoint naming that journal prefix), and a kill at any moment leaves what a kill
+    of the serial writer could leave, so resume is unchanged. The waits on the disk (three
+    fsyncs and a rename, 1 to 15 ms a generation here) overlap the next generation's evaluations.
+    One job at a time: ``submit`` first waits for the previous one; ``wait`` for the last; an
+    error of a job (a full disk) is raised by the next ``submit`` or ``wait``. One thread serves
+    the jobs (starting a thread per job costs a scheduling delay, 2-3 ms here); ``close`` ends it.
+    """
+
+    def __init__(self, folder: RunFolder):
+        import threading
+        self.folder = folder
+        self._cv = threading.Condition()
+        self._job: tuple | None = None  # (checkpoint text, generation) queued or being written
+        self._stop = False
+        self._thread = None
+        self._error: BaseException | None = None
+
+    def submit(self, checkpoint_text: str, generation: int) -> None:
+        import threading
+        self.wait()
+        with self._cv:
+            self._job = (checkpoint_text, generation)
+            self._cv.notify_all()
+        if self._thread is None:
+            self._stop = False
+            self._thread = threading.Thread(target=self._serve, name="granwork-checkpoint", daemon=True)
+            self._thread.start()
+
+    def _serve(self) -> None:
+        while True:
+            with self._cv:
+                while self._job is None and not self._stop:
+                    self._cv.wait()
+                if self._job is None:
+                    return
+                text, generation = self._job
+            try:
+                self.folder.sync_journal()
+                self.folder.write_checkpoint_text(text, generation)
+            except BaseException as err:  # noqa: BLE001 - handed to the master's thread
+                self._error = err
+            with self._cv:
+                self._job = None
+                self._cv.notify_all()
+
+    def wait(self) -> None:
+        with self._cv:
+            while self._job is not None:
+                self._cv.wait()
+        if self._error is not None:
+            err, self._error = self._error, None
+            raise err
+
+    def close(self) -> None:
+        """``wait``, then end the thread (a later ``submit`` starts another)."""
+        try:
+            self.wait()
+        finally:
+            if self._thread is not None:
+                with self._cv:
+                    self._stop = True
+                    self._cv.notify_all()
+                self._thread.join()
+                self._thread = None
 
 
 # --- run.h5 -----------------------------------------------------------------------------------
@@ -420,31 +513,33 @@ def _columns(gen: dict, k: int, n: int) -> dict[str, np.ndarray]:
 
 def _append(group, name: str, values: np.ndarray) -> int:
     import h5py
-    ds = group.get(name)  # one lookup (``in`` and then ``[]`` would be two)
-    if ds is None:
+    bname = name.encode()
+    try:
+        dsid = h5py.h5d.open(group.id, bname)
+    except KeyError:
         kwargs = {}
         if values.dtype == object:
             kwargs["dtype"] = h5py.string_dtype()
+        if values.ndim > 1:
+            # level 1: at population 2000 the default level (4) costs 40 ms a generation, level 1
+            # 3 times less, for a file 3% larger (measured; readers see no difference)
+            kwargs.update(compression="gzip", compression_opts=1, shuffle=True)
         chunk = (max(256, len(values)),) + values.shape[1:]
-        group.create_dataset(name, data=values, maxshape=(None,) + values.shape[1:], chunks=chunk,
-                             compression="gzip" if values.ndim > 1 else None, shuffle=values.ndim > 1,
-                             **kwargs)
+        group.create_dataset(name, data=values, maxshape=(None,) + values.shape[1:], chunks=chunk, **kwargs)
         return 0
-    if values.dtype == object:
-        start = ds.shape[0]
-        ds.resize(start + len(values), axis=0)
-        ds[start:] = values
-        return start
-    # numeric columns through the low-level API: h5py's slicing machinery costs more than the
-    # write itself for a generation's few hundred rows (run.h5 has ~45 datasets)
-    dsid = ds.id
+    # through the low-level API: h5py's high-level lookups and slicing cost more than the write
+    # itself for a generation's rows (run.h5 has ~45 datasets)
     shape = dsid.shape
     start = shape[0]
     dsid.set_extent((start + len(values),) + shape[1:])
-    data = np.ascontiguousarray(values, dtype=ds.dtype)
+    if values.dtype == object:  # strings (the engine column), as h5py's own slicing writes them
+        data = np.asarray(values, dtype=h5py.string_dtype())
+        mtype = h5py.h5t.py_create(data.dtype)
+    else:
+        data, mtype = np.ascontiguousarray(values, dtype=dsid.dtype), None
     file_space = dsid.get_space()
     file_space.select_hyperslab((start,) + (0,) * (data.ndim - 1), data.shape)
-    dsid.write(h5py.h5s.create_simple(data.shape), file_space, data)
+    dsid.write(h5py.h5s.create_simple(data.shape), file_space, data, mtype=mtype)
     return start
 
 
@@ -453,6 +548,10 @@ def generation_stats(gen: dict, k: int) -> tuple[np.ndarray, np.ndarray]:
     sel = [r for r in gen["pool"] if r["selected"]]
     objs = np.array([r["objectives"] for r in sel], dtype=float).reshape(len(sel), k)
     ok = np.array([r["status"] == "ok" for r in sel])
+    return _stats(objs, ok, k)
+
+
+def _stats(objs: np.ndarray, ok: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     best = objs.min(axis=0)
     mean = objs[ok].mean(axis=0) if ok.any() else np.full(k, np.nan)
     return best, mean
@@ -477,12 +576,36 @@ def init_results(path: Path, header: dict) -> None:
                 p.attrs[key] = value
 
 
-def append_results(path: Path, gen: dict, k: int, n: int, on_event=no_event) -> None:
-    """Append one generation (a journal record) to run.h5."""
+def append_results(path: Path, gen: dict, k: int, n: int, on_event=no_event,
+                   columns: dict[str, np.ndarray] | None = None, row_seconds: np.ndarray | None = None) -> None:
+    """Append one generation (a journal record) to run.h5. ``columns`` and ``row_seconds``: the
+    rows already as ``_columns`` and the seconds of ``gen["pool"]`` make them (``gen`` then needs
+    no pool)."""
+    if columns is None:
+        columns = _columns(gen, k, n)
+        row_seconds = np.array([r["seconds"] for r in gen["pool"]], dtype=float)
+    append_generations(path, [(gen, columns, row_seconds)], k, on_event)
+
+
+def append_generations(path: Path, items: list[tuple[dict, dict, np.ndarray]], k: int, on_event=no_event) -> None:
+    """Append generations to run.h5 in one go, each ``(gen, columns, row_seconds)`` as for
+    ``append_results`` with columns (consecutive generations, in order): one write per dataset
+    however many generations (the file's cost is mostly per dataset written: ``rebuild_results``
+    writes many generations at a time)."""
     import h5py
-    cols = _columns(gen, k, n)
-    best, mean = generation_stats(gen, k)
-    g = gen["generation"]
+    if not items:
+        return
+    steps = np.array([gen["generation"] for gen, _, _ in items], dtype=np.int32)
+    counts = np.array([len(cols["id"]) for _, cols, _ in items], dtype=np.int64)
+    stats = []
+    for _, cols, _ in items:
+        sel = cols["selected"] == 1
+        stats.append(_stats(cols["objectives"][sel], cols["failed"][sel] == 0, k))
+    first = items[0][1]
+    if len(items) == 1:
+        cols = first
+    else:
+        cols = {name: np.concatenate([c[name] for _, c, _ in items]) for name in first}
     with h5py.File(path, "a") as f:
         ind = f.require_group("individuals")
         offset = None
@@ -490,26 +613,28 @@ def append_results(path: Path, gen: dict, k: int, n: int, on_event=no_event) -> 
             start = _append(ind, name, values)
             offset = start if offset is None else offset
             if name == "id":
-                on_event("h5", g)
+                for g in steps.tolist():
+                    on_event("h5", g)
         gens = f.require_group("generations")
-        _append(gens, "step", np.array([g], dtype=np.int32))
-        _append(gens, "offset", np.array([offset], dtype=np.int64))
-        _append(gens, "count", np.array([len(gen["pool"])], dtype=np.int64))
+        _append(gens, "step", steps)
+        _append(gens, "offset", offset + np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64))
+        _append(gens, "count", counts)
         obs = f.require_group("observables")
-        for name, value in (("best_objectives", best[None, :]), ("mean_objectives", mean[None, :]),
-                            ("evaluations", np.array([gen["evaluations"]], dtype=np.int64)),
-                            ("failures", np.array([gen["failures"]], dtype=np.int64)),
-                            ("cache_hits", np.array([gen["cache_hits"]], dtype=np.int64))):
+        values = [("best_objectives", np.array([b for b, _ in stats]).reshape(len(items), k)),
+                  ("mean_objectives", np.array([m for _, m in stats]).reshape(len(items), k))]
+        for name in ("evaluations", "failures", "cache_hits", "polish_evaluations"):
+            if name in items[0][0]:  # polish_evaluations: memetic runs (memetic.py)
+                values.append((name, np.array([gen[name] for gen, _, _ in items], dtype=np.int64)))
+        for name, value in values:
             grp = obs.require_group(name)
-            _append(grp, "step", np.array([g], dtype=np.int32))
+            _append(grp, "step", steps)
             _append(grp, "value", value)
-        if "polish_evaluations" in gen:  # memetic runs: the polish's linear evaluations (memetic.py)
-            grp = obs.require_group("polish_evaluations")
-            _append(grp, "step", np.array([g], dtype=np.int32))
-            _append(grp, "value", np.array([gen["polish_evaluations"]], dtype=np.int64))
         t = f.require_group("timing")
-        _append(t, "generation_seconds", np.array([gen["seconds"]]))
-        _append(t, "seconds", np.array([r["seconds"] for r in gen["pool"]], dtype=float))
+        _append(t, "generation_seconds", np.array([gen["seconds"] for gen, _, _ in items], dtype=float))
+        _append(t, "seconds", np.concatenate([np.asarray(r, dtype=float) for _, _, r in items]))
+
+
+REBUILD_ROWS = 20000  # rows of run.h5 rebuilt per write (memory: ~7 MB of columns for 5 x 6 disks)
 
 
 def rebuild_results(path: Path, header: dict, generations: list[dict], k: int, n: int,
@@ -517,9 +642,18 @@ def rebuild_results(path: Path, header: dict, generations: list[dict], k: int, n
     """run.h5 made again from journal records, into a temporary file that replaces it."""
     tmp = path.with_name(path.name + ".tmp")
     init_results(tmp, header)
-    for gen in generations:
-        append_results(tmp, gen, k, n, on_event)
-        on_event("rebuild", gen["generation"])
+    batch, rows = [], 0
+    for i, gen in enumerate(generations):
+        cols = _columns(gen, k, n)
+        batch.append((gen, cols, np.array([r["seconds"] for r in gen["pool"]], dtype=float)))
+        rows += len(cols["id"])
+        # generation 0 alone (it sizes the datasets' chunks, as in the run), then up to
+        # REBUILD_ROWS rows per write
+        if i == 0 or rows >= REBUILD_ROWS or i == len(generations) - 1:
+            append_generations(tmp, batch, k, on_event)
+            for g, _, _ in batch:
+                on_event("rebuild", g["generation"])
+            batch, rows = [], 0
     with open(tmp, "rb") as f:
         os.fsync(f.fileno())
     os.replace(tmp, path)
