@@ -24,6 +24,7 @@ from granwork.linear import packing as linear
 from granwork.errors import SimulationFailed
 from granwork.system.material import Material
 from granwork.system.model import Model
+from granwork.system.contact import law as contact_law
 
 ZERO_MODE = 1e-4
 SOURCES = ("analytic", "lammps")
@@ -61,7 +62,7 @@ def _free(n: int, held) -> np.ndarray:
 def analytic_matrix(m: Material, model: Model, relaxed: np.ndarray) -> np.ndarray:
     """Mass-weighted Hessian ``[2n, 2n]`` at ``relaxed`` (DOFs x0, y0, x1, ...)."""
     lat = m.lattice
-    H = linear.hessian(relaxed, m.k, lat.diameter, lat.lx, lat.ly, model.mixing, model.contact)
+    H = linear.hessian(relaxed, m.k, lat.diameter, lat.lx, lat.ly, model.mixing, contact_law(model))
     return H / model.mass
 
 

@@ -163,9 +163,9 @@ class Packing:
             dew = self.neg_kw * sw / R
             d2w = self.c2w * wall
         else:
-            e, de, d2e = linear._radial(r, cut, self.kij, self.contact)
+            e, de, d2e = linear._radial(r, cut, self.kij, self.contact, cut)
             e, de, d2e = (np.where(on, v, 0.0) for v in (e, de, d2e))
-            ew, dew, d2w = linear._radial(dw, R, self.k, self.contact)
+            ew, dew, d2w = linear._radial(dw, R, self.k, self.contact, cut)
             ew, dew, d2w = (np.where(wall, v, 0.0) for v in (ew, dew, d2w))
         # forces as packing.energy_and_forces: sum over i, minus the sum over j, then the walls
         g = (de * dxy / r).ravel()  # x terms of every pair, then the y terms

@@ -26,6 +26,7 @@ from granwork.linear import packing as linear
 from granwork.system.drive import CASES, Scene, drive_omegas, scene_omegas
 from granwork.system.material import Material
 from granwork.system.model import Model, effective_mass
+from granwork.system.contact import law as contact_law
 
 SCHEMES = ("half-step", "second-order")
 
@@ -47,7 +48,7 @@ def responses(m: Material, model: Model, positions: np.ndarray, omegas, discrete
     linear model at ``positions`` [n, 2]."""
     lat = m.lattice
     if H is None:
-        H = linear._hessian_auto(positions, m.k, lat.diameter, lat.lx, lat.ly, model.mixing, model.contact)
+        H = linear._hessian_auto(positions, m.k, lat.diameter, lat.lx, lat.ly, model.mixing, contact_law(model))
     phase = m.phase if m.phase is not None else model.phase
     out = []
     for w in omegas:
@@ -60,7 +61,7 @@ def responses(m: Material, model: Model, positions: np.ndarray, omegas, discrete
 def correction(m: Material, model: Model, positions: np.ndarray, omegas, tracked: list[int]) -> dict:
     """{omega: [4, k]} to add to MD gains: linear continuous minus linear discrete gains."""
     lat = m.lattice
-    H = linear._hessian_auto(positions, m.k, lat.diameter, lat.lx, lat.ly, model.mixing, model.contact)
+    H = linear._hessian_auto(positions, m.k, lat.diameter, lat.lx, lat.ly, model.mixing, contact_law(model))
     cont = responses(m, model, positions, omegas, False, H)
     disc = responses(m, model, positions, omegas, True, H)
     a = model.amplitude
@@ -81,7 +82,7 @@ def initial_states(m: Material, model: Model, positions: np.ndarray, scene: Scen
     """
     lat = m.lattice
     pos = np.asarray(positions, dtype=float)
-    H = linear._hessian_auto(pos, m.k, lat.diameter, lat.lx, lat.ly, model.mixing, model.contact)
+    H = linear._hessian_auto(pos, m.k, lat.diameter, lat.lx, lat.ly, model.mixing, contact_law(model))
     omegas = scene_omegas(scene)
     exact = model.damping_scheme in SCHEMES
     u = responses(m, model, pos, omegas, exact, H)  # [n_omega, 4, n, 2]

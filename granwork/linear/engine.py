@@ -26,6 +26,7 @@ from granwork.system.drive import CASES, Scene, drive_omegas, extras, port_ampli
 from granwork.system.material import Material
 from granwork.system.model import Model, relaxation_tolerance
 from granwork.system.state import Packing, Run, Trace
+from granwork.system.contact import law as contact_law
 
 
 class LinearEngine:
@@ -43,7 +44,7 @@ class LinearEngine:
 
     @staticmethod
     def _key(m: Material, model: Model) -> tuple:
-        return (m.stiffness, m.rows, m.cols, model.mixing, model.contact, model.fire_ftol)
+        return (m.stiffness, m.rows, m.cols, model.mixing, contact_law(model), model.fire_ftol)
 
     def prefetch(self, materials, model: Model) -> int:
         """Relax ``materials`` together (granwork.linear.batch) into this engine's cache, so that
@@ -65,7 +66,7 @@ class LinearEngine:
             mats = list(todo.values())[: self._cache_size]
             lat = mats[0].lattice
             ks = np.array([m.k for m in mats])
-            starts = np.array([start.predicted(lat, m.k, model.contact) for m in mats])
+            starts = np.array([start.predicted(lat, m.k, contact_law(model)) for m in mats])
             relaxed = batch.relax_many(starts, ks, lat.diameter, lat.lx, lat.ly, model.mixing,
                                        relaxation_tolerance(model, lat.n))
             for key, (pos, point) in zip(todo, relaxed):
@@ -91,14 +92,14 @@ class LinearEngine:
         else:
             lat = m.lattice
             tol = relaxation_tolerance(model, m.n)
-            args = (m.k, lat.diameter, lat.lx, lat.ly, model.mixing, model.contact)
+            args = (m.k, lat.diameter, lat.lx, lat.ly, model.mixing, contact_law(model))
             try:
                 pos = point = None
                 if _predicted_start(m):
                     # a start fixed by the genome (granwork.linear.start): closer than the lattice,
                     # and the same in every process; the lattice start stays the fallback
                     try:
-                        pos, point = linear.relax_state(start.predicted(lat, m.k, model.contact), *args,
+                        pos, point = linear.relax_state(start.predicted(lat, m.k, contact_law(model)), *args,
                                                         method="newton", tol=tol)
                     except linear.RelaxationFailed:
                         pass
@@ -124,7 +125,7 @@ class LinearEngine:
         if point is not None:  # the same Hessian and contacts, bit for bit, without recomputing
             H, contacts_at = point.hessian(), point.contacts()
         else:
-            H = linear._hessian_auto(pos, m.k, lat.diameter, lat.lx, lat.ly, model.mixing, model.contact)
+            H = linear._hessian_auto(pos, m.k, lat.diameter, lat.lx, lat.ly, model.mixing, contact_law(model))
             contacts_at = None
         omegas = scene_omegas(scene)
         u = linear.steady_state_cases(H, model.mass, model.damping, omegas, m.source_index, m.input1,
@@ -163,7 +164,7 @@ class LinearEngine:
             key, point = self._point
             if key == self._key(m, model) and point.q.tobytes() == q.tobytes():
                 return point
-        kernel = dense.Packing(m.k, lat.diameter, lat.lx, lat.ly, model.mixing, model.contact)
+        kernel = dense.Packing(m.k, lat.diameter, lat.lx, lat.ly, model.mixing, contact_law(model))
         point = kernel.at(q.copy())
         return point
 

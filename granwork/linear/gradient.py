@@ -19,7 +19,7 @@ forward factorisation, one real factorisation of K and four real-pair solves per
 O(contacts) contractions, whatever the number of disks.
 
 Both contact laws have an energy linear in the contact stiffness (harmonic 1/2 k s^2, WCA with
-eps = k/72), so d/dk_ij of a contact's gradient or Hessian is that term divided by k_ij.
+eps = k times a constant), so d/dk_ij of a contact's gradient or Hessian is that term divided by k_ij.
 
 K has the zero mode of the periodic box (rigid x translation; the walls hold y). The gains,
 lam^T dK u and d(grad E)/dk are all blind to it, so dq/dk is computed in the gauge dq_x0 = 0
@@ -48,6 +48,7 @@ import scipy.sparse.linalg
 
 from granwork.linear import packing as linear
 from granwork.linear.packing import CASES
+from granwork.system.contact import law as contact_law
 
 
 def pair_stiffness_partials(ki: np.ndarray, kj: np.ndarray, mixing: str = "published"):
@@ -65,11 +66,11 @@ def pair_stiffness_partials(ki: np.ndarray, kj: np.ndarray, mixing: str = "publi
     return di, dj
 
 
-def radial_third(r: np.ndarray, cut: float, k: np.ndarray, contact: str) -> np.ndarray:
+def radial_third(r: np.ndarray, cut: float, k: np.ndarray, contact: str, diameter: float | None = None) -> np.ndarray:
     """d3E/dr3 of a contact at separation ``r`` (< ``cut``), stiffness ``k`` (laws of linear._radial)."""
     if contact == "harmonic":
         return np.zeros(np.shape(r))
-    eps = np.asarray(k, float) / 72.0
+    eps = linear._wca_eps(np.asarray(k, float), contact, cut if diameter is None else diameter)
     sr6 = (cut * linear._WCA_SIGMA_FACTOR / r) ** 6
     # d/dr of 4 eps (156 sr12 - 42 sr6)/r^2, with d(sr^m/r^2)/dr = -(m+2) sr^m/r^3
     return 4.0 * eps * (-2184.0 * sr6 * sr6 + 336.0 * sr6) / r ** 3
@@ -114,15 +115,15 @@ def gains_and_jacobian(pos, k, diameter, lx, ly, source, input1, input2, output,
     i, j, dx, dy, r = linear.contacts(pos, diameter, lx, ly)
     kij = linear.pair_stiffness(k[i], k[j], mixing)
     dki, dkj = pair_stiffness_partials(k[i], k[j], mixing)
-    _, de, d2e = linear._radial(r, diameter, kij, contact)
-    d3e = radial_third(r, diameter, kij, contact)
+    _, de, d2e = linear._radial(r, diameter, kij, contact, diameter)
+    d3e = radial_third(r, diameter, kij, contact, diameter)
     nv = np.stack([dx / r, dy / r], axis=1)[:, :, None]  # [m, 2, 1]: broadcasts over cases
     a_coef = (d2e - de / r)[:, None]  # K = a n n^T + (E'/r) 1
     c_coef = (d3e - 3.0 * d2e / r + 3.0 * de / (r * r))[:, None]
     tang = (de / r)[:, None]
     w, dw, sign = linear._wall_contacts(pos, diameter, ly)
-    _, dew, d2w = linear._radial(dw, diameter / 2, k[w], contact)
-    d3w = radial_third(dw, diameter / 2, k[w], contact)
+    _, dew, d2w = linear._radial(dw, diameter / 2, k[w], contact, diameter)
+    d3w = radial_third(dw, diameter / 2, k[w], contact, diameter)
 
     gi, gj, gw = _gather(i, n), _gather(j, n), _gather(w, n)
     gij = gi - gj
@@ -220,4 +221,4 @@ def material_gains_and_jacobian(m, model, omegas, engine=None, wrt_omega=False, 
     phase = m.phase if m.phase is not None else model.phase
     return gains_and_jacobian(pos, m.k, lat.diameter, lat.lx, lat.ly, m.source_index, m.input1, m.input2,
                               m.output_index, np.asarray(omegas, float), model.amplitude, phase,
-                              model.damping, model.mass, model.mixing, model.contact, wrt_omega, wrt_phase)
+                              model.damping, model.mass, model.mixing, contact_law(model), wrt_omega, wrt_phase)

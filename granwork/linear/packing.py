@@ -27,9 +27,9 @@ import scipy.sparse.linalg
 from scipy.optimize import minimize
 from scipy.spatial import cKDTree
 
-from granwork.system.contact import pair_stiffness  # noqa: F401  (part of this module's API)
+from granwork.system.contact import LAWS, pair_stiffness, wca_eps_per_k  # noqa: F401  (part of this module's API)
 
-CONTACTS = ("harmonic", "lj")
+CONTACTS = LAWS  # "lj-relaxed": the WCA law with epsilon matched at the relaxed separation
 MIXINGS = ("published", "series")
 CASES = ((0, 0), (0, 1), (1, 0), (1, 1))  # (input1, input2) bits, the published case order
 _ALL_PAIRS_MAX_N = 100  # measured crossover: above it the k-d tree beats the O(n^2) pair list
@@ -51,17 +51,26 @@ def _check(mixing: str, contact: str) -> None:
         raise ValueError(f"contact must be one of {CONTACTS}, got {contact!r}")
 
 
-def _radial(r: np.ndarray, cut: float, k: np.ndarray, contact: str):
+def _wca_eps(k, contact: str, diameter: float):
+    """WCA epsilon of contacts of stiffness ``k`` (any shape; contact.wca_eps_per_k)."""
+    if contact == "lj":
+        return k / 72.0  # as the touching match always was, bit for bit
+    return k * wca_eps_per_k(contact, diameter)
+
+
+def _radial(r: np.ndarray, cut: float, k: np.ndarray, contact: str, diameter: float | None = None):
     """Energy, dE/dr and d2E/dr2 of a contact at separation ``r`` (< ``cut``), stiffness ``k``.
 
-    Both laws have curvature k/cut^2 at r = cut, so they agree to first order at touching.
+    harmonic and lj have curvature k/cut^2 at r = cut, so they agree to first order at touching;
+    lj-relaxed has it at the lattice spacing (contact.wca_eps_per_k), ``diameter`` the disks' D
+    (the pairs' cut, twice the walls').
     """
     if contact == "harmonic":
         s = 1.0 - r / cut
         return 0.5 * k * s * s, -k * s / cut, np.broadcast_to(k / (cut * cut), np.shape(r))
     # WCA: 4 eps [(sigma/r)^12 - (sigma/r)^6] + eps, cut at its minimum; eps = k/72 gives
     # E''(cut) = 72 eps / cut^2 = k / cut^2.
-    eps = k / 72.0
+    eps = _wca_eps(k, contact, cut if diameter is None else diameter)
     sr6 = (cut * _WCA_SIGMA_FACTOR / r) ** 6
     sr12 = sr6 * sr6
     e = 4.0 * eps * (sr12 - sr6) + eps
@@ -130,9 +139,9 @@ def contact_terms(pos, k, diameter, lx, ly, mixing="published", contact="harmoni
     pos = np.asarray(pos, float)
     k = np.asarray(k, float)
     i, j, dx, dy, r = contacts(pos, diameter, lx, ly)
-    e, de, d2e = _radial(r, diameter, pair_stiffness(k[i], k[j], mixing), contact)
+    e, de, d2e = _radial(r, diameter, pair_stiffness(k[i], k[j], mixing), contact, diameter)
     w, d, sign = _wall_contacts(pos, diameter, ly)
-    ew, dew, d2w = _radial(d, diameter / 2, k[w], contact)
+    ew, dew, d2w = _radial(d, diameter / 2, k[w], contact, diameter)
     return i, j, dx, dy, r, e, de, d2e, w, d, sign, ew, dew, d2w
 
 

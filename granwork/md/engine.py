@@ -23,6 +23,7 @@ from granwork.system.state import Packing, Run, Trace
 from granwork.system.drive import CASES, Scene
 from granwork.system.material import Material
 from granwork.system.model import Model, fire_component_tolerance, relaxation_tolerance
+from granwork.system.contact import law as contact_law
 
 
 def _lammps_message(err: Exception) -> str:
@@ -209,7 +210,7 @@ def _refined(m: Material, model: Model, x: np.ndarray, native: np.ndarray) -> tu
     from granwork.linear import packing as linear
     lat = m.lattice
     try:
-        q = linear.relax(x, m.k, lat.diameter, lat.lx, lat.ly, model.mixing, model.contact, method="newton",
+        q = linear.relax(x, m.k, lat.diameter, lat.lx, lat.ly, model.mixing, contact_law(model), method="newton",
                          tol=relaxation_tolerance(model, m.n))
     except (linear.RelaxationFailed, RuntimeError) as err:
         raise SimulationFailed(f"Newton refinement of the relaxation failed: {err}") from None

@@ -22,7 +22,7 @@ from granwork import __version__, resources
 from granwork.system.material import Material
 from granwork.system.model import Model
 from granwork.system.drive import CASES, Scene, extras
-from granwork.system.contact import pair_stiffness
+from granwork.system.contact import law as contact_law, pair_stiffness, wca_eps_per_k
 from granwork.system.model import effective_mass, fire_component_tolerance
 
 MAX_GROUPS = 32  # LAMMPS's limit, "all" included
@@ -188,6 +188,12 @@ def group_count(m: Material, model: Model, scene: Scene) -> int:
     return _other_groups(m, model, scene) + walls
 
 
+def _wca_eps(k: float, model: Model, diameter: float) -> float:
+    """The WCA epsilon of a contact of stiffness k: the numpy law's (linear.packing._wca_eps)."""
+    from granwork.linear import packing as linear
+    return float(linear._wca_eps(k, contact_law(model), diameter))
+
+
 def _walls(m: Material, model: Model, scene: Scene, layout: Layout, minimize: bool = True) -> tuple[str, str]:
     lat = m.lattice
     r = lat.diameter / 2
@@ -206,7 +212,7 @@ def _walls(m: Material, model: Model, scene: Scene, layout: Layout, minimize: bo
         if model.contact == "harmonic":
             args = f"harmonic {_num(k / (2 * r * r))} 0.0 {_num(r)}"
         else:
-            args = f"lj126 {_num(k / 72.0)} {_num(r / LJ_MIN)} {_num(r)}"
+            args = f"lj126 {_num(_wca_eps(k, model, lat.diameter))} {_num(r / LJ_MIN)} {_num(r)}"
         lines.append(f"fix             wall{j} wall{j} wall/region {region} {args}")
         lines.append(f"fix_modify      wall{j} energy yes")
     return "\n".join(slabs), "\n".join(lines)
@@ -238,10 +244,13 @@ def _per_atom_walls(m: Material, model: Model, scene: Scene, layout: Layout, min
         fy = f"d_stiff/{R}*(({b}<{R})*(1-{b}/{R})-({t}<{R})*(1-{t}/{R}))"
         pe = f"0.5*d_stiff*(({b}<{R})*(1-{b}/{R})^2+({t}<{R})*(1-{t}/{R})^2)"
     else:
-        # WCA with epsilon = k/72, sigma = R/2^(1/6): F = 24 eps/d (2 (s/d)^12 - (s/d)^6), shifted E
+        # WCA with epsilon = k/72 (touching match; relaxed: k times contact.wca_eps_per_k),
+        # sigma = R/2^(1/6): F = 24 eps/d (2 (s/d)^12 - (s/d)^6), shifted E
         sg = _num(lat.diameter / 2 / LJ_MIN)
-        f = lambda d: f"(d_stiff/72)*24/{d}*(2*({sg}/{d})^12-({sg}/{d})^6)"
-        e = lambda d: f"(d_stiff/72)*(4*(({sg}/{d})^12-({sg}/{d})^6)+1)"
+        eps = ("(d_stiff/72)" if contact_law(model) == "lj"
+               else f"(d_stiff*{_num(wca_eps_per_k(contact_law(model), lat.diameter))})")
+        f = lambda d: f"{eps}*24/{d}*(2*({sg}/{d})^12-({sg}/{d})^6)"
+        e = lambda d: f"{eps}*(4*(({sg}/{d})^12-({sg}/{d})^6)+1)"
         fy = f"({b}<{R})*{f(b)}-({t}<{R})*{f(t)}"
         pe = f"({b}<{R})*{e(b)}+({t}<{R})*{e(t)}"
     lines.append(f"variable        wallfy atom {fy}")
@@ -277,16 +286,22 @@ def system(m: Material, model: Model, scene: Scene, positions: np.ndarray | None
             if model.contact == "harmonic":
                 coeffs.append(f"pair_coeff      {a} {b} {_num(kij / (2 * d * d))} {_num(d)}")
             else:
-                coeffs.append(f"pair_coeff      {a} {b} {_num(kij / 72.0)} {_num(d / LJ_MIN)} {_num(d)}")
+                coeffs.append(f"pair_coeff      {a} {b} {_num(_wca_eps(kij, model, d))} {_num(d / LJ_MIN)} {_num(d)}")
     if model.contact == "harmonic":
         pair_style, pair_modify = "harmonic/cut", ""
         comment = "E = k_ij/(2 D^2) (D - r)^2 for r < D, i.e. 1/2 k_ij (1 - r/D)^2"
         wall_comment = "1/2 k_i (1 - d/R)^2, epsilon = k_i/(2 R^2), R = D/2"
     else:
         pair_style, pair_modify = f"lj/cut {_num(d)}", "pair_modify     shift yes"
-        comment = ("WCA, epsilon = k_ij/72 and sigma = D/2^(1/6): cut at its minimum r = D, "
-                   "where its curvature is the harmonic k_ij/D^2")
-        wall_comment = "WCA with epsilon = k_i/72, sigma = R/2^(1/6), cut at R = D/2"
+        if contact_law(model) == "lj":
+            comment = ("WCA, epsilon = k_ij/72 and sigma = D/2^(1/6): cut at its minimum r = D, "
+                       "where its curvature is the harmonic k_ij/D^2")
+            wall_comment = "WCA with epsilon = k_i/72, sigma = R/2^(1/6), cut at R = D/2"
+        else:
+            c = _num(wca_eps_per_k(contact_law(model), d))
+            comment = (f"WCA, epsilon = {c} k_ij and sigma = D/2^(1/6), cut at its minimum r = D: its curvature "
+                       f"at the lattice spacing r = D0 is the harmonic k_ij/D^2 (lj_match relaxed)")
+            wall_comment = f"WCA with epsilon = {c} k_i, sigma = R/2^(1/6), cut at R = D/2 (matched at d = D0/2)"
     slabs, walls = _walls(m, model, scene, layout, minimize)
     drives, held = _drive_groups(m, model, scene)
     ports = [f"group           {name} id {_ids(ids)}" for name, ids in drives]

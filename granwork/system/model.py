@@ -112,6 +112,9 @@ class Model:
     (``settle`` dropped, then ``record`` kept, whatever dt the lattice gets): exactly one pair
     is set. ``resolve(lattice)`` turns durations into steps; the engines work with steps."""
     contact: str = _f("harmonic", str, "contact law", choices=CONTACTS)
+    lj_match: str = _f("touching", str, "separation where the lj epsilon matches the harmonic stiffness k_ij/D^2 "
+                       "(touching: eps = k_ij/72; relaxed: at the lattice spacing, about 0.36 of that)",
+                       choices=("touching", "relaxed"))
     mixing: str = _f("published", str, "stiffness of a contact from its two disks'", choices=MIXINGS)
     damping_scheme: str = _f("published", str, "which velocity the viscous force -B v uses in velocity Verlet",
                              choices=DAMPING_SCHEMES)
