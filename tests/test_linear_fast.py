@@ -143,3 +143,23 @@ def test_predicted_start_is_a_function_of_the_genome():
     # a start closer than the lattice: fewer Newton iterations on average
     assert np.abs(first - L.relax(lat.positions(), k, lat.diameter, lat.lx, lat.ly)).max() < \
         np.abs(lat.positions() - L.relax(lat.positions(), k, lat.diameter, lat.lx, lat.ly)).max()
+
+
+def test_evaluate_batch_with_prefetch_equals_one_by_one(tmp_path, capsys):
+    """granwork evaluate --batch relaxes a linear batch together first: the gains are bit for bit
+    those of each material evaluated alone by a fresh engine."""
+    import json
+    from granwork import cli
+    from granwork.bench.speed import random_materials
+    from granwork.evaluation import evaluate
+    from granwork.linear.engine import LinearEngine
+    from granwork.system.model import model_for
+    mats = random_materials(6, np.random.default_rng(3))
+    path = tmp_path / "batch.json"
+    path.write_text(json.dumps({"materials": [m.to_dict() | {"rows": 5, "cols": 6} for m in mats]}))
+    assert cli.main(["evaluate", "--batch", str(path), "--engine", "linear", "--json"]) == 0
+    rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert len(rows) == 6
+    for m, row in zip(mats, rows):
+        alone = evaluate(m, model_for(), [10.0], LinearEngine()).gains[10.0]
+        assert [row["gains"][c] for c in ("00", "01", "10", "11")] == [float(v) for v in alone]

@@ -385,6 +385,9 @@ def format_loop(rows: list[dict]) -> str:
 
 # --- a linear run against the same evaluations as one batch (granwork bench loop --versus-batch) --
 
+BATCH_PREFETCH = 50  # granwork.commands.evaluate.PREFETCH
+
+
 def run_vs_batch(generations: int = 200, population: int = 50, seed: int = 1, experiment: str = "single_nand") -> dict:
     """Wall and CPU time of a linear-engine run (``start`` and ``run`` in this process, serial,
     into a temporary folder) against evaluating the materials it evaluated, in its order, as one
@@ -430,7 +433,9 @@ def run_vs_batch(generations: int = 200, population: int = 50, seed: int = 1, ex
     model, omegas = evo.model, [list(t.omegas) for t in runner.tasks]
     engine = LinearEngine()
     t0, c0 = time.perf_counter(), time.process_time()
-    for m, ws in zip(mats, omegas):
+    for i, (m, ws) in enumerate(zip(mats, omegas)):
+        if i % BATCH_PREFETCH == 0:  # as granwork evaluate --batch: relaxations BATCH_PREFETCH at a time
+            engine.prefetch(mats[i:i + BATCH_PREFETCH], model)
         evaluate(m, model, ws, engine)
     batch_wall, batch_cpu = time.perf_counter() - t0, time.process_time() - c0
     return {"experiment": experiment, "generations": generations, "population": population, "seed": seed,
