@@ -19,7 +19,7 @@ import functools
 
 import numpy as np
 
-from granwork.linear import packing as linear
+from granwork.linear import law as linear
 
 
 @functools.lru_cache(maxsize=16)
