@@ -11,7 +11,7 @@ D/320, settled 1.5 times longer. The error is the benchmark's |G - G_ref| / max(
 over the four cases. A case passes when the estimate bounds the true error plus the references'
 disagreement, or when the evaluation is refused (``validate``) or fails with a reason.
 
-``pytest tests/test_stress_edges.py -m slow -q -s`` prints the table (about 2 minutes).
+``pytest tests/test_stress_edges.py -m slow -q -s`` prints the table (about 3 minutes).
 """
 from __future__ import annotations
 
@@ -35,6 +35,7 @@ REF_AGREEMENT = 1e-4  # the two references' worst disagreement (measured <= 1.7e
 CASES = [
     ("damping 0.1", dict(damping=0.1), 10.0, False),
     ("damping 10", dict(damping=10.0), 10.0, True),
+    ("damping 0.1, omega 1", dict(damping=0.1), 1.0, True),  # slow transient, drive far below the lowest mode
     ("amplitude 1e-2", dict(amplitude=1e-2), 10.0, False),
     ("amplitude 3e-2", dict(amplitude=3e-2), 10.0, False),
     ("omega 1", {}, 1.0, True),
