@@ -53,7 +53,7 @@ def test_engine_is_sound_after_lost_atoms():
     model = model_for("published", steps=2000)
     good = evaluate(from_dict(SOFT), model, [10.0], engine=eng)
     lost = evaluate(from_dict(STIFF), model_for("published", steps=2000, amplitude=0.1), [10.0], engine=eng)
-    assert not lost.ok and "Lost atoms" in lost.reason
+    assert not lost.ok and "Lost atoms" in lost.reason and "lower --amplitude" in lost.reason
     again = evaluate(from_dict(SOFT), model, [10.0], engine=eng)
     assert again.ok and np.array_equal(again.gains[10.0], good.gains[10.0])
 

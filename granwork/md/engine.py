@@ -29,7 +29,10 @@ from granwork.system.contact import law as contact_law
 def _lammps_message(err: Exception) -> str:
     text = str(err).strip().splitlines()
     msg = text[0] if text else type(err).__name__
-    return msg.replace("ERROR: ", "LAMMPS: ", 1)
+    msg = msg.replace("ERROR: ", "LAMMPS: ", 1)
+    if "Lost atoms" in msg:  # what it means here: disks left the box through the walls
+        msg += " (disks pushed through the walls: the drive is too strong for this packing; lower --amplitude)"
+    return msg
 
 
 def near_site(x: np.ndarray, site: np.ndarray, period: float) -> np.ndarray:
