@@ -511,6 +511,14 @@ def _columns(gen: dict, k: int, n: int) -> dict[str, np.ndarray]:
     return cols
 
 
+# A generation's append to a compressed column re-reads, inflates and deflates the chunk it ends in:
+# at population 50 the three 2-D columns (stiffness, objectives, gains) cost 2-3 ms a generation,
+# a fifth of the master's time (measured with granwork bench loop). Small runs are small files
+# (population 50, 500 generations: about 15 MB uncompressed), so only columns created with at least
+# this many rows (population 1,000 and up, or a rebuild's many generations) are compressed.
+COMPRESS_ROWS = 1000
+
+
 def _append(group, name: str, values: np.ndarray) -> int:
     import h5py
     bname = name.encode()
@@ -520,7 +528,7 @@ def _append(group, name: str, values: np.ndarray) -> int:
         kwargs = {}
         if values.dtype == object:
             kwargs["dtype"] = h5py.string_dtype()
-        if values.ndim > 1:
+        if values.ndim > 1 and len(values) >= COMPRESS_ROWS:
             # level 1: at population 2000 the default level (4) costs 40 ms a generation, level 1
             # 3 times less, for a file 3% larger (measured; readers see no difference)
             kwargs.update(compression="gzip", compression_opts=1, shuffle=True)
