@@ -232,6 +232,8 @@ def test_sigint_while_checkpointing_waits_for_the_checkpoint(reference, tmp_path
 def test_sigterm_checkpoints_exits_143(reference, tmp_path):
     code, err = _start_and_signal(tmp_path, "evaluating@4:sleep=60", signal.SIGTERM, 3)
     assert code == 143 and "--resume" in err and "Traceback" not in err, err
+    # stopped while evaluating generation 4: the message names the checkpoint's generation
+    assert "generation 3 is checkpointed" in err and RunFolder(tmp_path / "run").check_resumable()["generation"] == 3
     evolve(["--resume", "run"], tmp_path)
     same(content(reference / "run.h5"), content(tmp_path / "run" / "run.h5"))
 

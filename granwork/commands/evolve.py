@@ -333,8 +333,13 @@ def _evolve(args, exp, folder: RunFolder, mpi_runner=None) -> int:
         runner.close(cancel=True)
         code = 143 if interrupts.signum == signal.SIGTERM else 130
         if folder.exists():
-            folder.log(f"interrupted; checkpoint at generation {evo.generation if evo.generation >= 0 else 0}")
-            print(f"granwork: interrupted; generation {max(evo.generation, 0)} is checkpointed: continue with "
+            # the checkpoint says: the generation being evaluated when the signal came is not in it
+            try:
+                done = folder.read_checkpoint()["generation"]
+            except (OSError, ValueError, KeyError, TypeError):
+                done = max(evo.generation - 1, 0)
+            folder.log(f"interrupted; checkpoint at generation {done}")
+            print(f"granwork: interrupted; generation {done} is checkpointed: continue with "
                   f"granwork evolve --resume {folder.path}", file=sys.stderr)
         else:
             if not started and folder.path.exists():
