@@ -196,10 +196,17 @@ def _newton(q, fun, hess, n, tol, maxiter=60):
     periodic box is lifted by a rank-one term, harmless since the gradient has no component
     along it.
     """
+    return _descend(q, fun, lambda x, g, converged: _newton_step(hess(x), g, n, converged), tol, maxiter)
+
+
+def _descend(q, fun, step_at, tol, maxiter):
+    """The Newton iteration both factorisations share: ``step_at(q, g, converged)`` gives the step
+    (None: the point is rejected); line-searched steps until sum |g| < ``tol``, then one last
+    step onto round-off (``_last_step``). Returns the minimum or None."""
     e, g = fun(q)
     converged = False
     for _ in range(maxiter):
-        step = _newton_step(hess(q), g, n, converged)
+        step = step_at(q, g, converged)
         if step is None:
             return None
         if converged:
@@ -281,10 +288,9 @@ def _newton_sparse(q, fun, hess, n, tol, maxiter=60):
     """
     keep = np.arange(1, 2 * n)
     eye = scipy.sparse.identity(2 * n - 1, format="csc")
-    e, g = fun(q)
-    converged = False
-    for _ in range(maxiter):
-        h = hess(q)[keep][:, keep].tocsc()
+
+    def step_at(x, g, converged):
+        h = hess(x)[keep][:, keep].tocsc()
         scale = float(np.abs(h.diagonal()).max())
         if converged:
             lam = scipy.sparse.linalg.eigsh(h, k=1, sigma=-1e-9 * scale, which="LM", return_eigenvectors=False)[0]
@@ -306,14 +312,9 @@ def _newton_sparse(q, fun, hess, n, tol, maxiter=60):
         step = np.zeros(2 * n)
         step[keep] = d
         step[0::2] -= step[0::2].mean()
-        if converged:
-            return _last_step(fun, q, g, step)
-        taken = _line_search(fun, q, e, g, step)
-        if taken is None:
-            return None
-        q, e, g = taken
-        converged = np.abs(g).sum() < tol
-    return None
+        return step
+
+    return _descend(q, fun, step_at, tol, maxiter)
 
 
 def relax(pos0, k, diameter, lx, ly, mixing="published", contact="harmonic", method="auto", tol=None):
