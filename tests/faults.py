@@ -93,10 +93,10 @@ def _worker_dies_here() -> bool:
     return True
 
 
-def evaluate_task(task, engine=None):
+def evaluate_task(task, engine=None, material=None, model=None):
     if _worker_dies_here():
         os._exit(3)
-    return _real_evaluate_task(task, engine)
+    return _real_evaluate_task(task, engine, material, model)
 
 
 evolve_command.RunFolder = FaultyRunFolder

@@ -385,9 +385,6 @@ def format_loop(rows: list[dict]) -> str:
 
 # --- a linear run against the same evaluations as one batch (granwork bench loop --versus-batch) --
 
-BATCH_PREFETCH = 50  # granwork.commands.evaluate.PREFETCH
-
-
 def run_vs_batch(generations: int = 200, population: int = 50, seed: int = 1, experiment: str = "single_nand") -> dict:
     """Wall and CPU time of a linear-engine run (``start`` and ``run`` in this process, serial,
     into a temporary folder) against evaluating the materials it evaluated, in its order, as one
@@ -400,7 +397,7 @@ def run_vs_batch(generations: int = 200, population: int = 50, seed: int = 1, ex
     from granwork.evolution.loop import Evolution
     from granwork.evolution.parallel import SerialRunner
     from granwork.evolution.runstore import RunFolder
-    from granwork.linear.engine import LinearEngine
+    from granwork.linear.engine import PREFETCH_BATCH, LinearEngine
 
     exp = experiments.with_overrides(experiments.load(experiments.builtin(experiment)),
                                      top={"engine": "linear", "generations": generations,
@@ -434,8 +431,8 @@ def run_vs_batch(generations: int = 200, population: int = 50, seed: int = 1, ex
     engine = LinearEngine()
     t0, c0 = time.perf_counter(), time.process_time()
     for i, (m, ws) in enumerate(zip(mats, omegas)):
-        if i % BATCH_PREFETCH == 0:  # as granwork evaluate --batch: relaxations BATCH_PREFETCH at a time
-            engine.prefetch(mats[i:i + BATCH_PREFETCH], model)
+        if i % PREFETCH_BATCH == 0:  # as granwork evaluate --batch does
+            engine.prefetch(mats[i:i + PREFETCH_BATCH], model)
         evaluate(m, model, ws, engine)
     batch_wall, batch_cpu = time.perf_counter() - t0, time.process_time() - c0
     return {"experiment": experiment, "generations": generations, "population": population, "seed": seed,

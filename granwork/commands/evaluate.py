@@ -9,7 +9,7 @@ from pathlib import Path
 
 from granwork.errors import InputError
 from granwork.evaluation import Evaluation, evaluate, evaluate_simultaneous, evaluation_record, make_engine
-from granwork.linear.engine import LinearEngine
+from granwork.linear.engine import PREFETCH_BATCH, LinearEngine, prefetch_pairs
 from granwork.measure import gains as gains_mod
 from granwork.system.drive import full_scene
 from granwork.system.state import Run, Trace
@@ -131,27 +131,13 @@ def run(args) -> int:
     status = 0
     for i, (m, model, ws, engine_name) in enumerate(plan):
         engine = engines.setdefault(engine_name, make_engine(engine_name))
-        if i % PREFETCH == 0 and len(plan) > 1 and hasattr(engine, "prefetch"):
-            _prefetch(engine, plan[i:i + PREFETCH], engine_name)
+        if i % PREFETCH_BATCH == 0 and len(plan) > 1 and hasattr(engine, "prefetch"):
+            prefetch_pairs(engine, [(mi, mod) for mi, mod, _, name in plan[i:i + PREFETCH_BATCH] if name == engine_name])
         recs, ok = _records(args, m, model, ws, engine)
         _print(args, i, m, recs)
         if not ok:
             status = 1
     return status
-
-
-PREFETCH = 50  # linear engine: a batch's relaxations done this many at a time
-
-
-def _prefetch(engine, chunk, engine_name: str) -> None:
-    """The linear engine's relaxations of a chunk of the batch done together (bit for bit what
-    each gets alone: LinearEngine.prefetch), grouped by model."""
-    by_model: dict = {}
-    for m, model, _, name in chunk:
-        if name == engine_name:
-            by_model.setdefault(model, []).append(m)
-    for model, mats in by_model.items():
-        engine.prefetch(mats, model)
 
 
 def objective_values(ev: Evaluation, m, model: Model, omega: float) -> dict:

@@ -48,13 +48,14 @@ class Task:
     engine: str  # "lammps" | "linear"
 
 
-def evaluate_task(task: Task, engine=None) -> dict:
+def evaluate_task(task: Task, engine=None, material=None, model=None) -> dict:
     """One material at every frequency of the task: a JSON-able result, never an exception.
 
     ``{"status": "ok"|"failed", "reason", "gains": {omega: [4]} or None, "seconds", "engine"}``
     A simulation failure (``SimulationFailed``) is a failed result with its reason; so is any other
     error a material provokes (a bug), with the exception's type, so one bad material never stops
-    a run (the run records it; the batch goes on).
+    a run (the run records it; the batch goes on). ``material`` and ``model``: the task's, already
+    made from its dictionaries by the caller (``evaluate_tasks``).
     """
     from granwork.evaluation import evaluate
     from granwork.system.material import from_dict
@@ -62,8 +63,8 @@ def evaluate_task(task: Task, engine=None) -> dict:
     t0 = time.perf_counter()
     try:
         eng = engine if engine is not None else _engine(task.engine)
-        m = from_dict(task.material)
-        ev = evaluate(m, Model(**task.model), list(task.omegas), engine=eng)
+        m = from_dict(task.material) if material is None else material
+        ev = evaluate(m, Model(**task.model) if model is None else model, list(task.omegas), engine=eng)
         name = getattr(ev, "engine", None) or getattr(eng, "name", task.engine)
         gains = {w: [float(v) for v in g] for w, g in ev.gains.items()} if ev.ok else None
         if gains is not None and not all(math.isfinite(v) for g in gains.values() for v in g):
@@ -85,21 +86,24 @@ def evaluate_tasks(tasks, engine=None) -> list[dict]:
     """``evaluate_task`` over ``tasks``, the linear engine's relaxations done together first
     (``LinearEngine.prefetch``: bit for bit what each gets alone, so how tasks are grouped never
     changes a result)."""
-    linear = [t for t in tasks if t.engine == "linear"]
+    from granwork.system.material import from_dict
+    from granwork.system.model import Model
+    try:  # made once here for the prefetch and the evaluations alike
+        mats = [from_dict(t.material) for t in tasks]
+        made: dict = {}  # a batch shares one model dict (loop._run_tasks)
+        models = [made.setdefault(id(t.model), Model(**t.model)) for t in tasks]
+    except Exception:  # noqa: BLE001 - a bad task: evaluate_task reports it as failed, one by one
+        return [evaluate_task(t, engine) for t in tasks]
+    linear = [(m, model) for t, m, model in zip(tasks, mats, models) if t.engine == "linear"]
     if len(linear) > 1:
         eng = engine if engine is not None else _engine("linear")
         if hasattr(eng, "prefetch"):
-            from granwork.system.material import from_dict
-            from granwork.system.model import Model
-            by_model: dict = {}
-            for t in linear:  # a batch shares one model dict (loop._run_tasks)
-                by_model.setdefault(id(t.model), (t.model, []))[1].append(t)
-            for model, group in by_model.values():
-                try:
-                    eng.prefetch([from_dict(t.material) for t in group], Model(**model))
-                except Exception:  # noqa: BLE001 - only a cache: each task relaxes alone and reports
-                    pass
-    return [evaluate_task(t, engine) for t in tasks]
+            from granwork.linear.engine import prefetch_pairs
+            try:
+                prefetch_pairs(eng, linear)
+            except Exception:  # noqa: BLE001 - only a cache: each task relaxes alone and reports
+                pass
+    return [evaluate_task(t, engine, m, model) for t, m, model in zip(tasks, mats, models)]
 
 
 def _ignore_sigint() -> None:

@@ -29,6 +29,19 @@ from granwork.system.state import Packing, Run, Trace
 from granwork.system.contact import law as contact_law
 
 
+PREFETCH_BATCH = 50  # a batch of materials is relaxed this many at a time (evaluate --batch, bench)
+
+
+def prefetch_pairs(engine, pairs) -> None:
+    """``engine.prefetch`` of ``(material, model)`` pairs, one call per model (a batch may mix
+    models: each material file can carry its own). Bit for bit what each relaxation gives alone."""
+    by_model: dict = {}
+    for m, model in pairs:
+        by_model.setdefault(model, []).append(m)
+    for model, mats in by_model.items():
+        engine.prefetch(mats, model)
+
+
 class LinearEngine:
     name = "linear"
 
