@@ -215,7 +215,7 @@ def _refined(m: Material, model: Model, x: np.ndarray, native: np.ndarray) -> tu
     try:
         q = linear.relax(x, m.k, lat.diameter, lat.lx, lat.ly, model.mixing, contact_law(model), method="newton",
                          tol=relaxation_tolerance(model, m.n))
-    except (linear.RelaxationFailed, RuntimeError) as err:
+    except linear.RelaxationFailed as err:
         raise SimulationFailed(f"Newton refinement of the relaxation failed: {err}") from None
     # LAMMPS's own wrap of each disk kept: only the small move is added, and kept inside the box
     moved = native + (q - x)
