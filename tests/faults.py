@@ -8,6 +8,10 @@ installs them through the seams granwork offers (``RunFolder(on_event=...)``) or
 itself with SIGKILL, or with ACTION ``sleep=S`` sleeps S seconds, or with ``wait=FILE`` waits
 until FILE exists (at most 120 s). ``probe=enospc``: the writability probe fails as on a full disk.
 
+``GRANWORK_FAULT_H5_BATCH="ROWS[:SECONDS]"``: run.h5 appended when ROWS rows wait (or SECONDS after
+the last append; default never), instead of ``granwork.evolution.loop.H5_BATCH_ROWS`` /
+``H5_BATCH_SECONDS``, so that a test knows which generations one append holds (1: every generation).
+
 ``GRANWORK_FAULT_WORKER="exit@N[:rank=R][:once=FILE]"``: a worker process (an MPI rank other than
 0, or a pool process; with ``rank=R`` only MPI rank R) dies with ``os._exit(3)`` as it starts its
 N-th task; with ``once=FILE`` only the first one to get there (FILE marks it).
@@ -28,6 +32,7 @@ from granwork import cli
 from granwork.evolution import runstore
 
 EVOLVE_ENV = "GRANWORK_FAULT_EVOLVE"
+H5_BATCH_ENV = "GRANWORK_FAULT_H5_BATCH"
 WORKER_ENV = "GRANWORK_FAULT_WORKER"
 
 
@@ -100,6 +105,10 @@ def evaluate_task(task, engine=None, material=None, model=None):
 
 
 evolve_command.RunFolder = FaultyRunFolder
+if os.environ.get(H5_BATCH_ENV):
+    import granwork.evolution.loop as loop
+    rows, _, seconds = os.environ[H5_BATCH_ENV].partition(":")
+    loop.H5_BATCH_ROWS, loop.H5_BATCH_SECONDS = int(rows), float(seconds or "inf")
 # the runners look evaluate_task up in granwork.evolution.parallel when they map; the pickled reference
 # (__main__.evaluate_task) resolves to this file in pool workers and MPI ranks
 parallel.evaluate_task = evaluate_task

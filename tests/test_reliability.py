@@ -131,7 +131,9 @@ def _consistent(run: Path, last_gen: int) -> int:
 
 # Ten places not covered by tests/test_evolve.py (which has evaluating@0, @3, @6, journal@2, @3,
 # h5@4, @5, checkpoint@1, @3): in generation 0 before any checkpoint, in the middle, in the last
-# generation, and while --resume rebuilds run.h5.
+# generation, and while --resume rebuilds run.h5. run.h5 is appended every generation here (the
+# places are in the order of one generation's writes); test_sigkill_inside_a_many_generation_append
+# kills inside the appends of several generations that small quick generations get.
 KILL_SEQUENCE = ["journal@0", "checkpoint@0", "h5@0", "evaluating@1", "h5@2", "rebuild@1", "evaluating@5",
                  "journal@6", "h5@6", "checkpoint@6"]
 
@@ -141,7 +143,7 @@ def test_sigkill_at_ten_more_places_then_resume_is_identical(reference, tmp_path
     gen = -1
     for hook in KILL_SEQUENCE:
         args = ["--resume", "run"] if gen >= 0 else SMALL + ["--out", "run"]
-        p = evolve(args, tmp_path, {"GRANWORK_FAULT_EVOLVE": hook}, check=False)
+        p = evolve(args, tmp_path, {"GRANWORK_FAULT_EVOLVE": hook, "GRANWORK_FAULT_H5_BATCH": "1"}, check=False)
         assert p.returncode == -signal.SIGKILL, (hook, p.stderr)
         gen = _consistent(run, gen)
     assert gen == 5  # the last kills were all in generation 6, after 5 was checkpointed
@@ -149,6 +151,27 @@ def test_sigkill_at_ten_more_places_then_resume_is_identical(reference, tmp_path
     same(content(reference / "run.h5"), content(run / "run.h5"))
     assert _journal_pools(run) == _journal_pools(reference)
     assert not list(run.glob("*.tmp"))
+
+
+def test_sigkill_inside_a_many_generation_append(reference, tmp_path):
+    """Generations appended to run.h5 three at a time (48 rows: 16 a generation): a kill inside the
+    append of generations 1-3 leaves run.h5 without them and the checkpoint of 3 unwritten (that
+    of 2 may still have been in flight: 1 or 2); one inside the append of 4-6 (at the end) the
+    checkpoint of 4 or 5. Each resume gives the uninterrupted run's files."""
+    run = tmp_path / "run"
+    batch = {"GRANWORK_FAULT_H5_BATCH": "48"}
+    p = evolve(SMALL + ["--out", "run"], tmp_path, {"GRANWORK_FAULT_EVOLVE": "h5@2"} | batch, check=False)
+    assert p.returncode == -signal.SIGKILL, p.stderr
+    gen = _consistent(run, -1)
+    assert gen in (1, 2)
+    with h5py.File(run / "run.h5") as f:
+        assert list(f["generations/step"][:]) == [0]
+    p = evolve(["--resume", "run"], tmp_path, {"GRANWORK_FAULT_EVOLVE": "h5@6"} | batch, check=False)
+    assert p.returncode == -signal.SIGKILL, p.stderr
+    assert _consistent(run, gen) in (4, 5)
+    evolve(["--resume", "run"], tmp_path)
+    same(content(reference / "run.h5"), content(run / "run.h5"))
+    assert _journal_pools(run) == _journal_pools(reference)
 
 
 def test_sigkill_at_random_moments_then_resume_is_identical(reference, tmp_path):

@@ -46,6 +46,11 @@ SCREEN_ENGINE = "linear"
 # the amplitude at which a contact first opens: beyond it the linear gains drift from MD by up
 # to 1.2 (ratio - 0.8), measured on the tuning materials of the accuracy study.
 LINEAR_TRUST = 0.02
+# run.h5 is appended once this many rows are waiting or this long after the last append (and at
+# the end): population 50 on the linear engine (~30 ms a generation) every 10 generations, an MD
+# run or a population of 500 and up every generation
+H5_BATCH_ROWS = 500
+H5_BATCH_SECONDS = 1.0
 
 
 @dataclass
@@ -300,6 +305,9 @@ class Evolution:
         self._session_gens = 0
         self._live = False
         self._durability = Durability(folder)
+        self._h5_pending: list[tuple] = []  # generations journaled but not yet appended to run.h5
+        self._h5_rows = 0
+        self._h5_written = time.perf_counter()
 
     # --- setup -------------------------------------------------------------------------------
     def header(self) -> dict:
@@ -540,7 +548,7 @@ class Evolution:
         line = self._journal_line(pool, gen)
         with self.interrupts.critical():
             self.journal_bytes = self.folder.append_journal_line(line, self.generation, sync=False)
-            self._append_results(pool, gen)
+            self._append_results(pool, gen, last=self.generation >= self.exp.generations)
             # journal fsync and checkpoint in a thread, overlapping the next generation (runstore.Durability)
             self._durability.submit(self.state_json(), self.generation)
         self._session_gens += 1
@@ -552,10 +560,22 @@ class Evolution:
         rest = dumps({k: v for k, v in gen.items() if k != "generation"})
         return f'{{"generation":{gen["generation"]},"pool":[{",".join(i.record_json() for i in pool)}],{rest[1:]}\n'.encode()
 
-    def _append_results(self, pool: list[Individual], gen: dict) -> None:
-        """The generation's rows to run.h5 as columns made here (``rebuild_results`` makes the
-        same from the journal's records: tests check both agree)."""
-        append_generations(self.folder.results_path, [(gen, *self._columns(pool))], self.k, self.folder.on_event)
+    def _append_results(self, pool: list[Individual], gen: dict, last: bool = False) -> None:
+        """The generation's rows (columns made here; ``rebuild_results`` makes the same from the
+        journal's records: tests check both agree) to run.h5, several generations per append
+        where generations are quick (``H5_BATCH_ROWS``, ``H5_BATCH_SECONDS``): the file's cost is
+        per dataset written, ~45 datasets, most of a small generation's master time. The journal
+        is the record: a kill leaves run.h5 behind the checkpoint at most that much, and
+        ``--resume`` rebuilds run.h5 from the journal anyway."""
+        self._h5_pending.append((gen, *self._columns(pool)))
+        self._h5_rows += len(pool)
+        if last or self._h5_rows >= H5_BATCH_ROWS or time.perf_counter() - self._h5_written >= H5_BATCH_SECONDS:
+            self._write_results()
+
+    def _write_results(self) -> None:
+        if self._h5_pending:
+            append_generations(self.folder.results_path, self._h5_pending, self.k, self.folder.on_event)
+        self._h5_pending, self._h5_rows, self._h5_written = [], 0, time.perf_counter()
 
     def _columns(self, pool: list[Individual]) -> tuple[dict[str, np.ndarray], np.ndarray]:
         """run.h5's columns of one generation's rows (``runstore._columns`` of its journal
@@ -638,9 +658,13 @@ class Evolution:
             self._live = False
 
     def flush(self) -> None:
-        """Wait until the last generation's checkpoint is on disk (``Durability``)."""
+        """run.h5 appended with every generation journaled, and the last generation's checkpoint
+        on disk (``Durability``)."""
         with self.interrupts.critical():
-            self._durability.close()
+            try:
+                self._write_results()
+            finally:
+                self._durability.close()
 
     def run(self) -> None:
         try:

@@ -2,7 +2,8 @@
 
 ``runs/NAME/``::
 
-    run.h5           results (layout below), appended after every generation
+    run.h5           results (layout below), appended after every generation, or every few
+                     where generations are quick (granwork.evolution.loop.H5_BATCH_ROWS)
     checkpoint.json  the state to continue from: population, RNG state, counters, journal length
     journal.jsonl    one JSON line per generation with every candidate (the source of run.h5 and
                      of the evaluation cache); only its first ``journal_bytes`` bytes are valid
@@ -11,7 +12,8 @@
                      (one writer per folder; a second ``evolve`` into it is refused)
 
 Crash safety. Per generation the master (1) appends the generation's line to the journal and
-fsyncs it, (2) appends the generation to run.h5, (3) replaces checkpoint.json atomically
+fsyncs it, (2) appends the generation to run.h5 (or keeps its rows for the next append: a kill
+may leave run.h5 a few generations behind the checkpoint), (3) replaces checkpoint.json atomically
 (temporary file, fsync, ``os.replace``, fsync of the folder); the evolution loop does the fsyncs
 of (1) and all of (3) in a thread (``Durability``) while it goes on with the next generation. A kill at any moment leaves a
 checkpoint that is complete and names a journal prefix that is complete; ``--resume`` truncates
