@@ -257,6 +257,9 @@ def test_sigterm_checkpoints_exits_143(reference, tmp_path):
     assert code == 143 and "--resume" in err and "Traceback" not in err, err
     # stopped while evaluating generation 4: the message names the checkpoint's generation
     assert "generation 3 is checkpointed" in err and RunFolder(tmp_path / "run").check_resumable()["generation"] == 3
+    # the rows of the quick generations 1-3 (waiting for one append) were written before it stopped
+    with h5py.File(tmp_path / "run" / "run.h5") as f:
+        assert list(f["generations/step"][:]) == [0, 1, 2, 3]
     evolve(["--resume", "run"], tmp_path)
     same(content(reference / "run.h5"), content(tmp_path / "run" / "run.h5"))
 
