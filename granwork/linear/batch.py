@@ -49,9 +49,11 @@ class _Stack:
         self.i, self.j, self.gi, self.gj, self.flat = dense.select(sel, *self._layout)
         self.half_k, self.neg_k, self.c2 = (v[:, sel] for v in self._per_pair)
 
-    def at(self, rows: np.ndarray, q: np.ndarray):
+    def at(self, rows: np.ndarray, q: np.ndarray, lift: bool = True):
         """(energies [r], gradients [r, 2n], the Hessians lifted as ``packing._lift``'s: r pairs
-        (scale, [2n, 2n])) of materials ``rows`` at q ``[r, 2n]``."""
+        (scale, [2n, 2n])) of materials ``rows`` at q ``[r, 2n]``. ``lift`` False: the Hessians
+        ``[r, 2n, 2n]`` themselves in place of the lifted pairs (harmonic balance: samples of one
+        orbit, held by their ports, have no zero mode to lift)."""
         n, lx, ly, cut, R = self.n, self.lx, self.ly, self.diameter, self.radius
         b = len(rows)
         self._reach(rows, q)
@@ -102,6 +104,8 @@ class _Stack:
         vals[:, 16 * m:] = d2w
         bins = (self.flat.reshape(1, -1) + (n2 * n2 * np.arange(b))[:, None]).ravel()
         hess = np.bincount(bins, vals.ravel(), b * n2 * n2).reshape(b, n2, n2)
+        if not lift:
+            return energy, -f, hess, None
         scale, lifted = linear._lift(hess, n)
         pairs = (self.i, self.j, self.gi, self.gj, self.flat)
 

@@ -17,6 +17,7 @@ import time
 import numpy as np
 
 from granwork.errors import SimulationFailed
+from granwork.linear import orbit
 from granwork.linear.discrete import initial_states
 from granwork.md import render
 from granwork.system.state import Packing, Run, Trace
@@ -160,15 +161,23 @@ class LammpsEngine:
         """Every item of ``scene`` from ``packing``, as few LAMMPS runs as the group limit allows."""
         t0 = time.perf_counter()
         traces: list[Trace] = []
+        starts: list[str] = []
         for part in _split(m, model, scene):
-            traces += self._drive_part(m, model, packing, part, list(tracked))
-        return Run(packing, tuple(scene), list(tracked), traces, model, time.perf_counter() - t0)
+            part_traces, part_starts = self._drive_part(m, model, packing, part, list(tracked))
+            traces += part_traces
+            starts += part_starts
+        meta = {"orbit_start": starts} if model.warm_start and model.orbit_start != "off" else {}
+        return Run(packing, tuple(scene), list(tracked), traces, model, time.perf_counter() - t0, meta=meta)
 
     def _drive_part(self, m: Material, model: Model, packing: Packing, scene: Scene,
-                    tracked: list[int]) -> list[Trace]:
+                    tracked: list[int]) -> tuple[list[Trace], list[str]]:
         start = ""
+        starts: list[str] = []
         if model.warm_start:
-            states = initial_states(m, model, packing.native, scene)
+            if model.orbit_start != "off":
+                states, starts = orbit.initial_states(m, model, packing.native, scene, model.orbit_start)
+            else:
+                states = initial_states(m, model, packing.native, scene)
             start = render.warm_start(m, packing.native, scene, states) + "\n"
         self._commands("clear\n" + render.system(m, model, scene, packing.native, minimize=False) + "\n" + start
                        + f"reset_timestep {self._clock}\n" + render.case(m, model, scene, tracked))
@@ -200,7 +209,7 @@ class LammpsEngine:
         for c in range(len(scene)):
             self._check_walls(m, final[c * m.n:(c + 1) * m.n], c)
         k = len(tracked)
-        return [Trace(x=xs[c * k:(c + 1) * k], discrete=True) for c in range(len(scene))]
+        return [Trace(x=xs[c * k:(c + 1) * k], discrete=True) for c in range(len(scene))], starts
 
 
 def _refined(m: Material, model: Model, x: np.ndarray, native: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

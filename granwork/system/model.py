@@ -22,6 +22,7 @@ MIXINGS = ("published", "series")
 #                 term exactly (effective_mass below); O(dt^2) at no extra cost
 DAMPING_SCHEMES = ("published", "half-step", "second-order")
 SPECTRAL = ("fft", "projection")
+ORBIT_STARTS = ("off", "opening", "always")
 
 
 class Spec:
@@ -139,6 +140,9 @@ class Model:
     fire_ftol: float = _f(1e-11, float, "FIRE relaxation stops when sum |F components| < fire_ftol",
                           low=0, low_open=True)
     warm_start: bool = _f(False, bool, "start the driven run on the discrete linear steady state")
+    orbit_start: str = _f("off", str, "with warm_start, start on the nonlinear periodic orbit of the discrete "
+                          "recurrence (harmonic balance, granwork.linear.orbit) instead: off, where the linear "
+                          "model predicts a contact opening, or always", choices=ORBIT_STARTS)
     relax_newton: bool = _f(False, bool, "after FIRE, Newton steps to the exact energy minimum (the packing "
                                          "the same on any number of ranks)")
     linear_correction: bool = _f(False, bool, "add G_linear - G_linear,discrete to MD gains")
