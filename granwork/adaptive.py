@@ -191,6 +191,8 @@ def measure(engine, m: Material, model: Model, scene, tracked=None, packing=None
     run = run_scene(engine, m, model, scene, tracked, packing)
     raw, corr = gains_mod.gain_parts(m, run)
     discrete_run = any(t.x is not None and t.discrete for t in run.traces)
+    if not discrete_run and "error_estimate" in run.meta:  # the engine's own (harmonic balance)
+        return run, raw, corr, dict(run.meta["error_estimate"]), 1
     if not discrete_run:
         ratio = run.meta.get("opening_ratio") or analyse(m, model, run.relaxed, list(raw)).opening_ratio
         return run, raw, corr, {w: errors.linear_estimate(ratio[w]) for w in raw}, 1

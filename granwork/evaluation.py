@@ -107,6 +107,9 @@ def make_engine(name: str):
     if name == "linear":
         from granwork.linear.engine import LinearEngine
         return LinearEngine()
+    if name == "harmonic":
+        from granwork.linear.harmonic_engine import HarmonicEngine
+        return HarmonicEngine()
     raise ValueError(f"unknown engine {name!r}")
 
 

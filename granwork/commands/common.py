@@ -7,7 +7,7 @@ import math
 from granwork.errors import InputError
 from granwork.system.model import DEFAULT_FIDELITY, FIDELITIES, SPECS, Model, apply, option, preset
 
-ENGINES = ("lammps", "linear")
+ENGINES = ("lammps", "linear", "harmonic")
 
 
 def positive_float(name: str):
@@ -100,8 +100,9 @@ def add_model_options(p: argparse.ArgumentParser, omega: bool = True) -> None:
                    help=f"preset of numerical settings (default: the material file's model, else {DEFAULT_FIDELITY}; "
                         "published: exactly the published simulator's; converged: the accuracy study's truth)")
     g.add_argument("--engine", default="lammps", choices=list(ENGINES), action=_Explicit,
-                   help="lammps: molecular dynamics; linear: frequency-domain steady state (default: the "
-                        "material file's engine, else lammps)")
+                   help="lammps: molecular dynamics; linear: frequency-domain steady state; harmonic: the "
+                        "nonlinear periodic steady state by harmonic balance (default: the material file's "
+                        "engine, else lammps)")
     add_model_fields(g, omega)
 
 

@@ -54,6 +54,12 @@ def material_inputs(m, model, omegas) -> dict[str, str]:
         from granwork.linear.discrete import initial_states
         from granwork.linear.engine import LinearEngine
         relaxed = LinearEngine().relax(m, model).relaxed
+        if model.warm_start and model.orbit_start != "off":
+            # the MD engine's start, the nonlinear orbit where asked (granwork.linear.orbit)
+            from granwork.linear import orbit
+
+            def initial_states(m, model, relaxed, scene):  # noqa: F811
+                return orbit.initial_states(m, model, relaxed, scene, model.orbit_start)[0]
         warm = (relaxed, None if not model.warm_start else
                 {(c, float(w)): initial_states(m, model, relaxed, ((c, float(w)),)) for w in omegas for c in CASES})
     return render.files(m, model, omegas, warm)

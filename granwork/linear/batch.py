@@ -52,8 +52,8 @@ class _Stack:
     def at(self, rows: np.ndarray, q: np.ndarray, lift: bool = True):
         """(energies [r], gradients [r, 2n], the Hessians lifted as ``packing._lift``'s: r pairs
         (scale, [2n, 2n])) of materials ``rows`` at q ``[r, 2n]``. ``lift`` False: the Hessians
-        ``[r, 2n, 2n]`` themselves in place of the lifted pairs (harmonic balance: samples of one
-        orbit, held by their ports, have no zero mode to lift)."""
+        ``[r, 2n, 2n]`` themselves in place of the lifted pairs, and no energies (None): what harmonic
+        balance needs at the samples of an orbit, which its ports hold (no zero mode to lift)."""
         n, lx, ly, cut, R = self.n, self.lx, self.ly, self.diameter, self.radius
         b = len(rows)
         self._reach(rows, q)
@@ -87,8 +87,8 @@ class _Stack:
         f = (np.bincount((self.gi.reshape(1, -1) + off).ravel(), g.ravel(), b * n2)
              - np.bincount((self.gj.reshape(1, -1) + off).ravel(), g.ravel(), b * n2)).reshape(b, n2)
         f[:, 1::2] -= np.where(bot, dew, -dew)
-        energy = np.array([float(e[a][on[a]].sum() + np.concatenate([ew[a][bot[a]], ew[a][top[a]]]).sum())
-                           for a in range(b)])
+        energy = None if not lift else np.array(
+            [float(e[a][on[a]].sum() + np.concatenate([ew[a][bot[a]], ew[a][top[a]]]).sum()) for a in range(b)])
         # the Hessian, as dense.Packing.hessian
         nxy = dxy / rb
         t = de / r

@@ -35,6 +35,9 @@ import scipy.sparse.linalg
 
 from granwork.linear import batch, packing as linear
 
+# inexact Newton: each step's linear solve to this fraction of the residual (the quadratic
+# convergence then still reaches tol in one more step at most; measured: same gains to 1e-12)
+GMRES_RTOL = 1e-6
 HARMONICS = 8  # default H: measured enough for 1e-4 on the opening materials (README, Accuracy)
 
 
@@ -151,8 +154,8 @@ def solve(pos, k, diameter, lx, ly, ports, port_amplitudes, port_phases, omega, 
 
 
 def solve_cases(pos, k, diameter, lx, ly, ports, port_amplitudes, port_phases, omega, c, mixing="published",
-                contact="harmonic", samples: int | None = None, tol: float = 1e-10,
-                maxiter: int = 30) -> list[Orbit]:
+                contact="harmonic", samples: int | None = None, tol: float = 1e-10, maxiter: int = 30,
+                continuation: int = 4) -> list[Orbit]:
     """The periodic orbits of the packing driven at its ports, one per row of ``port_amplitudes``.
 
     Args:
@@ -168,10 +171,36 @@ def solve_cases(pos, k, diameter, lx, ly, ports, port_amplitudes, port_phases, o
             below the tolerance).
         tol: convergence on max |residual| relative to max |D X| (the inertial-damping force),
             or to the round-off floor of the contact forces where that is larger.
+        continuation: a case whose Newton from rest fails is solved again along the drive
+            amplitude, in this many equal steps, each starting from the last orbit scaled (the
+            kink at touching can trap Newton far from the orbit of a strongly opening drive).
     Returns one :class:`Orbit` per case (``converged`` False when Newton did not get below
-    ``tol`` in ``maxiter`` steps). The cases are independent Newton iterations whose force
-    evaluations share calls (one stack of all their samples).
+    ``tol`` in ``maxiter`` steps, continuation included). The cases are independent Newton
+    iterations whose force evaluations share calls (one stack of all their samples).
     """
+    amps = np.atleast_2d(np.asarray(port_amplitudes, float))
+    args = (pos, k, diameter, lx, ly, ports)
+    rest = (omega, c, mixing, contact, samples, tol, maxiter)
+    out = _newton_cases(*args, amps, port_phases, *rest)
+    for ci, o in enumerate(out):
+        if o.converged or continuation < 2:
+            continue
+        X, its = None, 0
+        for f in np.arange(1, continuation + 1) / continuation:
+            start = None if X is None else X * (f / (f - 1 / continuation))
+            o = _newton_cases(*args, f * amps[ci][None], port_phases, *rest, starts=[start])[0]
+            its += o.iterations
+            if not o.converged:
+                break
+            X = o.coefficients
+        o.iterations = its
+        out[ci] = o
+    return out
+
+
+def _newton_cases(pos, k, diameter, lx, ly, ports, port_amplitudes, port_phases, omega, c, mixing, contact,
+                  samples, tol, maxiter, starts=None) -> list[Orbit]:
+    """:func:`solve_cases`'s Newton iterations from ``starts`` (X per case, None: zero)."""
     H = len(c) - 1
     n = len(k)
     N = samples or max(32, 8 * H)
@@ -245,10 +274,11 @@ def solve_cases(pos, k, diameter, lx, ly, ports, port_amplitudes, port_phases, o
             v = v.reshape(A, nf)
             return (D @ v + Ew @ (kbd @ (E @ v).ravel()).reshape(N, nf)).ravel()
         J = scipy.sparse.linalg.LinearOperator((A * nf, A * nf), matvec=jv)
-        step, _ = scipy.sparse.linalg.gmres(J, -R.ravel(), M=pre, rtol=1e-10, atol=0.0, restart=60, maxiter=20)
+        step, _ = scipy.sparse.linalg.gmres(J, -R.ravel(), M=pre, rtol=GMRES_RTOL, atol=0.0, restart=60, maxiter=20)
         return step.reshape(A, nf)
 
-    X = [np.zeros((A, nf)) for _ in range(nc)]
+    X = [np.zeros((A, nf)) if starts is None or starts[ci] is None else np.array(starts[ci], float)
+         for ci in range(nc)]
     state = evaluate(range(nc), X)  # (R, DX, kff) per case
     err = [np.inf] * nc
     its = [0] * nc

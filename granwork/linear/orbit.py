@@ -9,6 +9,8 @@ leaves only the truncation of the harmonic series and the orbit's round-off to d
 """
 from __future__ import annotations
 
+from collections import OrderedDict
+
 import numpy as np
 
 from granwork.linear import discrete, harmonic, packing as linear
@@ -16,6 +18,13 @@ from granwork.system.contact import law as contact_law
 from granwork.system.drive import CASES, Scene, extras, port_amplitudes, port_phases
 from granwork.system.material import Material
 from granwork.system.model import Model, effective_mass
+
+# harmonics of the MD start: what the start leaves of the truncation decays in the settle, so it
+# needs fewer than the gains themselves (harmonic.HARMONICS)
+START_HARMONICS = 4  # measured: the same MD gains as with 8 on the held-out materials (README, Accuracy)
+
+# "opening": a copy whose linear response opens a contact at this fraction of the drive amplitude
+OPENING_THRESHOLD = 0.5  # measured on the tuning materials: 0.75 leaves 2.1e-3 there, 0.5 4.0e-4 (README, Accuracy)
 
 
 def _c(m: Material, model: Model, omega: float, H: int, exact: bool) -> np.ndarray:
@@ -29,22 +38,44 @@ def case_orbit(m: Material, model: Model, positions: np.ndarray, case: str, omeg
                harmonics: int = harmonic.HARMONICS, exact: bool = False, samples: int | None = None):
     """The :class:`harmonic.Orbit` of input case ``case`` at ``omega``; ``exact``: of the discretised
     recurrence the MD integrates (fix viscous schemes only), else of the continuous model."""
-    lat = m.lattice
-    phase = m.phase if m.phase is not None else model.phase
-    return harmonic.solve(positions, m.k, lat.diameter, lat.lx, lat.ly, [m.source_index, m.input1, m.input2],
-                          port_amplitudes(case, model.amplitude), port_phases(phase), omega,
-                          _c(m, model, omega, harmonics, exact), model.mixing, contact_law(model), samples)
+    return cases_orbits(m, model, positions, [case], omega, harmonics, exact, samples)[0]
+
+
+_CACHE: OrderedDict = OrderedDict()  # the last orbits solved: the MD start's are its correction's
+_CACHE_SIZE = 64
 
 
 def cases_orbits(m: Material, model: Model, positions: np.ndarray, cases, omega: float,
                  harmonics: int = harmonic.HARMONICS, exact: bool = False, samples: int | None = None):
-    """:func:`case_orbit` of several input cases at one omega, solved together."""
+    """:func:`case_orbit` of several input cases at one omega, solved together (each orbit kept
+    for the next call with the same material, model, packing and drive)."""
     lat = m.lattice
     phase = m.phase if m.phase is not None else model.phase
-    amps = np.array([port_amplitudes(c, model.amplitude) for c in cases])
-    return harmonic.solve_cases(positions, m.k, lat.diameter, lat.lx, lat.ly, [m.source_index, m.input1, m.input2],
-                                amps, port_phases(phase), omega, _c(m, model, omega, harmonics, exact), model.mixing,
-                                contact_law(model), samples)
+    pos = np.ascontiguousarray(positions, float)
+    base = (m.stiffness, m.source_index, m.input1, m.input2, model.mixing, contact_law(model), model.amplitude,
+            phase, model.mass, model.damping, float(omega), harmonics, samples,
+            (model.timestep(lat), model.damping_scheme) if exact else None, pos.tobytes())
+    out = {c: _CACHE[base + (c,)] for c in cases if base + (c,) in _CACHE}
+    todo = [c for c in dict.fromkeys(cases) if c not in out]
+    if todo:
+        amps = np.array([port_amplitudes(c, model.amplitude) for c in todo])
+        solved = harmonic.solve_cases(pos, m.k, lat.diameter, lat.lx, lat.ly, [m.source_index, m.input1, m.input2],
+                                      amps, port_phases(phase), omega, _c(m, model, omega, harmonics, exact),
+                                      model.mixing, contact_law(model), samples)
+        for c, o in zip(todo, solved):
+            out[c] = _CACHE[base + (c,)] = o
+            if len(_CACHE) > _CACHE_SIZE:
+                _CACHE.popitem(last=False)
+    return [out[c] for c in cases]
+
+
+def on_orbit(m: Material, model: Model, positions: np.ndarray, scene: Scene, where: str) -> list[bool]:
+    """Per copy of ``scene``: whether the model asks for it to start on the orbit (``where``:
+    "always", "opening": its linear response opens a contact, "off"); plain copies only."""
+    if where == "off":
+        return [False] * len(scene)
+    ratio = opening_ratios(m, model, positions, scene) if where == "opening" else None
+    return [not any(extras(item)) and (ratio is None or ratio[r] >= OPENING_THRESHOLD) for r, item in enumerate(scene)]
 
 
 def gains(m: Material, model: Model, positions: np.ndarray, omegas, harmonics: int = harmonic.HARMONICS,
@@ -59,30 +90,31 @@ def gains(m: Material, model: Model, positions: np.ndarray, omegas, harmonics: i
 
 
 def initial_states(m: Material, model: Model, positions: np.ndarray, scene: Scene, where: str = "always",
-                   harmonics: int = harmonic.HARMONICS) -> tuple[np.ndarray, list[str]]:
-    """(states ``[len(scene), n, 4]`` (dx, dy, vx, vy) at t = 0, per copy whether it is on the
-    orbit): ``discrete.initial_states`` with every plain copy whose orbit converged put on the
-    harmonic-balance orbit of the discrete recurrence instead of the linear steady state. v^0 is
-    chosen, as there, so that the first velocity-Verlet step lands on the orbit's x^1, here with
-    the nonlinear force at x^0. ``where``: "always", or "opening": only the copies whose linear
-    response opens a contact (``packing.opening_amplitude`` below the drive amplitude), so a scene
-    in the linear regime gets exactly ``discrete.initial_states``. Per copy: "orbit", "linear"
-    (not asked for: no predicted opening, extra frequencies or noise) or "linear (harmonic balance
-    did not converge)": a copy whose Newton fails keeps the linear start and says so."""
+                   harmonics: int | None = None, orbit_positions: np.ndarray | None = None
+                   ) -> tuple[np.ndarray, list[str]]:
+    """(states ``[len(scene), n, 4]`` (dx, dy, vx, vy) at t = 0, per copy how it starts):
+    ``discrete.initial_states`` at ``positions``, with every copy :func:`on_orbit` asks for put on
+    the harmonic-balance orbit of the discrete recurrence instead of the linear steady state.
+    v^0 is chosen, as there, so that the first velocity-Verlet step lands on the orbit's x^1, here
+    with the nonlinear force at x^0. With ``where`` "opening" a scene in the linear regime gets
+    exactly ``discrete.initial_states``. Per copy: "orbit", "linear" (not asked for) or "linear
+    (harmonic balance did not converge)": a copy whose Newton fails keeps the linear start and
+    says so. ``orbit_positions``: the packing to solve the orbits on (default ``positions``; the
+    MD engine passes its unwrapped copy, so its orbits are those its gains' correction uses)."""
+    harmonics = START_HARMONICS if harmonics is None else harmonics
     pos = np.asarray(positions, float)
+    opos = pos if orbit_positions is None else np.asarray(orbit_positions, float)
     states = discrete.initial_states(m, model, pos, scene)
     exact = model.damping_scheme in discrete.SCHEMES
     lat = m.lattice
     dt = model.timestep(lat)
     mp = effective_mass(model, lat)
     n = m.n
-    ratio = opening_ratios(m, model, pos, scene) if where == "opening" else None
-    want = [r for r, item in enumerate(scene)
-            if not any(extras(item)) and (ratio is None or ratio[r] >= 1.0)]
+    want = [r for r, ok in enumerate(on_orbit(m, model, opos, scene, where)) if ok]
     orbits = {}
     for w in sorted({float(scene[r][1]) for r in want}):
         rows = [r for r in want if float(scene[r][1]) == w]
-        orbits.update(zip(rows, cases_orbits(m, model, pos, [scene[r][0] for r in rows], w, harmonics, exact)))
+        orbits.update(zip(rows, cases_orbits(m, model, opos, [scene[r][0] for r in rows], w, harmonics, exact)))
     on = []
     for r, item in enumerate(scene):
         if r not in orbits:
@@ -94,7 +126,7 @@ def initial_states(m: Material, model: Model, positions: np.ndarray, scene: Scen
             continue
         x0, x1 = o.displacement([0.0, dt], n)
         if exact:
-            q = pos.ravel() + x0
+            q = opos.ravel() + x0
             f0 = linear.energy_and_forces(q.reshape(n, 2), m.k, lat.diameter, lat.lx, lat.ly, model.mixing,
                                           contact_law(model))[1].ravel()
             v0 = (x1 - x0 - dt * dt / (2 * mp) * f0) / (dt * (1 - dt * model.damping / (2 * mp)))
@@ -104,6 +136,40 @@ def initial_states(m: Material, model: Model, positions: np.ndarray, scene: Scen
         states[r, :, 2:] = v0.reshape(n, 2)
         on.append("orbit")
     return states, on
+
+
+def correction(m: Material, model: Model, positions: np.ndarray, omegas, tracked: list[int],
+               harmonics: int | None = None) -> tuple[dict, dict]:
+    """({omega: [4, k]} to add to MD gains, {omega: [4] bool: the case's correction is the
+    orbit's}): ``discrete.correction`` (G_linear - G_linear,discrete), with every case that
+    starts on its orbit (the rule of :func:`initial_states`, both orbits converged) corrected by
+    the nonlinear G_orbit - G_orbit,discrete instead: where contacts open the time-step error is
+    mostly nonlinear, and the MD run, started on the discrete orbit, shows that orbit's gain."""
+    harmonics = START_HARMONICS if harmonics is None else harmonics
+    out = discrete.correction(m, model, positions, omegas, tracked)
+    used = {}
+    ports = {m.source_index, m.input1, m.input2}
+    for w in omegas:
+        w = float(w)
+        scene = tuple((c, w) for c in CASES)
+        want = [c for c, ok in zip(CASES, on_orbit(m, model, positions, scene, model.orbit_start)) if ok]
+        flags = np.zeros(len(CASES), bool)
+        if want:
+            cont = cases_orbits(m, model, positions, want, w, harmonics, False)
+            disc = cases_orbits(m, model, positions, want, w, harmonics, model.damping_scheme in discrete.SCHEMES)
+            for c, oc, od in zip(want, cont, disc):
+                if not (oc.converged and od.converged):
+                    continue
+                i = CASES.index(c)
+                denom = port_amplitudes(c, model.amplitude).sum()
+                for j, p in enumerate(tracked):
+                    if p in ports:
+                        continue
+                    col = int(np.flatnonzero(oc.free == 2 * p)[0])
+                    out[w][i, j] = (abs(oc.harmonic(1)[col]) - abs(od.harmonic(1)[col])) / denom
+                flags[i] = True
+        used[w] = flags
+    return out, used
 
 
 def opening_ratios(m: Material, model: Model, positions: np.ndarray, scene: Scene) -> np.ndarray:

@@ -175,7 +175,8 @@ class LammpsEngine:
         starts: list[str] = []
         if model.warm_start:
             if model.orbit_start != "off":
-                states, starts = orbit.initial_states(m, model, packing.native, scene, model.orbit_start)
+                states, starts = orbit.initial_states(m, model, packing.native, scene, model.orbit_start,
+                                                      orbit_positions=packing.relaxed)
             else:
                 states = initial_states(m, model, packing.native, scene)
             start = render.warm_start(m, packing.native, scene, states) + "\n"

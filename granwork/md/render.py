@@ -396,7 +396,11 @@ def _header(m: Material, model: Model, what: str) -> str:
     if model.linear_correction:
         lines.append("# which adds the linear time-step correction G_linear - G_linear,discrete to the gains "
                      "the dumps show (--json prints md_gains and correction apart)")
-    if model.warm_start:
+    if model.warm_start and model.orbit_start != "off":
+        lines.append("# The driven run starts on the periodic orbit of the discrete equations (harmonic balance, "
+                     f"orbit_start {model.orbit_start}; the linear steady state where not asked for or unconverged)"
+                     " (the set atom lines), not at rest")
+    elif model.warm_start:
         lines.append("# The driven run starts on the discrete linear steady state (the set atom lines), not at rest")
     elif model.relax_newton:
         lines.append("# The driven run starts on the exact energy minimum (the set atom lines after FIRE)")

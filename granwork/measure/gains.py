@@ -73,5 +73,9 @@ def gain_parts(m: Material, run: Run, omegas=None) -> tuple[dict[float, np.ndarr
         out[w] = np.array(rows)
     if not (model.linear_correction and corrected):
         return out, None
+    if model.warm_start and model.orbit_start != "off" and not any(any(extras(item)) for item in run.scene):
+        # the copies started on their nonlinear orbit get its nonlinear correction
+        from granwork.linear import orbit
+        return out, orbit.correction(m, model, run.relaxed, ws, run.tracked)[0]
     # linear in the drive: by superposition the separate-drive correction applies to every copy
     return out, discrete.correction(m, model, run.relaxed, ws, run.tracked)

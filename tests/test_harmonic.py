@@ -1,0 +1,116 @@
+"""Harmonic balance (granwork.linear.harmonic, granwork.linear.orbit): the nonlinear periodic orbit."""
+import numpy as np
+import pytest
+
+from granwork.linear import discrete, harmonic, orbit, packing as linear
+from granwork.linear.engine import LinearEngine
+from granwork.system.contact import law as contact_law
+from granwork.system.drive import CASES, full_scene, port_amplitudes, port_phases
+from granwork.system.material import from_dict
+from granwork.system.model import model_for
+
+from conftest import reference
+
+
+def _relaxed(m, model):
+    return LinearEngine().relax(m, model).relaxed
+
+
+def _random_material():
+    rng = np.random.default_rng(5)
+    return from_dict({"stiffness": np.round(rng.uniform(1, 10, 30), 1).tolist(), "input1": 8, "input2": 20})
+
+
+@pytest.mark.parametrize("which", ["published", "random"])
+def test_tiny_drive_reproduces_the_linear_engine(best_seed1, which):
+    # at A = 1e-6 no contact opens and the geometric nonlinearity is ~1e-6 of the response: the
+    # orbit's fundamental must be the linear engine's steady state, continuous and discrete alike
+    m = from_dict(best_seed1) if which == "published" else _random_material()
+    model = model_for("accurate", amplitude=1e-6)
+    pos = _relaxed(m, model)
+    g, ok = orbit.gains(m, model, pos, [10.0, 20.0], harmonics=4)
+    assert ok
+    lin = linear.linear_gains(pos, m.k, m.lattice.diameter, m.lattice.lx, m.lattice.ly, m.source_index, m.input1,
+                              m.input2, m.output_index, [10.0, 20.0], 1e-6, mixing=model.mixing)
+    for j, w in enumerate((10.0, 20.0)):
+        assert np.max(np.abs(g[w] - lin[j])) < 2e-6 * max(1.0, np.max(lin[j]))
+    # the discrete orbit: the linear steady state of the recurrence (discrete.responses), every DOF
+    u = discrete.responses(m, model, pos, [20.0], True)[0]
+    for c, o in zip(CASES, orbit.cases_orbits(m, model, pos, CASES, 20.0, 4, exact=True)):
+        z = o.harmonic(1)
+        ref = u[CASES.index(c)].ravel()[o.free]
+        assert np.max(np.abs(z - ref)) < 2e-6 * np.max(np.abs(ref))
+
+
+def test_residual_is_converged_in_an_independent_evaluation():
+    # the orbit's residual recomputed here with the general force code (packing.energy_and_forces,
+    # one sample at a time), not the batched kernel the solver used
+    m = _random_material()
+    model = model_for("accurate", amplitude=2e-3)  # contacts open at this amplitude
+    pos = _relaxed(m, model)
+    lat = m.lattice
+    H, N, w = 6, 48, 20.0
+    c = harmonic.continuous_c(w, H, model.mass, model.damping)
+    ports = [m.source_index, m.input1, m.input2]
+    o = harmonic.solve(pos, m.k, lat.diameter, lat.lx, lat.ly, ports, port_amplitudes("11", model.amplitude),
+                       port_phases(0.0), w, c, samples=N)
+    assert o.converged and o.residual < 1e-10
+    t = 2 * np.pi * np.arange(N) / (N * w)
+    E = harmonic.basis(t, w, H)
+    disp = o.displacement(t, m.n)
+    disp[:, [2 * p for p in ports]] += E @ o.port_coefficients
+    f = np.array([linear.energy_and_forces((pos.ravel() + d).reshape(m.n, 2), m.k, lat.diameter, lat.lx, lat.ly,
+                                           model.mixing, contact_law(model))[1].ravel()[o.free] for d in disp])
+    wts = np.full(2 * H + 1, 2.0 / N)
+    wts[0] = 1.0 / N
+    DX = harmonic.dynamic_operator(c) @ o.coefficients
+    R = DX - (E * wts).T @ f
+    assert np.abs(R).max() < 1e-9 * np.abs(DX).max()
+    # contacts did open: the orbit is not the linear response
+    lin = linear.steady_state(linear.hessian(pos, m.k, lat.diameter, lat.lx, lat.ly), 1.0, 1.0, w, ports,
+                              port_amplitudes("11", model.amplitude) * np.exp(1j * port_phases(0.0)))
+    assert np.max(np.abs(o.harmonic(1) - lin[o.free])) > 1e-2 * np.max(np.abs(lin))
+
+
+def test_orbit_gains_against_converged_md_where_contacts_open():
+    # tests/data/hb_opening_truth.json: a random material whose contacts open at omega 20 (linear
+    # engine 25% off), with its converged-MD truth (README of tests/data)
+    data = reference("hb_opening_truth.json")
+    m = from_dict(data["material"])
+    model = model_for("accurate")
+    g, ok = orbit.gains(m, model, _relaxed(m, model), [10.0, 20.0])
+    assert ok
+    for w in ("10.0", "20.0"):
+        t = np.array(data["truth"][w])
+        assert np.max(np.abs(g[float(w)] - t) / np.maximum(t, 0.1)) < data["hb_tolerance"]
+
+
+def test_start_falls_back_where_newton_does_not_converge(monkeypatch, best_seed1):
+    m = from_dict(best_seed1)
+    model = model_for("accurate", amplitude=3e-3)
+    pos = _relaxed(m, model)
+    scene = full_scene([20.0])
+    real = harmonic.solve_cases
+
+    def one_step(*args, **kw):
+        kw["maxiter"] = 1
+        return real(*args, **kw)
+    monkeypatch.setattr(harmonic, "solve_cases", one_step)
+    states, on = orbit.initial_states(m, model, pos, scene, "always")
+    assert on == ["linear (harmonic balance did not converge)"] * 4
+    assert np.array_equal(states, discrete.initial_states(m, model, pos, scene))
+
+
+def test_opening_start_is_the_linear_start_in_the_linear_regime(best_seed1):
+    m = from_dict(best_seed1)
+    model = model_for("accurate", orbit_start="opening")
+    pos = _relaxed(m, model)
+    scene = full_scene([10.0, 20.0])
+    assert np.max(orbit.opening_ratios(m, model, pos, scene)) < 1.0
+    states, on = orbit.initial_states(m, model, pos, scene, "opening")
+    assert on == ["linear"] * 8
+    assert np.array_equal(states, discrete.initial_states(m, model, pos, scene))
+    # asked for everywhere, the orbit start differs from the linear one by the nonlinearity only
+    states2, on2 = orbit.initial_states(m, model, pos, scene, "always")
+    assert on2 == ["orbit"] * 8
+    assert 0 < np.max(np.abs(states2 - states)[..., :2]) < 1e-2 * model.amplitude * 10
