@@ -124,11 +124,20 @@ def md_estimates(m: Material, run: Run, raw: dict, corr: dict | None, lin: Linea
         wins = _windows(m, run, ws)
     except ValueError:
         wins = None
+    orb = None
+    if model.warm_start and model.orbit_start != "off" and corr is not None and run.meta.get("orbit_start"):
+        from granwork.linear import orbit
+        orb = orbit.correction(m, model, run.relaxed, ws, [m.output_index])  # the orbits are cached
     out = {}
     for w in ws:
         g = raw[w][:, 0] + (corr[w][:, 0] if corr else 0.0)
+        # the steady state the run started on: the discrete orbit where it started there
+        ref = lin.discrete[w] if orb is None else np.where(orb[1][w], orb[2][w][:, 0], lin.discrete[w])
+        # the correction of those: the nonlinear part's truncation (harmonic.HARMONICS of the orbit)
+        orbit_part = 0.0 if orb is None else float(np.max(
+            np.where(orb[1][w], np.abs(corr[w][:, 0] - orb[3][w][:, 0]), 0.0) / errors.scale(g)))
         if model.warm_start:
-            dev = errors.relative(raw[w][:, 0], lin.discrete[w], g)
+            dev = errors.relative(raw[w][:, 0], ref, g)
         else:  # from rest the whole response is transient at t = 0
             dev = float(np.max(np.abs(g) / errors.scale(g)))
         # unknown drift (no two windows to compare) is taken as large as the transient itself
@@ -140,12 +149,12 @@ def md_estimates(m: Material, run: Run, raw: dict, corr: dict | None, lin: Linea
         linear_part = float(np.max(lin.linear_part[w] / errors.scale(g)))
         tail = 0.0
         if wins and model.warm_start:
-            dev_c = np.abs(raw[w][:, 0] - lin.discrete[w]) / errors.scale(g)
+            dev_c = np.abs(raw[w][:, 0] - ref) / errors.scale(g)
             tail = float(np.max(errors.window_tail(wins[w][0], wins[w][1], lin.rate, g, dev_c, settle,
                                                    lin.opening_ratio[w])))
         out[w] = errors.md_estimate(dev, drift, settle, lin.rate, w, dt, corrected=corr is not None,
                                     linear_part=linear_part, scheme=model.damping_scheme, spectral_gap=gap,
-                                    tail=tail)
+                                    tail=tail) + errors.ORBIT_CORRECTION_FACTOR * orbit_part
     return out
 
 

@@ -155,7 +155,7 @@ def solve(pos, k, diameter, lx, ly, ports, port_amplitudes, port_phases, omega, 
 
 def solve_cases(pos, k, diameter, lx, ly, ports, port_amplitudes, port_phases, omega, c, mixing="published",
                 contact="harmonic", samples: int | None = None, tol: float = 1e-10, maxiter: int = 30,
-                continuation: int = 4) -> list[Orbit]:
+                continuation: int = 4, starts=None) -> list[Orbit]:
     """The periodic orbits of the packing driven at its ports, one per row of ``port_amplitudes``.
 
     Args:
@@ -171,7 +171,9 @@ def solve_cases(pos, k, diameter, lx, ly, ports, port_amplitudes, port_phases, o
             below the tolerance).
         tol: convergence on max |residual| relative to max |D X| (the inertial-damping force),
             or to the round-off floor of the contact forces where that is larger.
-        continuation: a case whose Newton from rest fails is solved again along the drive
+        starts: X ``[2H+1, nf]`` per case to start Newton from (None: zero displacement, whose
+            first step is the linear response), e.g. the orbit of a nearby operator.
+        continuation: a case whose Newton from its start fails is solved again along the drive
             amplitude, in this many equal steps, each starting from the last orbit scaled (the
             kink at touching can trap Newton far from the orbit of a strongly opening drive).
     Returns one :class:`Orbit` per case (``converged`` False when Newton did not get below
@@ -181,7 +183,7 @@ def solve_cases(pos, k, diameter, lx, ly, ports, port_amplitudes, port_phases, o
     amps = np.atleast_2d(np.asarray(port_amplitudes, float))
     args = (pos, k, diameter, lx, ly, ports)
     rest = (omega, c, mixing, contact, samples, tol, maxiter)
-    out = _newton_cases(*args, amps, port_phases, *rest)
+    out = _newton_cases(*args, amps, port_phases, *rest, starts=starts)
     for ci, o in enumerate(out):
         if o.converged or continuation < 2:
             continue

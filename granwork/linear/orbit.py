@@ -46,9 +46,11 @@ _CACHE_SIZE = 64
 
 
 def cases_orbits(m: Material, model: Model, positions: np.ndarray, cases, omega: float,
-                 harmonics: int = harmonic.HARMONICS, exact: bool = False, samples: int | None = None):
+                 harmonics: int = harmonic.HARMONICS, exact: bool = False, samples: int | None = None,
+                 starts: dict | None = None):
     """:func:`case_orbit` of several input cases at one omega, solved together (each orbit kept
-    for the next call with the same material, model, packing and drive)."""
+    for the next call with the same material, model, packing and drive). ``starts``: {case: X}
+    to start Newton from (the other operator's orbit: they differ by the time-step error only)."""
     lat = m.lattice
     phase = m.phase if m.phase is not None else model.phase
     pos = np.ascontiguousarray(positions, float)
@@ -61,7 +63,8 @@ def cases_orbits(m: Material, model: Model, positions: np.ndarray, cases, omega:
         amps = np.array([port_amplitudes(c, model.amplitude) for c in todo])
         solved = harmonic.solve_cases(pos, m.k, lat.diameter, lat.lx, lat.ly, [m.source_index, m.input1, m.input2],
                                       amps, port_phases(phase), omega, _c(m, model, omega, harmonics, exact),
-                                      model.mixing, contact_law(model), samples)
+                                      model.mixing, contact_law(model), samples,
+                                      starts=None if starts is None else [starts.get(c) for c in todo])
         for c, o in zip(todo, solved):
             out[c] = _CACHE[base + (c,)] = o
             if len(_CACHE) > _CACHE_SIZE:
@@ -139,24 +142,28 @@ def initial_states(m: Material, model: Model, positions: np.ndarray, scene: Scen
 
 
 def correction(m: Material, model: Model, positions: np.ndarray, omegas, tracked: list[int],
-               harmonics: int | None = None) -> tuple[dict, dict]:
+               harmonics: int | None = None) -> tuple[dict, dict, dict, dict]:
     """({omega: [4, k]} to add to MD gains, {omega: [4] bool: the case's correction is the
-    orbit's}): ``discrete.correction`` (G_linear - G_linear,discrete), with every case that
+    orbit's}, {omega: [4, k] gains of the discrete orbits (nan where not used)}, {omega: [4, k]
+    the linear correction}): ``discrete.correction`` (G_linear - G_linear,discrete), with every case that
     starts on its orbit (the rule of :func:`initial_states`, both orbits converged) corrected by
     the nonlinear G_orbit - G_orbit,discrete instead: where contacts open the time-step error is
     mostly nonlinear, and the MD run, started on the discrete orbit, shows that orbit's gain."""
     harmonics = START_HARMONICS if harmonics is None else harmonics
-    out = discrete.correction(m, model, positions, omegas, tracked)
-    used = {}
+    lin = discrete.correction(m, model, positions, omegas, tracked)
+    out = {w: v.copy() for w, v in lin.items()}
+    used, gd = {}, {}
     ports = {m.source_index, m.input1, m.input2}
     for w in omegas:
         w = float(w)
         scene = tuple((c, w) for c in CASES)
         want = [c for c, ok in zip(CASES, on_orbit(m, model, positions, scene, model.orbit_start)) if ok]
         flags = np.zeros(len(CASES), bool)
+        gd[w] = np.full((len(CASES), len(tracked)), np.nan)
         if want:
-            cont = cases_orbits(m, model, positions, want, w, harmonics, False)
             disc = cases_orbits(m, model, positions, want, w, harmonics, model.damping_scheme in discrete.SCHEMES)
+            cont = cases_orbits(m, model, positions, want, w, harmonics, False,
+                                starts={c: o.coefficients for c, o in zip(want, disc) if o.converged})
             for c, oc, od in zip(want, cont, disc):
                 if not (oc.converged and od.converged):
                     continue
@@ -167,9 +174,10 @@ def correction(m: Material, model: Model, positions: np.ndarray, omegas, tracked
                         continue
                     col = int(np.flatnonzero(oc.free == 2 * p)[0])
                     out[w][i, j] = (abs(oc.harmonic(1)[col]) - abs(od.harmonic(1)[col])) / denom
+                    gd[w][i, j] = abs(od.harmonic(1)[col]) / denom
                 flags[i] = True
         used[w] = flags
-    return out, used
+    return out, used, gd, lin
 
 
 def opening_ratios(m: Material, model: Model, positions: np.ndarray, scene: Scene) -> np.ndarray:

@@ -38,6 +38,9 @@ DRIFT_FACTOR = 1.0  # error left against the difference of the window's halves
 DT_FACTOR = 4.0  # nonlinear time-step error / (sqrt(dev) (omega dt)^2), measured <= 3 for dev >= 0.04
 DT_KNEE = 0.04  # below it the nonlinear time-step error goes as dev itself (20 dev (omega dt)^2)
 FLOOR = 5e-5  # what the window cannot see (the truth's own uncertainty, D/320 against D/640, is <= 2e-5)
+# a run started on its nonlinear orbit (Model.orbit_start) is corrected by G_orbit - G_orbit,discrete;
+# what that leaves is a fraction of the correction's nonlinear part, |that - (G_linear - G_linear,discrete)|
+ORBIT_CORRECTION_FACTOR = 0.5
 PUBLISHED_DT_FACTOR = 2.0  # the lagged damping's first-order error against fix viscous's (README, Accuracy)
 
 
