@@ -116,16 +116,16 @@ class _Forces:
     def __init__(self, k, diameter, lx, ly, mixing, contact):
         self.args = (np.asarray(k, float), diameter, lx, ly, mixing, contact)
         self.n = len(self.args[0])
-        self._stack = None
+        self._stacks: dict = {}  # by batch size: a stack keeps its pair selection (dense.DRIFT)
         self._batched = (contact == "harmonic" and self.n <= linear._ALL_PAIRS_MAX_N and ly >= diameter)
 
     def at(self, q: np.ndarray):
         k, diameter, lx, ly, mixing, contact = self.args
         N = len(q)
         if self._batched:
-            if self._stack is None or self._stack.b != N:
-                self._stack = batch._Stack(np.tile(k, (N, 1)), diameter, lx, ly, mixing)
-            _, g, hess, _ = self._stack.at(np.arange(N), q, lift=False)
+            if N not in self._stacks:
+                self._stacks[N] = batch._Stack(np.tile(k, (N, 1)), diameter, lx, ly, mixing)
+            _, g, hess, _ = self._stacks[N].at(np.arange(N), q, lift=False)
             return -g, hess
         f = np.empty((N, 2 * self.n))
         hs = np.empty((N, 2 * self.n, 2 * self.n))
@@ -226,17 +226,17 @@ def _newton_cases(pos, k, diameter, lx, ly, ports, port_amplitudes, port_phases,
 
     def evaluate(cases, Xs):
         """Residuals [A, nf], D X and free-free tangent stiffnesses [N, nf, nf] of each case."""
-        Q = np.tile(q0, (len(cases) * N, 1)).reshape(len(cases), N, 2 * n)
-        for r, (ci, X) in enumerate(zip(cases, Xs)):
-            Q[r][:, free] += E @ X
-            Q[r][:, 2 * ports] += q_ports[ci]
+        b = len(cases)
+        Xs = np.array(Xs)  # [b, A, nf]
+        Q = np.tile(q0, (b * N, 1)).reshape(b, N, 2 * n)
+        Q[:, :, free] += np.matmul(E, Xs)
+        Q[:, :, 2 * ports] += q_ports[list(cases)]
         f, hs = forces.at(Q.reshape(-1, 2 * n))
-        f, hs = f.reshape(len(cases), N, 2 * n), hs.reshape(len(cases), N, 2 * n, 2 * n)
-        out = []
-        for r, X in enumerate(Xs):
-            DX = D @ X
-            out.append((DX - Ew @ f[r][:, free], DX, hs[r][:, free][:, :, free]))
-        return out
+        f = f.reshape(b, N, 2 * n)[:, :, free]
+        kff = hs[:, free[:, None], free[None, :]].reshape(b, N, nf, nf)
+        DX = np.matmul(D, Xs)
+        R = DX - np.matmul(Ew, f)
+        return [(R[r], DX[r], kff[r]) for r in range(b)]
 
     # round-off floor of the residual: the contact forces themselves are O(k strain / D) at every
     # sample, and summing them leaves ~1e-16 of that (reached at tiny amplitudes)
@@ -250,34 +250,41 @@ def _newton_cases(pos, k, diameter, lx, ly, ports, port_amplitudes, port_phases,
     k0 = forces.at(q0[None])[1][0][np.ix_(free, free)]
     inv = np.linalg.inv(k0[None] + np.asarray(c, complex)[:, None, None] * np.eye(nf)[None])  # [H+1, nf, nf]
 
-    def precondition(r):
-        r = r.reshape(A, nf)
-        z = np.empty((H + 1, nf), complex)
-        z[0] = r[0]
-        z[1:] = r[1::2] - 1j * r[2::2]
-        d = np.matmul(inv, z[:, :, None])[:, :, 0]
-        out = np.empty((A, nf))
-        out[0] = d[0].real
-        out[1::2] = d[1:].real
-        out[2::2] = -d[1:].imag
+    def precondition(r, b):
+        r = r.reshape(b, A, nf)
+        z = np.empty((b, H + 1, nf), complex)
+        z[:, 0] = r[:, 0]
+        z[:, 1:] = r[:, 1::2] - 1j * r[:, 2::2]
+        d = np.matmul(inv[None], z[..., None])[..., 0]
+        out = np.empty((b, A, nf))
+        out[:, 0] = d[:, 0].real
+        out[:, 1::2] = d[:, 1:].real
+        out[:, 2::2] = -d[:, 1:].imag
         return out.ravel()
 
-    pre = scipy.sparse.linalg.LinearOperator((A * nf, A * nf), matvec=precondition)
-
-    def newton_step(R, kff):
+    def newton_steps(states):
+        """The Newton steps ``[A, nf]`` of several cases from their (R, kff): one GMRES on the
+        block-diagonal system of all of them (one call's overhead instead of one per case), each
+        right-hand side scaled to unit norm so that each case is solved to GMRES_RTOL of its own."""
+        b = len(states)
+        kffs = np.concatenate([kff for _, kff in states])  # [b N, nf, nf]
         # the tangent stiffness of every sample as one block-diagonal sparse matrix: a packing's
-        # Hessian has ~14 nonzeros a row, and a sparse product beats N small dense ones
-        pi, pj = np.nonzero(np.any(kff != 0, axis=0))  # the union of the samples' patterns
-        base = (nf * np.arange(N))[:, None]
-        kbd = scipy.sparse.csr_matrix((kff[:, pi, pj].ravel(), ((base + pi).ravel(), (base + pj).ravel())),
-                                      shape=(N * nf, N * nf))
+        # Hessian has ~14 nonzeros a row, and a sparse product beats b N small dense ones
+        pi, pj = np.nonzero(np.any(kffs != 0, axis=0))  # the union of the samples' patterns
+        base = (nf * np.arange(b * N))[:, None]
+        kbd = scipy.sparse.csr_matrix((kffs[:, pi, pj].ravel(), ((base + pi).ravel(), (base + pj).ravel())),
+                                      shape=(b * N * nf, b * N * nf))
 
         def jv(v):
-            v = v.reshape(A, nf)
-            return (D @ v + Ew @ (kbd @ (E @ v).ravel()).reshape(N, nf)).ravel()
-        J = scipy.sparse.linalg.LinearOperator((A * nf, A * nf), matvec=jv)
-        step, _ = scipy.sparse.linalg.gmres(J, -R.ravel(), M=pre, rtol=GMRES_RTOL, atol=0.0, restart=60, maxiter=20)
-        return step.reshape(A, nf)
+            v = v.reshape(b, A, nf)
+            return (np.matmul(D, v) + np.matmul(Ew, (kbd @ np.matmul(E, v).ravel()).reshape(b, N, nf))).ravel()
+        size_ = b * A * nf
+        J = scipy.sparse.linalg.LinearOperator((size_, size_), matvec=jv)
+        pre = scipy.sparse.linalg.LinearOperator((size_, size_), matvec=lambda r: precondition(r, b))
+        scale = np.array([max(np.linalg.norm(R), 1e-300) for R, _ in states])
+        rhs = -np.concatenate([R.ravel() / sc for (R, _), sc in zip(states, scale)])
+        step, _ = scipy.sparse.linalg.gmres(J, rhs, M=pre, rtol=GMRES_RTOL, atol=0.0, restart=60, maxiter=20)
+        return [st * sc for st, sc in zip(step.reshape(b, A, nf), scale)]
 
     X = [np.zeros((A, nf)) if starts is None or starts[ci] is None else np.array(starts[ci], float)
          for ci in range(nc)]
@@ -289,7 +296,7 @@ def _newton_cases(pos, k, diameter, lx, ly, ports, port_amplitudes, port_phases,
     for _ in range(maxiter):
         if not active:
             break
-        steps = {ci: newton_step(state[ci][0], state[ci][2]) for ci in active}
+        steps = dict(zip(active, newton_steps([(state[ci][0], state[ci][2]) for ci in active])))
         norms = {ci: np.linalg.norm(state[ci][0]) for ci in active}
         alpha = {ci: 1.0 for ci in active}
         trial = list(active)
