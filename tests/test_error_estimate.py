@@ -34,19 +34,24 @@ def test_timestep_term_is_second_order_and_keeps_an_uncorrected_linear_part():
 @pytest.mark.lammps
 def test_adaptive_bounds_a_finer_run_on_an_opening_material():
     """Material 20 of seed 12 opens contacts at omega 10 (linear engine off by 90%): the adaptive
-    run re-runs it, and its estimate bounds its distance to a run four times finer and longer."""
+    run re-runs it, and its estimate bounds its distance to a run four times finer and longer. With
+    the linear start (orbit_start off); the default starts the opening copies on their orbit, and
+    one pass is then enough, its estimate bounding the same distance."""
     from granwork.bench.speed import random_materials
     from granwork.evaluation import evaluate, make_engine
     from granwork.system.model import model_for
     m = random_materials(80, np.random.default_rng(12))[20]
     eng = make_engine("lammps")
-    ev = evaluate(m, model_for("adaptive"), [10.0], eng)
-    ref = evaluate(m, model_for("accurate", dt_ratio=160.0, settle=36.0, record=4.0), [10.0], eng)
+    ev = evaluate(m, model_for("adaptive", orbit_start="off"), [10.0], eng)
+    ref = evaluate(m, model_for("accurate", orbit_start="off", dt_ratio=160.0, settle=36.0, record=4.0), [10.0], eng)
     assert ev.ok and ev.passes > 1
     err = float(np.max(np.abs(ev.gains[10.0] - ref.gains[10.0]) / np.maximum(ref.gains[10.0], 0.1)))
     assert err <= ev.error_estimate[10.0] <= max(10 * err, 2e-3)
-    first = evaluate(m, model_for("accurate"), [10.0], eng)
+    first = evaluate(m, model_for("accurate", orbit_start="off"), [10.0], eng)
     assert first.error_estimate[10.0] > 1e-2  # the one-pass estimate sees the opening contacts
+    orb = evaluate(m, model_for("adaptive"), [10.0], eng)
+    err = float(np.max(np.abs(orb.gains[10.0] - ref.gains[10.0]) / np.maximum(ref.gains[10.0], 0.1)))
+    assert orb.passes == 1 and err <= orb.error_estimate[10.0] <= max(10 * err, 2e-3)
 
 
 def test_window_tail_extrapolates_a_slow_decay_and_trusts_a_fast_one():

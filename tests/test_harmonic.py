@@ -114,3 +114,70 @@ def test_opening_start_is_the_linear_start_in_the_linear_regime(best_seed1):
     states2, on2 = orbit.initial_states(m, model, pos, scene, "always")
     assert on2 == ["orbit"] * 8
     assert 0 < np.max(np.abs(states2 - states)[..., :2]) < 1e-2 * model.amplitude * 10
+
+
+@pytest.mark.lammps
+def test_md_started_on_the_orbit_against_converged_md():
+    # the default fidelity on the opening material: the copies whose linear response comes near
+    # opening start on their discrete orbit and get its time-step correction (README, Accuracy:
+    # measured 3.9e-4 here; 2.0e-2 with the linear start)
+    from granwork.evaluation import evaluate, make_engine
+    data = reference("hb_opening_truth.json")
+    m = from_dict(data["material"])
+    ev = evaluate(m, model_for("accurate"), [10.0, 20.0], make_engine("lammps"))
+    assert ev.ok
+    for w in ("10.0", "20.0"):
+        t = np.array(data["truth"][w])
+        e = np.max(np.abs(ev.gains[float(w)] - t) / np.maximum(t, 0.1))
+        assert e < 1e-3
+        assert ev.error_estimate[float(w)] >= e  # the estimate bounds it here
+
+
+@pytest.mark.lammps
+def test_md_start_falls_back_and_says_so(monkeypatch):
+    from granwork.adaptive import run_scene
+    from granwork.evaluation import evaluate, make_engine
+    m = from_dict(reference("hb_opening_truth.json")["material"])
+    eng = make_engine("lammps")
+    real = harmonic.solve_cases
+
+    def one_step(*args, **kw):
+        kw["maxiter"] = 1
+        return real(*args, **kw)
+    monkeypatch.setattr(harmonic, "solve_cases", one_step)
+    orbit._CACHE.clear()
+    model = model_for("accurate", orbit_start="always")
+    run = run_scene(eng, m, model, full_scene([20.0]))
+    assert run.meta["orbit_start"] == ["linear (harmonic balance did not converge)"] * 4
+    # every copy fell back: the gains are those of the linear start and correction, bit for bit
+    ev = evaluate(m, model, [20.0], eng)
+    ev0 = evaluate(m, model_for("accurate", orbit_start="off"), [20.0], eng)
+    assert np.array_equal(ev.gains[20.0], ev0.gains[20.0])
+    orbit._CACHE.clear()
+
+
+@pytest.mark.lammps
+def test_linear_regime_is_bit_identical_with_the_opening_start(best_seed1):
+    from granwork.evaluation import evaluate, make_engine
+    m = from_dict(best_seed1)
+    eng = make_engine("lammps")
+    a = evaluate(m, model_for("accurate"), [10.0], eng)
+    b = evaluate(m, model_for("accurate", orbit_start="off"), [10.0], eng)
+    assert np.array_equal(a.gains[10.0], b.gains[10.0]) and a.error_estimate == b.error_estimate
+
+
+def test_harmonic_engine_against_converged_md():
+    from granwork.evaluation import evaluate, make_engine
+    data = reference("hb_opening_truth.json")
+    m = from_dict(data["material"])
+    ev = evaluate(m, model_for("accurate"), [10.0, 20.0], make_engine("harmonic"))
+    assert ev.ok and ev.engine in (None, "harmonic")
+    for w in ("10.0", "20.0"):
+        t = np.array(data["truth"][w])
+        assert np.max(np.abs(ev.gains[float(w)] - t) / np.maximum(t, 0.1)) < data["hb_tolerance"]
+
+
+def test_harmonic_engine_refuses_simultaneous_drives(best_seed1):
+    from granwork.evaluation import evaluate_simultaneous, make_engine
+    ev = evaluate_simultaneous(from_dict(best_seed1), model_for("accurate"), [10.0, 20.0], make_engine("harmonic"))
+    assert not ev.ok and "one frequency" in ev.reason

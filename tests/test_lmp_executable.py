@@ -37,3 +37,24 @@ def test_rendered_inputs_with_lmp_equal_in_process(tmp_path, best_seed1, fidelit
     ev = evaluate(from_dict(best_seed1), replace(model_for(fidelity), relax_newton=newton), [10.0, 20.0])
     for w in (10.0, 20.0):
         assert np.max(np.abs(gains[w] / ev.gains[w] - 1)) <= 1e-9
+
+
+@pytest.mark.lmp
+def test_rendered_orbit_start_with_lmp_equals_in_process(tmp_path):
+    # a material whose contacts open: its inputs start on the nonlinear orbit (set atom lines) and
+    # --from-dumps adds the orbit's correction, as in-process
+    data = json.loads((Path(__file__).parent / "data" / "hb_opening_truth.json").read_text())
+    mfile = tmp_path / "m.json"
+    mfile.write_text(json.dumps(data["material"]))
+    out = tmp_path / "inputs"
+    subprocess.run([sys.executable, "-m", "granwork.cli", "render", str(mfile), "--out", str(out),
+                    "--omegas", "20", "--fidelity", "accurate"], check=True, capture_output=True)
+    cases = sorted(out.glob("case_*.lmp"))
+    assert "periodic orbit" in cases[0].read_text()
+    for f in cases + [out / "relax.lmp"]:
+        r = subprocess.run([LMP, "-in", f.name, "-log", "none", "-screen", "none"], cwd=out, capture_output=True)
+        assert r.returncode == 0, r.stdout.decode()[-2000:]
+    gains, model, omegas, _, _ = gains_from_dumps(out)
+    assert model.orbit_start == "opening"
+    ev = evaluate(from_dict(data["material"]), model_for("accurate"), [20.0])
+    assert np.max(np.abs(gains[20.0] / ev.gains[20.0] - 1)) <= 1e-9

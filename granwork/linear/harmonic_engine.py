@@ -5,7 +5,7 @@ at its drive frequency taken from the orbit of the continuous model (``granwork.
 in place of the linear response: contacts that open during the drive are in the model. No time
 step, no transient. Its error estimate (``Run.meta["error_estimate"]``) is the change of the
 gains when the series is halved (H/2 harmonics on N/2 samples), measured to bound the error
-against converged MD (README, Accuracy), plus the floor errors.FLOOR.
+against converged MD (README, Accuracy), plus ``FLOOR``.
 
 One frequency per copy: a copy with extra frequencies or port noise (polycomputation drives, the
 robustness analysis) is refused, and so is a copy whose Newton does not converge (the drive past
@@ -20,11 +20,12 @@ import numpy as np
 from granwork.errors import SimulationFailed
 from granwork.linear import harmonic, orbit
 from granwork.linear.engine import LinearEngine
-from granwork.measure import errors
 from granwork.system.drive import Scene, extras, port_amplitudes
 from granwork.system.material import Material
 from granwork.system.model import Model
 from granwork.system.state import Packing, Run, Trace
+
+FLOOR = 5e-5  # what no run sees: the converged truth's own uncertainty (granwork.measure.errors.FLOOR)
 
 
 class HarmonicEngine(LinearEngine):
@@ -66,7 +67,7 @@ class HarmonicEngine(LinearEngine):
                         g, gh = abs(z[j]) / denom, abs(oh.harmonic(1)[col]) / denom
                         worst = max(worst, abs(g - gh) / max(g, 0.1))
                 traces.append((r, Trace(phasors={w: z})))
-            est[w] = worst + errors.FLOOR
+            est[w] = worst + FLOOR
         traces = [t for _, t in sorted(traces, key=lambda rt: rt[0])]
         meta = dict(run.meta, error_estimate=est)
         return Run(packing, tuple(scene), list(tracked), traces, model, time.perf_counter() - t0, meta=meta)

@@ -261,13 +261,17 @@ FIDELITIES: dict[str, dict] = {
     # published steps. Second-order damping at the published dt, a start on the discrete linear
     # steady state, 4 time units settled, 2 fitted over whole periods, the linear part of the
     # time-step error removed. (On the 5 x 6 lattice: 2275 samples, the first 1516 discarded.)
+    # Where the linear response comes within half the drive of opening a contact, the copy starts
+    # on its nonlinear orbit instead, corrected by the orbit's own time-step error (orbit_start;
+    # held-out worst 3.6e-2 -> 7.3e-4, README "Accuracy"); elsewhere bit for bit as before.
     "accurate": dict(damping_scheme="second-order", dt_ratio=40.0, warm_start=True, linear_correction=True,
-                     steps=None, discard=None, settle=4.0, record=2.0, spectral="projection", min_periods=2.0),
+                     steps=None, discard=None, settle=4.0, record=2.0, spectral="projection", min_periods=2.0,
+                     orbit_start="opening"),
     # `accurate` where its own error estimate is within 1e-3, a second run (longer settle, finer
     # step, chosen from the estimate) where it is not: contacts that open (granwork.adaptive)
     "adaptive": dict(damping_scheme="second-order", dt_ratio=40.0, warm_start=True, linear_correction=True,
                      steps=None, discard=None, settle=4.0, record=2.0, spectral="projection", min_periods=2.0,
-                     adaptive=True),
+                     adaptive=True, orbit_start="opening"),
     # the definition of truth (granwork.accuracy.truth): second-order at D/640 from rest, 40 time
     # units with 28 settled
     "converged": dict(damping_scheme="second-order", dt_ratio=640.0, steps=None, discard=None, settle=28.0,

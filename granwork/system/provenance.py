@@ -74,6 +74,9 @@ def parse_model(d, where: str = "") -> tuple[Model, str | None, str | None]:
     if engine is not None and (not isinstance(engine, str) or engine not in ENGINES):
         raise InputError(f"{here}.engine", f"must be one of {', '.join(ENGINES)}, got {engine!r}")
     fields = {k: v for k, v in d.items() if k in SPECS}
+    if "warm_start" in fields and "orbit_start" not in fields:
+        # a full record written before orbit_start existed: its runs started on the linear state
+        fields["orbit_start"] = "off"
     model = apply(preset(fidelity or DEFAULT_FIDELITY), fields, lambda key: f"{here}.{key}")
     return model, fidelity, engine
 
