@@ -1,0 +1,52 @@
+"""Materials and converged-MD truths for the HB study, cached in /work/scratch/hb/truths.json.
+Sets: 'published' (the 5 of bench accuracy), 'tune' (rng seed 2012), 'held' (rng seed 3012):
+random 5x6 materials (bench.speed.random_materials) whose linear opening ratio >= 1.2 at omega 10
+or 20, kept when the linear engine is >1% off the checked truth."""
+import json, sys, time, os
+import numpy as np
+from granwork.bench import speed as bench, accuracy
+from granwork.md.engine import LammpsEngine
+from granwork.linear.engine import LinearEngine
+from granwork.evaluation import engine_gains
+from granwork.system.model import model_for
+from granwork.system.material import from_dict
+
+PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), "truths.json")
+OM = [10.0, 20.0]
+db = json.load(open(PATH)) if os.path.exists(PATH) else {"published": [], "tune": [], "held": [], "rejected": []}
+def save():
+    json.dump(db, open(PATH + ".tmp", "w"), indent=1); os.replace(PATH + ".tmp", PATH)
+def mdict(m):
+    return {"stiffness": list(m.stiffness), "input1": m.input1, "input2": m.input2, "rows": m.rows, "cols": m.cols}
+eng, lin = LammpsEngine(), LinearEngine()
+def truth_of(m):
+    t0 = time.perf_counter()
+    tr, chk = accuracy.checked_truth(m, OM, eng)
+    gl, _ = engine_gains(lin, m, model_for("published"), OM)
+    run = lin.drive(m, model_for("published"), lin.relax(m, model_for("published")), tuple(("00", w) for w in OM), [m.output_index])
+    lerr = max(accuracy.error(gl[w][:, 0], tr[w]) for w in OM)
+    return {"material": mdict(m), "truth": {str(w): tr[w].tolist() for w in OM},
+            "check": {str(w): chk[w] for w in OM}, "linear_error": lerr, "seconds": time.perf_counter() - t0}
+which = sys.argv[1]
+if which == "published":
+    ref = [m for m, _ in bench.reference_materials()]
+    shared = ref[:: max(1, len(ref) // 5)][:5]
+    for i, m in enumerate(shared[len(db["published"]):], start=len(db["published"])):
+        row = truth_of(m); row["index"] = i; db["published"].append(row); save()
+        print("published", i, f"lin err {row['linear_error']:.2e} {row['seconds']:.1f}s", row["check"], flush=True)
+else:
+    seed, want = {"tune": (2012, 4), "held": (3012, 8)}[which]
+    mats = bench.random_materials(300, np.random.default_rng(seed))
+    done = {r["index"] for r in db[which]} | {r["index"] for r in db["rejected"] if r["set"] == which}
+    for i, m in enumerate(mats):
+        if len(db[which]) >= want: break
+        if i in done: continue
+        model = model_for("published")
+        run = lin.drive(m, model, lin.relax(m, model), tuple(("00", w) for w in OM) + tuple((c, w) for w in OM for c in ("01", "10", "11")), [m.output_index])
+        ratio = max(run.meta["opening_ratio"].values())
+        if ratio < 1.2: continue
+        row = truth_of(m); row["index"] = i; row["set"] = which; row["opening_ratio"] = ratio
+        if row["linear_error"] > 1e-2: db[which].append(row)
+        else: db["rejected"].append(row)
+        save()
+        print(which, i, f"ratio {ratio:.2f} lin err {row['linear_error']:.2e} {row['seconds']:.1f}s", row["check"], flush=True)
