@@ -21,17 +21,19 @@ def _random_material():
     return from_dict({"stiffness": np.round(rng.uniform(1, 10, 30), 1).tolist(), "input1": 8, "input2": 20})
 
 
-@pytest.mark.parametrize("which", ["published", "random"])
+@pytest.mark.parametrize("which", ["published", "random", "lj"])
 def test_tiny_drive_reproduces_the_linear_engine(best_seed1, which):
     # at A = 1e-6 no contact opens and the geometric nonlinearity is ~1e-6 of the response: the
     # orbit's fundamental must be the linear engine's steady state, continuous and discrete alike
-    m = from_dict(best_seed1) if which == "published" else _random_material()
-    model = model_for("accurate", amplitude=1e-6)
+    # (lj: the general force path, one sample at a time)
+    m = from_dict(best_seed1) if which != "random" else _random_material()
+    model = model_for("accurate", amplitude=1e-6, contact="lj" if which == "lj" else "harmonic")
     pos = _relaxed(m, model)
     g, ok = orbit.gains(m, model, pos, [10.0, 20.0], harmonics=4)
     assert ok
     lin = linear.linear_gains(pos, m.k, m.lattice.diameter, m.lattice.lx, m.lattice.ly, m.source_index, m.input1,
-                              m.input2, m.output_index, [10.0, 20.0], 1e-6, mixing=model.mixing)
+                              m.input2, m.output_index, [10.0, 20.0], 1e-6, mixing=model.mixing,
+                              contact=contact_law(model))
     for j, w in enumerate((10.0, 20.0)):
         assert np.max(np.abs(g[w] - lin[j])) < 2e-6 * max(1.0, np.max(lin[j]))
     # the discrete orbit: the linear steady state of the recurrence (discrete.responses), every DOF
