@@ -34,6 +34,9 @@ class Evaluation:
     error_estimate: dict[float, float] | None = None
     passes: int = 1  # driven runs it took (adaptive fidelity: more where contacts open)
     engine: str | None = None  # the engine that produced the gains (auto: linear or lammps)
+    # omega -> {case: how its MD run started} where a case started on its nonlinear orbit or fell
+    # back from it ("orbit", "linear", "linear (harmonic balance did not converge)"; Model.orbit_start)
+    start: dict[float, dict[str, str]] | None = None
 
     @property
     def ok(self) -> bool:
@@ -77,7 +80,21 @@ def _checked(m: Material, engine, model: Model, omegas, scene: Scene) -> Evaluat
         # a candidate the estimators cannot score must not stop a batch or an evolution
         return Evaluation("failed", f"scoring failed: {err}", seconds=time.perf_counter() - t0)
     return Evaluation("ok", None, gains, time.perf_counter() - t0, run.relaxed, correction,
-                      {w: float(estimate[w]) for w in omegas}, passes, run.meta.get("engine", getattr(engine, "name", None)))
+                      {w: float(estimate[w]) for w in omegas}, passes, run.meta.get("engine", getattr(engine, "name", None)),
+                      _starts(run, omegas))
+
+
+def _starts(run, omegas) -> dict | None:
+    """``Evaluation.start`` from the run's per-copy labels (omegas where every case started on
+    the linear state are left out)."""
+    labels = run.meta.get("orbit_start")
+    if not labels:
+        return None
+    out: dict = {}
+    for item, label in zip(run.scene, labels):
+        out.setdefault(float(item[1]), {})[item[0]] = label
+    out = {w: v for w, v in out.items() if w in omegas and any(x != "linear" for x in v.values())}
+    return out or None
 
 
 def evaluate(m: Material, model: Model, omegas: list[float] | None = None, engine=None) -> Evaluation:
@@ -128,6 +145,8 @@ def evaluation_record(ev: Evaluation, omega: float, decimals: int | None = 2) ->
             rec["correction"] = {c: float(d) for c, d in zip(CASES, dg)}
         if ev.error_estimate is not None:
             rec["error_estimate"] = ev.error_estimate[omega]
+        if ev.start is not None and omega in ev.start:
+            rec["start"] = ev.start[omega]
         rec["fitness"] = clean(ev.fitness(omega, "nand", decimals))
         rec["nandness"] = clean(ev.nandness(omega, decimals))
     else:

@@ -151,8 +151,10 @@ def test_md_start_falls_back_and_says_so(monkeypatch):
     model = model_for("accurate", orbit_start="always")
     run = run_scene(eng, m, model, full_scene([20.0]))
     assert run.meta["orbit_start"] == ["linear (harmonic balance did not converge)"] * 4
-    # every copy fell back: the gains are those of the linear start and correction, bit for bit
+    # every copy fell back: the gains are those of the linear start and correction, bit for bit,
+    # and the evaluation says so (evaluate --json: "start")
     ev = evaluate(m, model, [20.0], eng)
+    assert ev.start == {20.0: {c: "linear (harmonic balance did not converge)" for c in CASES}}
     ev0 = evaluate(m, model_for("accurate", orbit_start="off"), [20.0], eng)
     assert np.array_equal(ev.gains[20.0], ev0.gains[20.0])
     orbit._CACHE.clear()
