@@ -9,7 +9,10 @@ from granwork.bench.accuracy import error
 db = json.load(open(os.environ.get("TRUTHS", os.path.join(os.path.dirname(os.path.abspath(__file__)), "truths.json"))))
 OM = [10.0, 20.0]
 V = {"accurate": ("lammps", {"orbit_start": "off"}), "orbit-opening": ("lammps", {"orbit_start": "opening"}),
-     "orbit-always": ("lammps", {"orbit_start": "always"}), "harmonic": ("harmonic", {}), "linear": ("linear", {}),
+     "orbit-always": ("lammps", {"orbit_start": "always"}),
+     "orbit-opening-s2": ("lammps", {"orbit_start": "opening", "settle": 2.0}),
+     "orbit-opening-s8": ("lammps", {"orbit_start": "opening", "settle": 8.0}),
+     "orbit-always-s2": ("lammps", {"orbit_start": "always", "settle": 2.0}), "harmonic": ("harmonic", {}), "linear": ("linear", {}),
      "adaptive": ("lammps", {"fidelity": "adaptive", "orbit_start": "off"}), "adaptive-orbit": ("lammps", {"fidelity": "adaptive", "orbit_start": "opening"})}
 import granwork.linear.orbit as _o
 if os.environ.get("START_H"): _o.START_HARMONICS = int(os.environ["START_H"])
