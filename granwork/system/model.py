@@ -22,6 +22,7 @@ MIXINGS = ("published", "series")
 #                 term exactly (effective_mass below); O(dt^2) at no extra cost
 DAMPING_SCHEMES = ("published", "half-step", "second-order")
 SPECTRAL = ("fft", "projection")
+ORBIT_STARTS = ("off", "opening", "always")
 
 
 class Spec:
@@ -139,6 +140,9 @@ class Model:
     fire_ftol: float = _f(1e-11, float, "FIRE relaxation stops when sum |F components| < fire_ftol",
                           low=0, low_open=True)
     warm_start: bool = _f(False, bool, "start the driven run on the discrete linear steady state")
+    orbit_start: str = _f("off", str, "with warm_start, start on the nonlinear periodic orbit of the discrete "
+                          "recurrence (harmonic balance, granwork.linear.orbit) instead: off, where the linear "
+                          "model predicts a contact opening, or always", choices=ORBIT_STARTS)
     relax_newton: bool = _f(False, bool, "after FIRE, Newton steps to the exact energy minimum (the packing "
                                          "the same on any number of ranks)")
     linear_correction: bool = _f(False, bool, "add G_linear - G_linear,discrete to MD gains")
@@ -257,13 +261,17 @@ FIDELITIES: dict[str, dict] = {
     # published steps. Second-order damping at the published dt, a start on the discrete linear
     # steady state, 4 time units settled, 2 fitted over whole periods, the linear part of the
     # time-step error removed. (On the 5 x 6 lattice: 2275 samples, the first 1516 discarded.)
+    # Where the linear response comes within half the drive of opening a contact, the copy starts
+    # on its nonlinear orbit instead, corrected by the orbit's own time-step error (orbit_start;
+    # held-out worst 3.6e-2 -> 7.3e-4, README "Accuracy"); elsewhere bit for bit as before.
     "accurate": dict(damping_scheme="second-order", dt_ratio=40.0, warm_start=True, linear_correction=True,
-                     steps=None, discard=None, settle=4.0, record=2.0, spectral="projection", min_periods=2.0),
+                     steps=None, discard=None, settle=4.0, record=2.0, spectral="projection", min_periods=2.0,
+                     orbit_start="opening"),
     # `accurate` where its own error estimate is within 1e-3, a second run (longer settle, finer
     # step, chosen from the estimate) where it is not: contacts that open (granwork.adaptive)
     "adaptive": dict(damping_scheme="second-order", dt_ratio=40.0, warm_start=True, linear_correction=True,
                      steps=None, discard=None, settle=4.0, record=2.0, spectral="projection", min_periods=2.0,
-                     adaptive=True),
+                     adaptive=True, orbit_start="opening"),
     # the definition of truth (granwork.accuracy.truth): second-order at D/640 from rest, 40 time
     # units with 28 settled
     "converged": dict(damping_scheme="second-order", dt_ratio=640.0, steps=None, discard=None, settle=28.0,

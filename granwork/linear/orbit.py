@@ -1,0 +1,203 @@
+"""A material's nonlinear periodic steady state (``granwork.linear.harmonic``) for its model:
+gains of the continuous model, and the MD start on the discrete orbit.
+
+The MD warm start of ``granwork.linear.discrete`` puts every free disk on the *linear* steady
+state; where contacts open the true (nonlinear) periodic state is far from it and the transient
+left after the settle dominates the error, some materials approaching their orbit at a tenth of
+the linearised decay rate. Starting on the harmonic-balance orbit of the discretised recurrence
+leaves only the truncation of the harmonic series and the orbit's round-off to decay.
+"""
+from __future__ import annotations
+
+from collections import OrderedDict
+
+import numpy as np
+
+from granwork.linear import discrete, harmonic, packing as linear
+from granwork.system.contact import law as contact_law
+from granwork.system.drive import CASES, Scene, extras, port_amplitudes, port_phases
+from granwork.system.material import Material
+from granwork.system.model import Model, effective_mass
+
+# harmonics of the MD start: what the start leaves of the truncation decays in the settle, so it
+# needs fewer than the gains themselves (harmonic.HARMONICS)
+START_HARMONICS = 4  # measured: the same MD gains as with 8 on the held-out materials (README, Accuracy)
+
+# "opening": a copy whose linear response opens a contact at this fraction of the drive amplitude
+OPENING_THRESHOLD = 0.5  # measured on the tuning materials: 0.75 leaves 2.1e-3 there, 0.5 4.0e-4 (README, Accuracy)
+
+
+def _c(m: Material, model: Model, omega: float, H: int, exact: bool) -> np.ndarray:
+    if exact:
+        dt = model.timestep(m.lattice)
+        return harmonic.discrete_c(omega, H, effective_mass(model, m.lattice), model.damping, dt)
+    return harmonic.continuous_c(omega, H, model.mass, model.damping)
+
+
+def case_orbit(m: Material, model: Model, positions: np.ndarray, case: str, omega: float,
+               harmonics: int = harmonic.HARMONICS, exact: bool = False, samples: int | None = None):
+    """The :class:`harmonic.Orbit` of input case ``case`` at ``omega``; ``exact``: of the discretised
+    recurrence the MD integrates (fix viscous schemes only), else of the continuous model."""
+    return cases_orbits(m, model, positions, [case], omega, harmonics, exact, samples)[0]
+
+
+_CACHE: OrderedDict = OrderedDict()  # the last orbits solved: the MD start's are its correction's
+_CACHE_SIZE = 64
+
+
+def cases_orbits(m: Material, model: Model, positions: np.ndarray, cases, omega: float,
+                 harmonics: int = harmonic.HARMONICS, exact: bool = False, samples: int | None = None,
+                 starts: dict | None = None):
+    """:func:`case_orbit` of several input cases at one omega, solved together (each orbit kept
+    for the next call with the same material, model, packing and drive). ``starts``: {case: X}
+    to start Newton from (the other operator's orbit: they differ by the time-step error only)."""
+    lat = m.lattice
+    phase = m.phase if m.phase is not None else model.phase
+    pos = np.ascontiguousarray(positions, float)
+    base = (m.stiffness, m.source_index, m.input1, m.input2, model.mixing, contact_law(model), model.amplitude,
+            phase, model.mass, model.damping, float(omega), harmonics, samples,
+            (model.timestep(lat), model.damping_scheme) if exact else None, pos.tobytes())
+    out = {c: _CACHE[base + (c,)] for c in cases if base + (c,) in _CACHE}
+    todo = [c for c in dict.fromkeys(cases) if c not in out]
+    if todo:
+        amps = np.array([port_amplitudes(c, model.amplitude) for c in todo])
+        solved = harmonic.solve_cases(pos, m.k, lat.diameter, lat.lx, lat.ly, [m.source_index, m.input1, m.input2],
+                                      amps, port_phases(phase), omega, _c(m, model, omega, harmonics, exact),
+                                      model.mixing, contact_law(model), samples,
+                                      starts=None if starts is None else [starts.get(c) for c in todo])
+        for c, o in zip(todo, solved):
+            out[c] = _CACHE[base + (c,)] = o
+            if len(_CACHE) > _CACHE_SIZE:
+                _CACHE.popitem(last=False)
+    return [out[c] for c in cases]
+
+
+def on_orbit(m: Material, model: Model, positions: np.ndarray, scene: Scene, where: str) -> list[bool]:
+    """Per copy of ``scene``: whether the model asks for it to start on the orbit (``where``:
+    "always", "opening": its linear response opens a contact, "off"); plain copies only."""
+    if where == "off":
+        return [False] * len(scene)
+    ratio = opening_ratios(m, model, positions, scene) if where == "opening" else None
+    return [not any(extras(item)) and (ratio is None or ratio[r] >= OPENING_THRESHOLD) for r, item in enumerate(scene)]
+
+
+def gains(m: Material, model: Model, positions: np.ndarray, omegas, harmonics: int = harmonic.HARMONICS,
+          samples: int | None = None) -> tuple[dict[float, np.ndarray], bool]:
+    """(gains ``{omega: [4]}`` of the output from the continuous model's orbits, all converged)."""
+    out, ok = {}, True
+    for w in omegas:
+        orbs = cases_orbits(m, model, positions, CASES, float(w), harmonics, False, samples)
+        ok &= all(o.converged for o in orbs)
+        out[float(w)] = harmonic.orbit_gains(orbs, m.output_index, orbs[0].free, model.amplitude, CASES)
+    return out, ok
+
+
+def initial_states(m: Material, model: Model, positions: np.ndarray, scene: Scene, where: str = "always",
+                   harmonics: int | None = None, orbit_positions: np.ndarray | None = None
+                   ) -> tuple[np.ndarray, list[str]]:
+    """(states ``[len(scene), n, 4]`` (dx, dy, vx, vy) at t = 0, per copy how it starts):
+    ``discrete.initial_states`` at ``positions``, with every copy :func:`on_orbit` asks for put on
+    the harmonic-balance orbit of the discrete recurrence instead of the linear steady state.
+    v^0 is chosen, as there, so that the first velocity-Verlet step lands on the orbit's x^1, here
+    with the nonlinear force at x^0. With ``where`` "opening" a scene in the linear regime gets
+    exactly ``discrete.initial_states``. Per copy: "orbit", "linear" (not asked for) or "linear
+    (harmonic balance did not converge)": a copy whose Newton fails keeps the linear start and
+    says so. ``orbit_positions``: the packing to solve the orbits on (default ``positions``; the
+    MD engine passes its unwrapped copy, so its orbits are those its gains' correction uses)."""
+    harmonics = START_HARMONICS if harmonics is None else harmonics
+    pos = np.asarray(positions, float)
+    opos = pos if orbit_positions is None else np.asarray(orbit_positions, float)
+    states = discrete.initial_states(m, model, pos, scene)
+    exact = model.damping_scheme in discrete.SCHEMES
+    lat = m.lattice
+    dt = model.timestep(lat)
+    mp = effective_mass(model, lat)
+    n = m.n
+    want = [r for r, ok in enumerate(on_orbit(m, model, opos, scene, where)) if ok]
+    orbits = {}
+    for w in sorted({float(scene[r][1]) for r in want}):
+        rows = [r for r in want if float(scene[r][1]) == w]
+        orbits.update(zip(rows, cases_orbits(m, model, opos, [scene[r][0] for r in rows], w, harmonics, exact)))
+    on = []
+    for r, item in enumerate(scene):
+        if r not in orbits:
+            on.append("linear")
+            continue
+        o = orbits[r]
+        if not o.converged:
+            on.append("linear (harmonic balance did not converge)")
+            continue
+        x0, x1 = o.displacement([0.0, dt], n)
+        if exact:
+            q = opos.ravel() + x0
+            f0 = linear.energy_and_forces(q.reshape(n, 2), m.k, lat.diameter, lat.lx, lat.ly, model.mixing,
+                                          contact_law(model))[1].ravel()
+            v0 = (x1 - x0 - dt * dt / (2 * mp) * f0) / (dt * (1 - dt * model.damping / (2 * mp)))
+        else:
+            v0 = _velocity(o, n)
+        states[r, :, :2] = x0.reshape(n, 2)
+        states[r, :, 2:] = v0.reshape(n, 2)
+        on.append("orbit")
+    return states, on
+
+
+def correction(m: Material, model: Model, positions: np.ndarray, omegas, tracked: list[int],
+               harmonics: int | None = None) -> tuple[dict, dict, dict, dict]:
+    """({omega: [4, k]} to add to MD gains, {omega: [4] bool: the case's correction is the
+    orbit's}, {omega: [4, k] gains of the discrete orbits (nan where not used)}, {omega: [4, k]
+    the linear correction}): ``discrete.correction`` (G_linear - G_linear,discrete), with every case that
+    starts on its orbit (the rule of :func:`initial_states`, both orbits converged) corrected by
+    the nonlinear G_orbit - G_orbit,discrete instead: where contacts open the time-step error is
+    mostly nonlinear, and the MD run, started on the discrete orbit, shows that orbit's gain."""
+    harmonics = START_HARMONICS if harmonics is None else harmonics
+    lin = discrete.correction(m, model, positions, omegas, tracked)
+    out = {w: v.copy() for w, v in lin.items()}
+    used, gd = {}, {}
+    ports = {m.source_index, m.input1, m.input2}
+    for w in omegas:
+        w = float(w)
+        scene = tuple((c, w) for c in CASES)
+        want = [c for c, ok in zip(CASES, on_orbit(m, model, positions, scene, model.orbit_start)) if ok]
+        flags = np.zeros(len(CASES), bool)
+        gd[w] = np.full((len(CASES), len(tracked)), np.nan)
+        if want:
+            disc = cases_orbits(m, model, positions, want, w, harmonics, model.damping_scheme in discrete.SCHEMES)
+            cont = cases_orbits(m, model, positions, want, w, harmonics, False,
+                                starts={c: o.coefficients for c, o in zip(want, disc) if o.converged})
+            for c, oc, od in zip(want, cont, disc):
+                if not (oc.converged and od.converged):
+                    continue
+                i = CASES.index(c)
+                denom = port_amplitudes(c, model.amplitude).sum()
+                for j, p in enumerate(tracked):
+                    if p in ports:
+                        continue
+                    col = int(np.flatnonzero(oc.free == 2 * p)[0])
+                    out[w][i, j] = (abs(oc.harmonic(1)[col]) - abs(od.harmonic(1)[col])) / denom
+                    gd[w][i, j] = abs(od.harmonic(1)[col]) / denom
+                flags[i] = True
+        used[w] = flags
+    return out, used, gd, lin
+
+
+def opening_ratios(m: Material, model: Model, positions: np.ndarray, scene: Scene) -> np.ndarray:
+    """Per copy of ``scene``: drive amplitude over the one at which its linear (continuous)
+    response first opens a contact, ``[len(scene)]`` (>= 1: a contact opens)."""
+    lat = m.lattice
+    omegas = sorted({float(item[1]) for item in scene})
+    u = discrete.responses(m, model, positions, omegas, False)  # [n_omega, 4, n, 2]
+    a = model.amplitude
+    out = np.empty(len(scene))
+    for r, item in enumerate(scene):
+        uc = u[omegas.index(float(item[1])), CASES.index(item[0])]
+        out[r] = a / float(linear.opening_amplitude(positions, lat.diameter, lat.lx, lat.ly, uc, a))
+    return out
+
+
+def _velocity(o: harmonic.Orbit, n: int) -> np.ndarray:
+    """dx/dt ``[2n]`` of the orbit at t = 0 (free DOFs; the ports are left to the drive)."""
+    H = (o.coefficients.shape[0] - 1) // 2
+    v = np.zeros(2 * n)
+    for h in range(1, H + 1):
+        v[o.free] += h * o.omega * o.coefficients[2 * h]  # d/dt b sin(h w t) at 0
+    return v
