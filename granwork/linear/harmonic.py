@@ -27,7 +27,7 @@ DOF order as everywhere: ``x0, y0, x1, y1, ...``. Pure numpy/scipy; no LAMMPS.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse
@@ -38,6 +38,9 @@ from granwork.linear import batch, packing as linear
 # inexact Newton: each step's linear solve to this fraction of the residual (the quadratic
 # convergence then still reaches tol in one more step at most; measured: same gains to 1e-12)
 GMRES_RTOL = 1e-6
+# the one Newton step of step_cases, solved to this fraction of its residual: its result enters
+# only through the correction (~1e-3 of the gain), of which 1e-4 is ~1e-7 of the gain
+STEP_RTOL = 1e-4
 HARMONICS = 8  # default H: measured enough for 1e-4 on the opening materials (README, Accuracy)
 
 
@@ -51,6 +54,11 @@ class Orbit:
     converged: bool
     residual: float  # final max |residual| / max |D X| (scale-free)
     iterations: int
+    # at the coefficients, for a start on a nearby operator (:func:`solve_cases`' ``starts``): the
+    # Galerkin forces F(X) [2H+1, nf] and the free-free tangent stiffness at the samples
+    # [N, nf, nf] (None once dropped: ``orbit`` keeps it only until the partner orbit is solved)
+    forces: np.ndarray | None = field(default=None, repr=False)
+    tangent: np.ndarray | None = field(default=None, repr=False)
 
     def harmonic(self, h: int) -> np.ndarray:
         """Complex amplitude ``[nf]`` of harmonic h with x = Im(z e^{i h omega t}) (the linear
@@ -164,33 +172,36 @@ def solve_cases(pos, k, diameter, lx, ly, ports, port_amplitudes, port_phases, o
             is held (its x and y fixed), as in the MD.
         port_amplitudes ``[c, 3]`` (one row per drive case), port_phases ``[3]``; port x =
             x_relaxed + a sin(omega t + phi).
-        c: complex ``[H+1]``, the dynamic operator of each harmonic (:func:`continuous_c`,
-            :func:`discrete_c`); H = len(c) - 1.
+        omega: the drive frequency, one float or one per case ``[c]``.
+        c: complex ``[H+1]`` (or ``[c, H+1]``, one per case), the dynamic operator of each harmonic
+            (:func:`continuous_c`, :func:`discrete_c`); H = len(c) - 1.
         samples: N time samples per period (default 8H, at least 32: the kink of the contact
             force at touching makes the force's spectrum decay slowly, and aliasing must stay
             below the tolerance).
         tol: convergence on max |residual| relative to max |D X| (the inertial-damping force),
             or to the round-off floor of the contact forces where that is larger.
-        starts: X ``[2H+1, nf]`` per case to start Newton from (None: zero displacement, whose
-            first step is the linear response), e.g. the orbit of a nearby operator.
+        starts: per case where Newton starts: None (zero displacement, whose first step is the
+            linear response), X ``[2H+1, nf]``, or an :class:`Orbit` of the same drive (e.g. of a
+            nearby operator), whose stored forces and tangent then save the first evaluation.
         continuation: a case whose Newton from its start fails is solved again along the drive
             amplitude, in this many equal steps, each starting from the last orbit scaled (the
             kink at touching can trap Newton far from the orbit of a strongly opening drive).
     Returns one :class:`Orbit` per case (``converged`` False when Newton did not get below
-    ``tol`` in ``maxiter`` steps, continuation included). The cases are independent Newton
-    iterations whose force evaluations share calls (one stack of all their samples).
+    ``tol`` in ``maxiter`` steps, continuation included), each with its forces and tangent. The
+    cases are independent Newton iterations whose force evaluations share calls (one stack of
+    all their samples) and whose linear solves share one GMRES.
     """
     amps = np.atleast_2d(np.asarray(port_amplitudes, float))
-    args = (pos, k, diameter, lx, ly, ports)
-    rest = (omega, c, mixing, contact, samples, tol, maxiter)
-    out = _newton_cases(*args, amps, port_phases, *rest, starts=starts)
+    omegas, cs = _per_case(omega, c, len(amps))
+    sys_ = _System(pos, k, diameter, lx, ly, ports, port_phases, cs.shape[1] - 1, mixing, contact, samples)
+    out = sys_.newton(amps, omegas, cs, tol, maxiter, starts)
     for ci, o in enumerate(out):
         if o.converged or continuation < 2:
             continue
         X, its = None, 0
         for f in np.arange(1, continuation + 1) / continuation:
             start = None if X is None else X * (f / (f - 1 / continuation))
-            o = _newton_cases(*args, f * amps[ci][None], port_phases, *rest, starts=[start])[0]
+            o = sys_.newton(f * amps[ci][None], omegas[ci:ci + 1], cs[ci:ci + 1], tol, maxiter, [start])[0]
             its += o.iterations
             if not o.converged:
                 break
@@ -200,128 +211,213 @@ def solve_cases(pos, k, diameter, lx, ly, ports, port_amplitudes, port_phases, o
     return out
 
 
-def _newton_cases(pos, k, diameter, lx, ly, ports, port_amplitudes, port_phases, omega, c, mixing, contact,
-                  samples, tol, maxiter, starts=None) -> list[Orbit]:
-    """:func:`solve_cases`'s Newton iterations from ``starts`` (X per case, None: zero)."""
-    H = len(c) - 1
-    n = len(k)
-    N = samples or max(32, 8 * H)
-    if N < 4 * H + 1:
-        raise ValueError(f"samples must be at least 4H+1 = {4 * H + 1}, got {N}")
-    ports = np.asarray(ports, int)
-    amps = np.atleast_2d(np.asarray(port_amplitudes, float))
-    nc = len(amps)
-    free = np.setdiff1d(np.arange(2 * n), np.concatenate([2 * ports, 2 * ports + 1]))
-    nf, A = len(free), 2 * H + 1
-    t = 2 * math.pi * np.arange(N) / (N * omega)
-    E = basis(t, omega, H)  # [N, A]
-    w = np.full(A, 2.0 / N)
-    w[0] = 1.0 / N
-    Ew = (E * w).T  # [A, N]: the Galerkin projection
-    P = [port_coefficients(a, port_phases, H) for a in amps]  # [A, 3] each
-    q_ports = np.array([E @ p for p in P])  # [c, N, 3]
-    q0 = np.asarray(pos, float).ravel()
-    D = dynamic_operator(np.asarray(c, complex))
-    forces = _Forces(k, diameter, lx, ly, mixing, contact)
+def step_cases(pos, k, diameter, lx, ly, ports, port_phases, omega, c, starts, mixing="published",
+               contact="harmonic", samples: int | None = None) -> list[Orbit]:
+    """The orbits of a nearby operator ``c`` by one Newton step from ``starts`` (converged
+    :class:`Orbit`s of the same packing and drives; ``omega``, ``c`` as in :func:`solve_cases`),
+    one linear solve, and no force evaluation where a start has its forces and tangent stored
+    (else they are evaluated again: the same state, to the same bits). The step's error is
+    second order in the change: from the discrete orbit to the continuous one (a change of
+    ~1e-3) it leaves ~1e-7 of residual (measured, README Accuracy). Each orbit is ``converged``
+    as its start, its ``residual`` NaN (not evaluated), ``iterations`` 1, no state stored;
+    ``samples`` as in :func:`solve_cases` (where no start has its tangent)."""
+    starts = list(starts)
+    H = (starts[0].coefficients.shape[0] - 1) // 2
+    N = samples
+    for o in starts:
+        if o.tangent is not None:
+            N = len(o.tangent)
+    omegas, cs = _per_case(omega, c, len(starts))
+    sys_ = _System(pos, k, diameter, lx, ly, ports, port_phases, H, mixing, contact, N)
+    D = _operators(cs)
+    states = [None if o.tangent is None or o.forces is None or len(o.tangent) != sys_.N else sys_.restate(o, Dc)
+              for o, Dc in zip(starts, D)]
+    again = [i for i, st in enumerate(states) if st is None]
+    if again:
+        q_ports = np.array([sys_.E @ starts[i].port_coefficients for i in again])
+        for i, st in zip(again, sys_.evaluate(q_ports, D[again], [starts[i].coefficients for i in again])):
+            states[i] = st
+    steps = sys_.steps(states, D, cs, STEP_RTOL)
+    return [Orbit(o.coefficients + dx, o.free, o.port_coefficients, float(w), o.converged, np.nan, 1)
+            for o, dx, w in zip(starts, steps, omegas)]
 
-    def evaluate(cases, Xs):
-        """Residuals [A, nf], D X and free-free tangent stiffnesses [N, nf, nf] of each case."""
-        b = len(cases)
-        Xs = np.array(Xs)  # [b, A, nf]
-        Q = np.tile(q0, (b * N, 1)).reshape(b, N, 2 * n)
-        Q[:, :, free] += np.matmul(E, Xs)
-        Q[:, :, 2 * ports] += q_ports[list(cases)]
-        f, hs = forces.at(Q.reshape(-1, 2 * n))
-        f = f.reshape(b, N, 2 * n)[:, :, free]
+
+def _per_case(omega, c, nc: int) -> tuple[np.ndarray, np.ndarray]:
+    """(omegas [nc], c [nc, H+1]) from one or per-case values."""
+    omegas = np.broadcast_to(np.asarray(omega, float), (nc,)).copy()
+    cs = np.asarray(c, complex)
+    cs = np.broadcast_to(cs, (nc, cs.shape[-1])).copy() if cs.ndim == 1 else cs
+    if cs.shape[0] != nc:
+        raise ValueError(f"c must be [H+1] or [{nc}, H+1], got {cs.shape}")
+    return omegas, cs
+
+
+def _operators(cs: np.ndarray) -> np.ndarray:
+    """[nc, 2H+1, 2H+1]: :func:`dynamic_operator` of each case."""
+    return np.array([dynamic_operator(cc) for cc in cs])
+
+
+class _System:
+    """What the Newton iterations of one packing and drive geometry share: the time samples and
+    Galerkin projection, the ports' motion, the forces and the preconditioner. Every case may
+    have its own frequency and operator: in the sample index the basis does not depend on
+    omega (t_s = 2 pi s / (N omega), so h omega t_s = 2 pi h s / N)."""
+
+    def __init__(self, pos, k, diameter, lx, ly, ports, port_phases, H, mixing, contact, samples):
+        n = len(k)
+        N = samples or max(32, 8 * H)
+        if N < 4 * H + 1:
+            raise ValueError(f"samples must be at least 4H+1 = {4 * H + 1}, got {N}")
+        self.n, self.N, self.H, self.A = n, N, H, 2 * H + 1
+        self.ports = np.asarray(ports, int)
+        self.phases = port_phases
+        self.free = np.setdiff1d(np.arange(2 * n), np.concatenate([2 * self.ports, 2 * self.ports + 1]))
+        self.nf = len(self.free)
+        self.E = basis(np.arange(N) / N, 2 * math.pi, H)  # [N, A]
+        w = np.full(self.A, 2.0 / N)
+        w[0] = 1.0 / N
+        self.Ew = (self.E * w).T  # [A, N]: the Galerkin projection
+        self.q0 = np.asarray(pos, float).ravel()
+        self.forces = _Forces(k, diameter, lx, ly, mixing, contact)
+        # round-off floor of the residual: the contact forces themselves are O(k strain / D) at
+        # every sample, and summing them leaves ~1e-16 of that (reached at tiny amplitudes)
+        self.floor = 1e-13 * float(np.max(k)) / diameter
+        self._k0 = None
+        self._inv: dict = {}
+
+    def evaluate(self, q_ports, D, Xs):
+        """(R [A, nf], D X, Galerkin forces F(X) [A, nf], tangent [N, nf, nf]) of each case at X
+        ``[b, A, nf]``, its ports at ``q_ports`` ``[b, N, 3]`` and operator ``D`` ``[b, A, A]``."""
+        n, N, free, nf = self.n, self.N, self.free, self.nf
+        Xs = np.asarray(Xs)
+        b = len(Xs)
+        Q = np.tile(self.q0, (b * N, 1)).reshape(b, N, 2 * n)
+        Q[:, :, free] += np.matmul(self.E, Xs)
+        Q[:, :, 2 * self.ports] += q_ports
+        f, hs = self.forces.at(Q.reshape(-1, 2 * n))
+        F = np.matmul(self.Ew, f.reshape(b, N, 2 * n)[:, :, free])
         kff = hs[:, free[:, None], free[None, :]].reshape(b, N, nf, nf)
         DX = np.matmul(D, Xs)
-        R = DX - np.matmul(Ew, f)
-        return [(R[r], DX[r], kff[r]) for r in range(b)]
+        return [(DX[r] - F[r], DX[r], F[r], kff[r]) for r in range(b)]
 
-    # round-off floor of the residual: the contact forces themselves are O(k strain / D) at every
-    # sample, and summing them leaves ~1e-16 of that (reached at tiny amplitudes)
-    floor = 1e-13 * float(np.max(k)) / diameter
+    def restate(self, o: Orbit, D):
+        """:meth:`evaluate`'s state of orbit ``o`` under operator ``D`` from its stored forces."""
+        DX = D @ o.coefficients
+        return DX - o.forces, DX, o.forces, o.tangent
 
-    def size(R, DX):
-        return float(np.abs(R).max() / max(np.abs(DX).max(), floor / tol, 1e-300))
+    def size(self, R, DX, tol):
+        return float(np.abs(R).max() / max(np.abs(DX).max(), self.floor / tol, 1e-300))
 
-    # preconditioner: the exact inverse of the Jacobian at rest (K constant over the period),
-    # harmonic by harmonic in complex form (z = a - i b): (K_ff + c_h) dz = r_z
-    k0 = forces.at(q0[None])[1][0][np.ix_(free, free)]
-    inv = np.linalg.inv(k0[None] + np.asarray(c, complex)[:, None, None] * np.eye(nf)[None])  # [H+1, nf, nf]
+    def _inverse(self, cs):
+        """[b, H+1, nf, nf]: per case, the exact inverse of the Jacobian at rest (K constant over
+        the period), harmonic by harmonic in complex form (z = a - i b): (K_ff + c_h) dz = r_z;
+        one inversion per distinct operator, kept for the later steps."""
+        if self._k0 is None:
+            self._k0 = self.forces.at(self.q0[None])[1][0][np.ix_(self.free, self.free)]
+        for cc in cs:
+            key = cc.tobytes()
+            if key not in self._inv:
+                self._inv[key] = np.linalg.inv(self._k0[None] + cc[:, None, None] * np.eye(self.nf))
+        return np.array([self._inv[cc.tobytes()] for cc in cs])
 
-    def precondition(r, b):
-        r = r.reshape(b, A, nf)
-        z = np.empty((b, H + 1, nf), complex)
-        z[:, 0] = r[:, 0]
-        z[:, 1:] = r[:, 1::2] - 1j * r[:, 2::2]
-        d = np.matmul(inv[None], z[..., None])[..., 0]
-        out = np.empty((b, A, nf))
-        out[:, 0] = d[:, 0].real
-        out[:, 1::2] = d[:, 1:].real
-        out[:, 2::2] = -d[:, 1:].imag
-        return out.ravel()
-
-    def newton_steps(states):
-        """The Newton steps ``[A, nf]`` of several cases from their (R, kff): one GMRES on the
+    def steps(self, states, D, cs=None, rtol: float = GMRES_RTOL):
+        """The Newton steps ``[A, nf]`` of several cases from their states: one GMRES on the
         block-diagonal system of all of them (one call's overhead instead of one per case), each
-        right-hand side scaled to unit norm so that each case is solved to GMRES_RTOL of its own."""
-        b = len(states)
-        kffs = np.concatenate([kff for _, kff in states])  # [b N, nf, nf]
-        # the tangent stiffness of every sample as one block-diagonal sparse matrix: a packing's
-        # Hessian has ~14 nonzeros a row, and a sparse product beats b N small dense ones
-        pi, pj = np.nonzero(np.any(kffs != 0, axis=0))  # the union of the samples' patterns
-        base = (nf * np.arange(b * N))[:, None]
-        kbd = scipy.sparse.csr_matrix((kffs[:, pi, pj].ravel(), ((base + pi).ravel(), (base + pj).ravel())),
-                                      shape=(b * N * nf, b * N * nf))
+        right-hand side scaled to unit norm so that each case is solved to GMRES_RTOL of its own.
+        ``D`` ``[b, A, A]``; ``cs`` ``[b, H+1]`` for the preconditioner (default: from D)."""
+        b, A, H, N, nf = len(states), self.A, self.H, self.N, self.nf
+        if cs is None:
+            cs = np.concatenate([D[:, :1, 0], D[:, 1::2, 1::2].diagonal(axis1=1, axis2=2)
+                                 + 1j * D[:, 1::2, 2::2].diagonal(axis1=1, axis2=2)], axis=1)
+        # the samples' tangent stiffnesses as a stack of small dense matrices: measured faster
+        # than a block-diagonal sparse matrix, whose assembly costs more than the products it saves
+        kffs = np.array([st[3] for st in states]).reshape(b * N, nf, nf)
+        E, Ew = self.E, self.Ew
+        inv = self._inverse(cs)
 
         def jv(v):
             v = v.reshape(b, A, nf)
-            return (np.matmul(D, v) + np.matmul(Ew, (kbd @ np.matmul(E, v).ravel()).reshape(b, N, nf))).ravel()
+            kv = np.matmul(kffs, np.matmul(E, v).reshape(b * N, nf, 1)).reshape(b, N, nf)
+            return (np.matmul(D, v) + np.matmul(Ew, kv)).ravel()
+
+        def precondition(r):
+            r = r.reshape(b, A, nf)
+            z = np.empty((b, H + 1, nf), complex)
+            z[:, 0] = r[:, 0]
+            z[:, 1:] = r[:, 1::2] - 1j * r[:, 2::2]
+            d = np.matmul(inv, z[..., None])[..., 0]
+            out = np.empty((b, A, nf))
+            out[:, 0] = d[:, 0].real
+            out[:, 1::2] = d[:, 1:].real
+            out[:, 2::2] = -d[:, 1:].imag
+            return out.ravel()
+
         size_ = b * A * nf
         J = scipy.sparse.linalg.LinearOperator((size_, size_), matvec=jv)
-        pre = scipy.sparse.linalg.LinearOperator((size_, size_), matvec=lambda r: precondition(r, b))
-        scale = np.array([max(np.linalg.norm(R), 1e-300) for R, _ in states])
-        rhs = -np.concatenate([R.ravel() / sc for (R, _), sc in zip(states, scale)])
-        step, _ = scipy.sparse.linalg.gmres(J, rhs, M=pre, rtol=GMRES_RTOL, atol=0.0, restart=60, maxiter=20)
+        pre = scipy.sparse.linalg.LinearOperator((size_, size_), matvec=precondition)
+        scale = np.array([max(np.linalg.norm(st[0]), 1e-300) for st in states])
+        rhs = -np.concatenate([st[0].ravel() / sc for st, sc in zip(states, scale)])
+        step, _ = scipy.sparse.linalg.gmres(J, rhs, M=pre, rtol=rtol, atol=0.0, restart=60, maxiter=20)
         return [st * sc for st, sc in zip(step.reshape(b, A, nf), scale)]
 
-    X = [np.zeros((A, nf)) if starts is None or starts[ci] is None else np.array(starts[ci], float)
-         for ci in range(nc)]
-    state = evaluate(range(nc), X)  # (R, DX, kff) per case
-    err = [np.inf] * nc
-    its = [0] * nc
-    done = [False] * nc
-    active = list(range(nc))
-    for _ in range(maxiter):
-        if not active:
-            break
-        steps = dict(zip(active, newton_steps([(state[ci][0], state[ci][2]) for ci in active])))
-        norms = {ci: np.linalg.norm(state[ci][0]) for ci in active}
-        alpha = {ci: 1.0 for ci in active}
-        trial = list(active)
-        # backtracking on the residual norm, the cases still searching evaluated together
-        while trial:
-            res = evaluate(trial, [X[ci] + alpha[ci] * steps[ci] for ci in trial])
-            again = []
-            for ci, st in zip(trial, res):
-                if np.linalg.norm(st[0]) < norms[ci] or alpha[ci] < 1e-3:
-                    X[ci] = X[ci] + alpha[ci] * steps[ci]
-                    state[ci] = st
+    def newton(self, amps, omegas, cs, tol, maxiter, starts=None) -> list[Orbit]:
+        """Newton with backtracking from ``starts`` (per case None, X or an Orbit) for drives
+        ``amps`` ``[c, 3]`` at ``omegas`` ``[c]`` with operators ``cs`` ``[c, H+1]``."""
+        nc, A, nf = len(amps), self.A, self.nf
+        P = [port_coefficients(a, self.phases, self.H) for a in amps]  # [A, 3] each
+        q_ports = np.array([self.E @ p for p in P])  # [c, N, 3]
+        D = _operators(cs)
+        starts = [None] * nc if starts is None else list(starts)
+        X = [None] * nc
+        state = [None] * nc  # (R, DX, F, kff) per case
+        fresh = []
+        for ci, st in enumerate(starts):
+            if isinstance(st, Orbit) and st.tangent is not None and len(st.tangent) == self.N:
+                X[ci] = np.array(st.coefficients, float)
+                state[ci] = self.restate(st, D[ci])
+                continue
+            X[ci] = np.zeros((A, nf)) if st is None else np.array(getattr(st, "coefficients", st), float)
+            fresh.append(ci)
+        if fresh:
+            for ci, s in zip(fresh, self.evaluate(q_ports[fresh], D[fresh], [X[ci] for ci in fresh])):
+                state[ci] = s
+        err = [np.inf] * nc
+        its = [0] * nc
+        done = [False] * nc
+        active = list(range(nc))
+        for _ in range(maxiter):
+            if not active:
+                break
+            # inexact Newton (forcing): far from the orbit the step need not be solved further
+            # than the residual will fall (quadratic convergence: to err^2), near it to GMRES_RTOL
+            rtol = max(GMRES_RTOL, min(1e-2, min(self.size(state[ci][0], state[ci][1], tol) for ci in active)))
+            steps = dict(zip(active, self.steps([state[ci] for ci in active], D[active], cs[active], rtol)))
+            norms = {ci: np.linalg.norm(state[ci][0]) for ci in active}
+            alpha = {ci: 1.0 for ci in active}
+            trial = list(active)
+            # backtracking on the residual norm, the cases still searching evaluated together
+            while trial:
+                res = self.evaluate(q_ports[trial], D[trial], [X[ci] + alpha[ci] * steps[ci] for ci in trial])
+                again = []
+                for ci, st in zip(trial, res):
+                    if np.linalg.norm(st[0]) < norms[ci] or alpha[ci] < 1e-3:
+                        X[ci] = X[ci] + alpha[ci] * steps[ci]
+                        state[ci] = st
+                    else:
+                        alpha[ci] *= 0.5
+                        again.append(ci)
+                trial = again
+            still = []
+            for ci in active:
+                its[ci] += 1
+                err[ci] = self.size(state[ci][0], state[ci][1], tol)
+                if err[ci] < tol and np.all(np.isfinite(X[ci])):
+                    done[ci] = True
                 else:
-                    alpha[ci] *= 0.5
-                    again.append(ci)
-            trial = again
-        still = []
-        for ci in active:
-            its[ci] += 1
-            err[ci] = size(state[ci][0], state[ci][1])
-            if err[ci] < tol and np.all(np.isfinite(X[ci])):
-                done[ci] = True
-            else:
-                still.append(ci)
-        active = still
-    return [Orbit(X[ci], free, P[ci], float(omega), done[ci], err[ci], its[ci]) for ci in range(nc)]
+                    still.append(ci)
+            active = still
+        return [Orbit(X[ci], self.free, P[ci], float(omegas[ci]), done[ci], err[ci], its[ci],
+                      forces=state[ci][2], tangent=state[ci][3]) for ci in range(nc)]
 
 
 def orbit_gains(orbits, output: int, free: np.ndarray, amplitude: float, cases) -> np.ndarray:

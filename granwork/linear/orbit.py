@@ -48,28 +48,86 @@ _CACHE_SIZE = 64
 def cases_orbits(m: Material, model: Model, positions: np.ndarray, cases, omega: float,
                  harmonics: int = harmonic.HARMONICS, exact: bool = False, samples: int | None = None,
                  starts: dict | None = None):
-    """:func:`case_orbit` of several input cases at one omega, solved together (each orbit kept
-    for the next call with the same material, model, packing and drive). ``starts``: {case: X}
-    to start Newton from (the other operator's orbit: they differ by the time-step error only)."""
+    """:func:`case_orbit` of several input cases at one omega: :func:`items_orbits` of
+    ``(case, omega)``; ``starts``: {case: X or Orbit}."""
+    items = [(c, float(omega)) for c in cases]
+    st = None if starts is None else {(c, float(omega)): v for c, v in starts.items()}
+    return items_orbits(m, model, positions, items, harmonics, exact, samples, st)
+
+
+def _key(m: Material, model: Model, pos: np.ndarray, omega: float, harmonics: int, exact: bool,
+         samples: int | None, how: str = "newton") -> tuple:
+    lat = m.lattice
+    phase = m.phase if m.phase is not None else model.phase
+    return (m.stiffness, m.source_index, m.input1, m.input2, model.mixing, contact_law(model), model.amplitude,
+            phase, model.mass, model.damping, float(omega), harmonics, samples,
+            (model.timestep(lat), model.damping_scheme) if exact else None, pos.tobytes(), how)
+
+
+def _keep(key: tuple, o: harmonic.Orbit) -> None:
+    _CACHE[key] = o
+    if len(_CACHE) > _CACHE_SIZE:
+        _CACHE.popitem(last=False)
+
+
+def items_orbits(m: Material, model: Model, positions: np.ndarray, items, harmonics: int = harmonic.HARMONICS,
+                 exact: bool = False, samples: int | None = None, starts: dict | None = None):
+    """The orbits of several ``(case, omega)`` items, those of one omega solved together, each kept for the next call with the same material, model, packing and drive.
+    ``starts``: {item: X or Orbit} to start Newton from (the other operator's orbit: they differ
+    by the time-step error only). A discrete orbit keeps its forces and tangent (for
+    :func:`continuous_step`), a continuous one does not."""
     lat = m.lattice
     phase = m.phase if m.phase is not None else model.phase
     pos = np.ascontiguousarray(positions, float)
-    base = (m.stiffness, m.source_index, m.input1, m.input2, model.mixing, contact_law(model), model.amplitude,
-            phase, model.mass, model.damping, float(omega), harmonics, samples,
-            (model.timestep(lat), model.damping_scheme) if exact else None, pos.tobytes())
-    out = {c: _CACHE[base + (c,)] for c in cases if base + (c,) in _CACHE}
-    todo = [c for c in dict.fromkeys(cases) if c not in out]
-    if todo:
-        amps = np.array([port_amplitudes(c, model.amplitude) for c in todo])
+    items = [(c, float(w)) for c, w in items]
+    keys = {it: _key(m, model, pos, it[1], harmonics, exact, samples) + (it[0],) for it in items}
+    out = {it: _CACHE[keys[it]] for it in items if keys[it] in _CACHE}
+    todo = [it for it in dict.fromkeys(items) if it not in out]
+    # one Newton per omega: the cases of one GMRES all take as many iterations as its hardest,
+    # and omega 20's need about twice omega 10's (measured: one Newton for both was slower)
+    for todo in [[it for it in todo if it[1] == w] for w in dict.fromkeys(w for _, w in todo)]:
+        if not todo:
+            continue
+        amps = np.array([port_amplitudes(c, model.amplitude) for c, _ in todo])
+        omegas = np.array([w for _, w in todo])
+        cs = np.array([_c(m, model, w, harmonics, exact) for w in omegas])
         solved = harmonic.solve_cases(pos, m.k, lat.diameter, lat.lx, lat.ly, [m.source_index, m.input1, m.input2],
-                                      amps, port_phases(phase), omega, _c(m, model, omega, harmonics, exact),
-                                      model.mixing, contact_law(model), samples,
-                                      starts=None if starts is None else [starts.get(c) for c in todo])
-        for c, o in zip(todo, solved):
-            out[c] = _CACHE[base + (c,)] = o
-            if len(_CACHE) > _CACHE_SIZE:
-                _CACHE.popitem(last=False)
-    return [out[c] for c in cases]
+                                      amps, port_phases(phase), omegas, cs, model.mixing, contact_law(model), samples,
+                                      starts=None if starts is None else [starts.get(it) for it in todo])
+        for it, o in zip(todo, solved):
+            if not exact:
+                o.forces = o.tangent = None  # nothing starts from a continuous orbit's state
+            out[it] = o
+            _keep(keys[it], o)
+    return [out[it] for it in items]
+
+
+def continuous_step(m: Material, model: Model, positions: np.ndarray, items, discrete_orbits,
+                    harmonics: int) -> list:
+    """The continuous model's orbits of ``items`` by one Newton step from their converged discrete
+    orbits (``harmonic.step_cases``; the correction's continuous orbit, to <= 2e-6 of any gain),
+    cached apart from the Newton-converged ones. The discrete orbits' stored state is dropped
+    once used (a later step without it re-evaluates the same state, to the same bits)."""
+    lat = m.lattice
+    phase = m.phase if m.phase is not None else model.phase
+    pos = np.ascontiguousarray(positions, float)
+    items = [(c, float(w)) for c, w in items]
+    keys = {it: _key(m, model, pos, it[1], harmonics, False, None, "step") + (it[0],) for it in items}
+    out = {it: _CACHE[keys[it]] for it in items if keys[it] in _CACHE}
+    todo_all = [(it, o) for it, o in zip(items, discrete_orbits) if it not in out]
+    for todo in [[x for x in todo_all if x[0][1] == w] for w in dict.fromkeys(x[0][1] for x in todo_all)]:
+        if not todo:
+            continue
+        omegas = np.array([it[1] for it, _ in todo])
+        cs = np.array([_c(m, model, w, harmonics, False) for w in omegas])
+        stepped = harmonic.step_cases(pos, m.k, lat.diameter, lat.lx, lat.ly, [m.source_index, m.input1, m.input2],
+                                      port_phases(phase), omegas, cs, [o for _, o in todo], model.mixing,
+                                      contact_law(model))
+        for (it, od), o in zip(todo, stepped):
+            od.forces = od.tangent = None
+            out[it] = o
+            _keep(keys[it], o)
+    return [out[it] for it in items]
 
 
 def on_orbit(m: Material, model: Model, positions: np.ndarray, scene: Scene, where: str) -> list[bool]:
@@ -114,10 +172,9 @@ def initial_states(m: Material, model: Model, positions: np.ndarray, scene: Scen
     mp = effective_mass(model, lat)
     n = m.n
     want = [r for r, ok in enumerate(on_orbit(m, model, opos, scene, where)) if ok]
-    orbits = {}
-    for w in sorted({float(scene[r][1]) for r in want}):
-        rows = [r for r in want if float(scene[r][1]) == w]
-        orbits.update(zip(rows, cases_orbits(m, model, opos, [scene[r][0] for r in rows], w, harmonics, exact)))
+    # every omega's orbits in one Newton
+    orbits = dict(zip(want, items_orbits(m, model, opos, [(scene[r][0], float(scene[r][1])) for r in want],
+                                         harmonics, exact)))
     on = []
     for r, item in enumerate(scene):
         if r not in orbits:
@@ -154,29 +211,34 @@ def correction(m: Material, model: Model, positions: np.ndarray, omegas, tracked
     out = {w: v.copy() for w, v in lin.items()}
     used, gd = {}, {}
     ports = {m.source_index, m.input1, m.input2}
+    want = {}
     for w in omegas:
         w = float(w)
         scene = tuple((c, w) for c in CASES)
-        want = [c for c, ok in zip(CASES, on_orbit(m, model, positions, scene, model.orbit_start)) if ok]
-        flags = np.zeros(len(CASES), bool)
+        want[w] = [c for c, ok in zip(CASES, on_orbit(m, model, positions, scene, model.orbit_start)) if ok]
+        used[w] = np.zeros(len(CASES), bool)
         gd[w] = np.full((len(CASES), len(tracked)), np.nan)
-        if want:
-            disc = cases_orbits(m, model, positions, want, w, harmonics, model.damping_scheme in discrete.SCHEMES)
-            cont = cases_orbits(m, model, positions, want, w, harmonics, False,
-                                starts={c: o.coefficients for c, o in zip(want, disc) if o.converged})
-            for c, oc, od in zip(want, cont, disc):
-                if not (oc.converged and od.converged):
+    items = [(c, w) for w, cs in want.items() for c in cs]
+    if items:
+        exact = model.damping_scheme in discrete.SCHEMES
+        disc = items_orbits(m, model, positions, items, harmonics, exact)
+        ok = [(it, od) for it, od in zip(items, disc) if od.converged]
+        if exact:
+            cont = continuous_step(m, model, positions, [it for it, _ in ok], [od for _, od in ok], harmonics)
+        else:  # the start's orbit is the continuous one: its time-step correction is nil
+            cont = [od for _, od in ok]
+        for ((c, w), od), oc in zip(ok, cont):
+            if not oc.converged:
+                continue
+            i = CASES.index(c)
+            denom = port_amplitudes(c, model.amplitude).sum()
+            for j, p in enumerate(tracked):
+                if p in ports:
                     continue
-                i = CASES.index(c)
-                denom = port_amplitudes(c, model.amplitude).sum()
-                for j, p in enumerate(tracked):
-                    if p in ports:
-                        continue
-                    col = int(np.flatnonzero(oc.free == 2 * p)[0])
-                    out[w][i, j] = (abs(oc.harmonic(1)[col]) - abs(od.harmonic(1)[col])) / denom
-                    gd[w][i, j] = abs(od.harmonic(1)[col]) / denom
-                flags[i] = True
-        used[w] = flags
+                col = int(np.flatnonzero(oc.free == 2 * p)[0])
+                out[w][i, j] = (abs(oc.harmonic(1)[col]) - abs(od.harmonic(1)[col])) / denom
+                gd[w][i, j] = abs(od.harmonic(1)[col]) / denom
+            used[w][i] = True
     return out, used, gd, lin
 
 
