@@ -185,3 +185,80 @@ def test_harmonic_engine_refuses_simultaneous_drives(best_seed1):
     from granwork.evaluation import evaluate_simultaneous, make_engine
     ev = evaluate_simultaneous(from_dict(best_seed1), model_for("accurate"), [10.0, 20.0], make_engine("harmonic"))
     assert not ev.ok and "one frequency" in ev.reason
+
+
+def _opening_setup():
+    data = reference("hb_opening_truth.json")
+    m = from_dict(data["material"])
+    model = model_for("accurate")
+    pos = _relaxed(m, model)
+    lat = m.lattice
+    H, dt = 4, model.timestep(lat)
+    from granwork.system.model import effective_mass
+    cd = np.array([harmonic.discrete_c(w, H, effective_mass(model, lat), model.damping, dt) for w in (10.0, 20.0)])
+    cc = np.array([harmonic.continuous_c(w, H, model.mass, model.damping) for w in (10.0, 20.0)])
+    geo = (pos, m.k, lat.diameter, lat.lx, lat.ly, [m.source_index, m.input1, m.input2])
+    amps = np.array([port_amplitudes(c, model.amplitude) for c in ("11", "11")])
+    return geo, amps, port_phases(0.0), cd, cc
+
+
+def test_cases_of_several_omegas_in_one_newton_are_the_separate_orbits():
+    # per-case omega and operator: one Newton for both omegas gives each omega's own orbit
+    geo, amps, ph, cd, _ = _opening_setup()
+    both = harmonic.solve_cases(*geo, amps, ph, np.array([10.0, 20.0]), cd)
+    for i, w in enumerate((10.0, 20.0)):
+        alone = harmonic.solve_cases(*geo, amps[i:i + 1], ph, w, cd[i])[0]
+        assert both[i].converged and alone.converged and both[i].omega == w
+        assert np.max(np.abs(both[i].coefficients - alone.coefficients)) < 1e-9 * np.max(np.abs(alone.coefficients))
+
+
+def test_step_to_the_continuous_operator_against_its_newton_orbit():
+    # orbit.correction's continuous orbit: one Newton step from the discrete orbit (step_cases)
+    # against Newton to convergence; the change of the fundamental (what the correction is) must
+    # agree to 1e-3 of itself (measured 5e-4 at worst on the study's materials), and the step
+    # from a start without its stored state (evaluated again) is the same to the bit
+    geo, amps, ph, cd, cc = _opening_setup()
+    disc = harmonic.solve_cases(*geo, amps, ph, np.array([10.0, 20.0]), cd)
+    assert all(o.converged and o.tangent is not None for o in disc)
+    step = harmonic.step_cases(*geo, ph, np.array([10.0, 20.0]), cc, disc)
+    newton = harmonic.solve_cases(*geo, amps, ph, np.array([10.0, 20.0]), cc, starts=disc)
+    for od, os_, on in zip(disc, step, newton):
+        assert on.converged and os_.converged and on.iterations >= 1
+        change = np.abs(on.harmonic(1)) - np.abs(od.harmonic(1))
+        err = np.abs(np.abs(os_.harmonic(1)) - np.abs(on.harmonic(1)))
+        assert np.max(np.abs(change)) > 1e-4 * np.max(np.abs(od.harmonic(1)))  # the time-step error is there
+        assert np.max(err) < 1e-3 * np.max(np.abs(change))
+    bare = [harmonic.Orbit(o.coefficients, o.free, o.port_coefficients, o.omega, o.converged, o.residual,
+                           o.iterations) for o in disc]
+    again = harmonic.step_cases(*geo, ph, np.array([10.0, 20.0]), cc, bare)
+    assert all(np.array_equal(a.coefficients, b.coefficients) for a, b in zip(again, step))
+
+
+def test_newton_from_an_orbit_with_its_state_is_newton_from_its_coefficients():
+    # a start's stored forces and tangent replace its first evaluation, to the same orbit
+    geo, amps, ph, cd, cc = _opening_setup()
+    disc = harmonic.solve_cases(*geo, amps[:1], ph, 20.0, cd[1])
+    a = harmonic.solve_cases(*geo, amps[:1], ph, 20.0, cc[1], starts=disc)[0]
+    b = harmonic.solve_cases(*geo, amps[:1], ph, 20.0, cc[1], starts=[disc[0].coefficients])[0]
+    assert a.converged and b.converged and a.iterations == b.iterations
+    assert np.max(np.abs(a.coefficients - b.coefficients)) < 1e-12 * np.max(np.abs(b.coefficients))
+
+
+def test_correction_uses_the_stepped_continuous_orbit(monkeypatch):
+    # where a copy starts on its discrete orbit, the correction's continuous orbit is the step's
+    # (no second Newton), and the discrete orbit's state is dropped once used
+    m = from_dict(reference("hb_opening_truth.json")["material"])
+    model = model_for("accurate")
+    pos = _relaxed(m, model)
+    orbit._CACHE.clear()
+    calls = []
+    real = harmonic.solve_cases
+
+    def counted(*a, **kw):
+        calls.append(kw.get("starts"))
+        return real(*a, **kw)
+    monkeypatch.setattr(harmonic, "solve_cases", counted)
+    corr, used, gd, lin = orbit.correction(m, model, pos, [20.0], [m.output_index])
+    assert used[20.0].any() and all(s is None for s in calls)
+    assert all(o.tangent is None for o in orbit._CACHE.values())
+    orbit._CACHE.clear()
