@@ -213,17 +213,18 @@ def test_cases_of_several_omegas_in_one_newton_are_the_separate_orbits():
 
 
 def test_step_to_the_continuous_operator_against_its_newton_orbit():
-    # orbit.correction's continuous orbit: one Newton step from the discrete orbit (step_cases)
-    # against Newton to convergence; the change of the fundamental (what the correction is) must
-    # agree to 1e-3 of itself (measured 5e-4 at worst on the study's materials), and the step
-    # from a start without its stored state (evaluated again) is the same to the bit
+    # orbit.correction's continuous orbit: one Newton step from the discrete orbit (step_cases),
+    # accepted at a residual <= 1e-6, against Newton to convergence; the change of the fundamental
+    # (what the correction is) must agree to 1e-3 of itself (measured 5e-4 at worst on the study's
+    # materials), and the step from a start without its stored state (evaluated again) is the
+    # same to the bit
     geo, amps, ph, cd, cc = _opening_setup()
     disc = harmonic.solve_cases(*geo, amps, ph, np.array([10.0, 20.0]), cd)
     assert all(o.converged and o.tangent is not None for o in disc)
     step = harmonic.step_cases(*geo, ph, np.array([10.0, 20.0]), cc, disc)
     newton = harmonic.solve_cases(*geo, amps, ph, np.array([10.0, 20.0]), cc, starts=disc)
     for od, os_, on in zip(disc, step, newton):
-        assert on.converged and os_.converged and on.iterations >= 1
+        assert on.converged and os_.converged and on.iterations >= 1 and os_.residual <= 1e-6
         change = np.abs(on.harmonic(1)) - np.abs(od.harmonic(1))
         err = np.abs(np.abs(os_.harmonic(1)) - np.abs(on.harmonic(1)))
         assert np.max(np.abs(change)) > 1e-4 * np.max(np.abs(od.harmonic(1)))  # the time-step error is there
@@ -232,6 +233,11 @@ def test_step_to_the_continuous_operator_against_its_newton_orbit():
                            o.iterations) for o in disc]
     again = harmonic.step_cases(*geo, ph, np.array([10.0, 20.0]), cc, bare)
     assert all(np.array_equal(a.coefficients, b.coefficients) for a, b in zip(again, step))
+    # a step not accepted goes on with Newton to its tolerance: the orbit Newton finds
+    strict = harmonic.step_cases(*geo, ph, np.array([10.0, 20.0]), cc, bare, accept=0.0)
+    for o, on in zip(strict, newton):
+        assert o.converged and o.residual < 1e-10 and o.iterations >= 2
+        assert np.max(np.abs(o.coefficients - on.coefficients)) < 1e-9 * np.max(np.abs(on.coefficients))
 
 
 def test_newton_from_an_orbit_with_its_state_is_newton_from_its_coefficients():
@@ -261,4 +267,27 @@ def test_correction_uses_the_stepped_continuous_orbit(monkeypatch):
     corr, used, gd, lin = orbit.correction(m, model, pos, [20.0], [m.output_index])
     assert used[20.0].any() and all(s is None for s in calls)
     assert all(o.tangent is None for o in orbit._CACHE.values())
+    orbit._CACHE.clear()
+
+
+def test_stepped_correction_where_one_step_is_not_enough():
+    # random material 3 of bench.speed.random_materials(50, default_rng(0)), case 11 at omega 20:
+    # one step from its discrete orbit leaves 17% of the change (a contact's switching moves), so
+    # the step is not accepted and Newton goes on; the correction is then Newton's (the one step
+    # alone was 2.3e-4 off here)
+    from granwork.bench import speed as bench
+    m = bench.random_materials(50, np.random.default_rng(0))[3]
+    model = model_for("accurate")
+    pos = _relaxed(m, model)
+    orbit._CACHE.clear()
+    corr, used = orbit.correction(m, model, pos, [20.0], [m.output_index])[:2]
+    assert used[20.0][CASES.index("11")]
+    items = [(c, 20.0) for c in CASES if used[20.0][CASES.index(c)]]
+    orbit._CACHE.clear()
+    disc = orbit.items_orbits(m, model, pos, items, orbit.START_HARMONICS, exact=True)
+    cont = orbit.items_orbits(m, model, pos, items, orbit.START_HARMONICS, exact=False, starts=dict(zip(items, disc)))
+    col = int(np.flatnonzero(disc[0].free == 2 * m.output_index)[0])
+    for (c, _), od, oc in zip(items, disc, cont):
+        ref = (abs(oc.harmonic(1)[col]) - abs(od.harmonic(1)[col])) / port_amplitudes(c, model.amplitude).sum()
+        assert abs(corr[20.0][CASES.index(c), 0] - ref) < 1e-6
     orbit._CACHE.clear()

@@ -212,15 +212,17 @@ def solve_cases(pos, k, diameter, lx, ly, ports, port_amplitudes, port_phases, o
 
 
 def step_cases(pos, k, diameter, lx, ly, ports, port_phases, omega, c, starts, mixing="published",
-               contact="harmonic", samples: int | None = None) -> list[Orbit]:
-    """The orbits of a nearby operator ``c`` by one Newton step from ``starts`` (converged
-    :class:`Orbit`s of the same packing and drives; ``omega``, ``c`` as in :func:`solve_cases`),
-    one linear solve, and no force evaluation where a start has its forces and tangent stored
-    (else they are evaluated again: the same state, to the same bits). The step's error is
-    second order in the change: from the discrete orbit to the continuous one (a change of
-    ~1e-3) it leaves ~1e-7 of residual (measured, README Accuracy). Each orbit is ``converged``
-    as its start, its ``residual`` NaN (not evaluated), ``iterations`` 1, no state stored;
-    ``samples`` as in :func:`solve_cases` (where no start has its tangent)."""
+               contact="harmonic", samples: int | None = None, accept: float = 1e-6, tol: float = 1e-10,
+               maxiter: int = 30) -> list[Orbit]:
+    """The orbits of a nearby operator ``c`` from ``starts`` (converged :class:`Orbit`s of the
+    same packing and drives; ``omega``, ``c`` as in :func:`solve_cases`): one Newton step (no
+    force evaluation where a start has its forces and tangent stored, else they are evaluated
+    again: the same state, to the same bits), then one evaluation; a case whose residual is
+    then at most ``accept`` is done, the others go on with Newton to ``tol``. The step's error
+    is second order in the change: from the discrete orbit to the continuous one (a change of
+    ~1e-3) it usually leaves ~1e-7 of residual; where a contact's switching moves, more (measured,
+    README Accuracy). ``samples`` as in :func:`solve_cases` (where no start has its tangent).
+    No forces or tangent are kept on the orbits returned."""
     starts = list(starts)
     H = (starts[0].coefficients.shape[0] - 1) // 2
     N = samples
@@ -230,16 +232,31 @@ def step_cases(pos, k, diameter, lx, ly, ports, port_phases, omega, c, starts, m
     omegas, cs = _per_case(omega, c, len(starts))
     sys_ = _System(pos, k, diameter, lx, ly, ports, port_phases, H, mixing, contact, N)
     D = _operators(cs)
+    q_ports = np.array([sys_.E @ o.port_coefficients for o in starts])
     states = [None if o.tangent is None or o.forces is None or len(o.tangent) != sys_.N else sys_.restate(o, Dc)
               for o, Dc in zip(starts, D)]
     again = [i for i, st in enumerate(states) if st is None]
     if again:
-        q_ports = np.array([sys_.E @ starts[i].port_coefficients for i in again])
-        for i, st in zip(again, sys_.evaluate(q_ports, D[again], [starts[i].coefficients for i in again])):
+        for i, st in zip(again, sys_.evaluate(q_ports[again], D[again], [starts[i].coefficients for i in again])):
             states[i] = st
     steps = sys_.steps(states, D, cs, STEP_RTOL)
-    return [Orbit(o.coefficients + dx, o.free, o.port_coefficients, float(w), o.converged, np.nan, 1)
-            for o, dx, w in zip(starts, steps, omegas)]
+    X = [o.coefficients + dx for o, dx in zip(starts, steps)]
+    after = sys_.evaluate(q_ports, D, X)
+    out = []
+    for o, x, st, w in zip(starts, X, after, omegas):
+        err = sys_.size(st[0], st[1], tol)
+        out.append(Orbit(x, o.free, o.port_coefficients, float(w), o.converged and err <= accept, err, 1,
+                         forces=st[2], tangent=st[3]))
+    rest = [i for i, o in enumerate(out) if starts[i].converged and not o.converged]
+    if rest:
+        more = sys_.newton(None, omegas[rest], cs[rest], tol, maxiter, [out[i] for i in rest],
+                           P=[starts[i].port_coefficients for i in rest])
+        for i, o in zip(rest, more):
+            o.iterations += 1
+            out[i] = o
+    for o in out:
+        o.forces = o.tangent = None
+    return out
 
 
 def _per_case(omega, c, nc: int) -> tuple[np.ndarray, np.ndarray]:
@@ -360,11 +377,13 @@ class _System:
         step, _ = scipy.sparse.linalg.gmres(J, rhs, M=pre, rtol=rtol, atol=0.0, restart=60, maxiter=20)
         return [st * sc for st, sc in zip(step.reshape(b, A, nf), scale)]
 
-    def newton(self, amps, omegas, cs, tol, maxiter, starts=None) -> list[Orbit]:
+    def newton(self, amps, omegas, cs, tol, maxiter, starts=None, P=None) -> list[Orbit]:
         """Newton with backtracking from ``starts`` (per case None, X or an Orbit) for drives
-        ``amps`` ``[c, 3]`` at ``omegas`` ``[c]`` with operators ``cs`` ``[c, H+1]``."""
-        nc, A, nf = len(amps), self.A, self.nf
-        P = [port_coefficients(a, self.phases, self.H) for a in amps]  # [A, 3] each
+        ``amps`` ``[c, 3]`` (or their port coefficients ``P``, [A, 3] per case) at ``omegas``
+        ``[c]`` with operators ``cs`` ``[c, H+1]``."""
+        if P is None:
+            P = [port_coefficients(a, self.phases, self.H) for a in amps]  # [A, 3] each
+        nc, A, nf = len(P), self.A, self.nf
         q_ports = np.array([self.E @ p for p in P])  # [c, N, 3]
         D = _operators(cs)
         starts = [None] * nc if starts is None else list(starts)

@@ -104,9 +104,10 @@ def items_orbits(m: Material, model: Model, positions: np.ndarray, items, harmon
 
 def continuous_step(m: Material, model: Model, positions: np.ndarray, items, discrete_orbits,
                     harmonics: int) -> list:
-    """The continuous model's orbits of ``items`` by one Newton step from their converged discrete
-    orbits (``harmonic.step_cases``; the correction's continuous orbit, to <= 2e-6 of any gain),
-    cached apart from the Newton-converged ones. The discrete orbits' stored state is dropped
+    """The continuous model's orbits of ``items`` from their converged discrete orbits by one
+    Newton step, accepted at a residual <= 1e-6, else Newton on to convergence
+    (``harmonic.step_cases``; the correction's continuous orbit: the gains move by <= 3e-6 of
+    themselves against Newton's, README Accuracy), cached apart from the Newton-converged ones. The discrete orbits' stored state is dropped
     once used (a later step without it re-evaluates the same state, to the same bits)."""
     lat = m.lattice
     phase = m.phase if m.phase is not None else model.phase
