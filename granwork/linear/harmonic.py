@@ -27,6 +27,7 @@ DOF order as everywhere: ``x0, y0, x1, y1, ...``. Pure numpy/scipy; no LAMMPS.
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -274,6 +275,9 @@ def _operators(cs: np.ndarray) -> np.ndarray:
     return np.array([dynamic_operator(cc) for cc in cs])
 
 
+_AT_REST: OrderedDict = OrderedDict()  # {packing: (K_ff at rest, {c: inverses})}, the last few
+
+
 class _System:
     """What the Newton iterations of one packing and drive geometry share: the time samples and
     Galerkin projection, the ports' motion, the forces and the preconditioner. Every case may
@@ -299,8 +303,6 @@ class _System:
         # round-off floor of the residual: the contact forces themselves are O(k strain / D) at
         # every sample, and summing them leaves ~1e-16 of that (reached at tiny amplitudes)
         self.floor = 1e-13 * float(np.max(k)) / diameter
-        self._k0 = None
-        self._inv: dict = {}
 
     def evaluate(self, q_ports, D, Xs):
         """(R [A, nf], D X, Galerkin forces F(X) [A, nf], tangent [N, nf, nf]) of each case at X
@@ -328,14 +330,19 @@ class _System:
     def _inverse(self, cs):
         """[b, H+1, nf, nf]: per case, the exact inverse of the Jacobian at rest (K constant over
         the period), harmonic by harmonic in complex form (z = a - i b): (K_ff + c_h) dz = r_z;
-        one inversion per distinct operator, kept for the later steps."""
-        if self._k0 is None:
-            self._k0 = self.forces.at(self.q0[None])[1][0][np.ix_(self.free, self.free)]
+        one inversion per distinct operator, kept for the later solves of the same packing (the
+        start's, the correction's and each omega's)."""
+        k, diameter, lx, ly, mixing, contact = self.forces.args
+        key = (self.q0.tobytes(), k.tobytes(), diameter, lx, ly, mixing, contact, self.free.tobytes())
+        if key not in _AT_REST:
+            _AT_REST[key] = (self.forces.at(self.q0[None])[1][0][np.ix_(self.free, self.free)], {})
+            if len(_AT_REST) > 8:
+                _AT_REST.popitem(last=False)
+        k0, inv = _AT_REST[key]
         for cc in cs:
-            key = cc.tobytes()
-            if key not in self._inv:
-                self._inv[key] = np.linalg.inv(self._k0[None] + cc[:, None, None] * np.eye(self.nf))
-        return np.array([self._inv[cc.tobytes()] for cc in cs])
+            if cc.tobytes() not in inv:
+                inv[cc.tobytes()] = np.linalg.inv(k0[None] + cc[:, None, None] * np.eye(self.nf))
+        return np.array([inv[cc.tobytes()] for cc in cs])
 
     def steps(self, states, D, cs=None, rtol: float = GMRES_RTOL):
         """The Newton steps ``[A, nf]`` of several cases from their states: one GMRES on the

@@ -243,18 +243,29 @@ def correction(m: Material, model: Model, positions: np.ndarray, omegas, tracked
     return out, used, gd, lin
 
 
+_RATIOS: OrderedDict = OrderedDict()  # {key of material, model, packing, omega: [4] per case}: on_orbit
+# asks for the same ratios at the start and at each correction (3-5 times an evaluation)
+
+
 def opening_ratios(m: Material, model: Model, positions: np.ndarray, scene: Scene) -> np.ndarray:
     """Per copy of ``scene``: drive amplitude over the one at which its linear (continuous)
     response first opens a contact, ``[len(scene)]`` (>= 1: a contact opens)."""
     lat = m.lattice
+    pos = np.ascontiguousarray(positions, float)
+    phase = m.phase if m.phase is not None else model.phase
+    base = (m.stiffness, m.source_index, m.input1, m.input2, phase, model.mixing, contact_law(model), model.mass,
+            model.damping, model.amplitude, lat.diameter, lat.lx, lat.ly, pos.tobytes())
     omegas = sorted({float(item[1]) for item in scene})
-    u = discrete.responses(m, model, positions, omegas, False)  # [n_omega, 4, n, 2]
-    a = model.amplitude
-    out = np.empty(len(scene))
-    for r, item in enumerate(scene):
-        uc = u[omegas.index(float(item[1])), CASES.index(item[0])]
-        out[r] = a / float(linear.opening_amplitude(positions, lat.diameter, lat.lx, lat.ly, uc, a))
-    return out
+    todo = [w for w in omegas if base + (w,) not in _RATIOS]
+    if todo:
+        u = discrete.responses(m, model, pos, todo, False)  # [n_omega, 4, n, 2]
+        a = model.amplitude
+        for j, w in enumerate(todo):
+            _RATIOS[base + (w,)] = np.array([a / float(linear.opening_amplitude(pos, lat.diameter, lat.lx, lat.ly,
+                                                                               u[j, i], a)) for i in range(len(CASES))])
+            if len(_RATIOS) > _CACHE_SIZE:
+                _RATIOS.popitem(last=False)
+    return np.array([_RATIOS[base + (float(item[1]),)][CASES.index(item[0])] for item in scene])
 
 
 def _velocity(o: harmonic.Orbit, n: int) -> np.ndarray:
