@@ -163,3 +163,23 @@ def test_evaluate_batch_with_prefetch_equals_one_by_one(tmp_path, capsys):
     for m, row in zip(mats, rows):
         alone = evaluate(m, model_for(), [10.0], LinearEngine()).gains[10.0]
         assert [row["gains"][c] for c in ("00", "01", "10", "11")] == [float(v) for v in alone]
+
+
+def test_stack_hessian_of_kept_dofs_is_the_full_hessians_rows_and_columns():
+    # batch._Stack.at(keep=...): harmonic balance's free-free tangent assembled directly, the
+    # same sums as the full Hessian's entries (bit for bit), the ports' rows and columns left out
+    from granwork.linear import batch
+    from granwork.linear.engine import LinearEngine
+    from granwork.system.material import from_dict
+    from granwork.system.model import model_for
+    rng = np.random.default_rng(1)
+    m = from_dict({"stiffness": np.round(rng.uniform(1, 10, 30), 1).tolist(), "input1": 8, "input2": 20})
+    model = model_for("accurate")
+    pos = LinearEngine().relax(m, model).relaxed.ravel()
+    q = pos + 1e-2 * rng.standard_normal((64, 60))
+    st = batch._Stack(np.tile(m.k, (64, 1)), m.lattice.diameter, m.lattice.lx, m.lattice.ly, model.mixing)
+    keep = np.setdiff1d(np.arange(60), [0, 1, 16, 17, 40, 41])
+    _, g, h, _ = st.at(np.arange(64), q, lift=False)
+    _, g2, h2, _ = st.at(np.arange(64), q, lift=False, keep=keep)
+    assert np.array_equal(h[:, keep[:, None], keep[None, :]], h2) and np.array_equal(g, g2)
+    assert np.any(h2 != 0)

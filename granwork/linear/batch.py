@@ -37,6 +37,18 @@ class _Stack:
         self.half_kw, self.neg_kw, self.c2w = 0.5 * ks, -ks, ks / (self.radius * self.radius)
         self._ref = np.full((self.b, 2 * self.n), np.inf)  # per material, as dense.Packing
 
+    def _kept(self, keep: np.ndarray) -> np.ndarray:
+        """``self.flat`` mapped to the flat index in ``[k, k]`` of the kept DOFs, k*k elsewhere."""
+        key = keep.tobytes()  # reset by _reach when the pair selection moves
+        if getattr(self, "_kept_key", None) != key:
+            n2, kk = 2 * self.n, len(keep)
+            pos = np.full(n2, -1)
+            pos[keep] = np.arange(kk)
+            r, c = pos[self.flat // n2], pos[self.flat % n2]
+            self._kept_map = np.where((r >= 0) & (c >= 0), r * kk + c, kk * kk)
+            self._kept_key = key
+        return self._kept_map
+
     def _reach(self, rows: np.ndarray, q: np.ndarray) -> None:
         """Move the references of the materials that drifted (dense.DRIFT) and evaluate every
         pair within reach of any reference (a superset of each material's own)."""
@@ -48,12 +60,15 @@ class _Stack:
         sel = np.flatnonzero(dense.within_reach(self._ref, gi, gj, self.lx, self.diameter).any(axis=0))
         self.i, self.j, self.gi, self.gj, self.flat = dense.select(sel, *self._layout)
         self.half_k, self.neg_k, self.c2 = (v[:, sel] for v in self._per_pair)
+        self._kept_key = None
 
-    def at(self, rows: np.ndarray, q: np.ndarray, lift: bool = True):
+    def at(self, rows: np.ndarray, q: np.ndarray, lift: bool = True, keep: np.ndarray | None = None):
         """(energies [r], gradients [r, 2n], the Hessians lifted as ``packing._lift``'s: r pairs
         (scale, [2n, 2n])) of materials ``rows`` at q ``[r, 2n]``. ``lift`` False: the Hessians
         ``[r, 2n, 2n]`` themselves in place of the lifted pairs, and no energies (None): what harmonic
-        balance needs at the samples of an orbit, which its ports hold (no zero mode to lift)."""
+        balance needs at the samples of an orbit, which its ports hold (no zero mode to lift);
+        with ``keep`` (ascending DOF indices ``[k]``) only their rows and columns, ``[r, k, k]``
+        (the same sums, without assembling the rest)."""
         n, lx, ly, cut, R = self.n, self.lx, self.ly, self.diameter, self.radius
         b = len(rows)
         self._reach(rows, q)
@@ -102,6 +117,12 @@ class _Stack:
         v[:, 1] = v[:, 0]
         np.negative(v[:, :2], out=v[:, 2:])
         vals[:, 16 * m:] = d2w
+        if keep is not None:
+            kk = len(keep)
+            flat = self._kept(keep)  # entries outside keep go to a last bin, dropped
+            bins = (flat.reshape(1, -1) + ((kk * kk + 1) * np.arange(b))[:, None]).ravel()
+            hess = np.bincount(bins, vals.ravel(), b * (kk * kk + 1)).reshape(b, kk * kk + 1)[:, :-1]
+            return energy, -f, hess.reshape(b, kk, kk), None
         bins = (self.flat.reshape(1, -1) + (n2 * n2 * np.arange(b))[:, None]).ravel()
         hess = np.bincount(bins, vals.ravel(), b * n2 * n2).reshape(b, n2, n2)
         if not lift:

@@ -128,13 +128,15 @@ class _Forces:
         self._stacks: dict = {}  # by batch size: a stack keeps its pair selection (dense.DRIFT)
         self._batched = (contact == "harmonic" and self.n <= linear._ALL_PAIRS_MAX_N and ly >= diameter)
 
-    def at(self, q: np.ndarray):
+    def at(self, q: np.ndarray, keep: np.ndarray | None = None):
+        """(forces [N, 2n], Hessians [N, 2n, 2n], or with ``keep`` only those DOFs' rows and
+        columns [N, k, k]) at q ``[N, 2n]``."""
         k, diameter, lx, ly, mixing, contact = self.args
         N = len(q)
         if self._batched:
             if N not in self._stacks:
                 self._stacks[N] = batch._Stack(np.tile(k, (N, 1)), diameter, lx, ly, mixing)
-            _, g, hess, _ = self._stacks[N].at(np.arange(N), q, lift=False)
+            _, g, hess, _ = self._stacks[N].at(np.arange(N), q, lift=False, keep=keep)
             return -g, hess
         f = np.empty((N, 2 * self.n))
         hs = np.empty((N, 2 * self.n, 2 * self.n))
@@ -143,7 +145,7 @@ class _Forces:
             terms = linear.contact_terms(pos, *self.args)
             f[s] = linear.energy_and_forces(pos, *self.args, terms=terms)[1].ravel()
             hs[s] = linear.hessian(pos, *self.args, terms=terms)
-        return f, hs
+        return (f, hs) if keep is None else (f, hs[:, keep[:, None], keep[None, :]])
 
 
 def port_coefficients(amplitudes, phases, H: int) -> np.ndarray:
@@ -313,9 +315,9 @@ class _System:
         Q = np.tile(self.q0, (b * N, 1)).reshape(b, N, 2 * n)
         Q[:, :, free] += np.matmul(self.E, Xs)
         Q[:, :, 2 * self.ports] += q_ports
-        f, hs = self.forces.at(Q.reshape(-1, 2 * n))
+        f, kff = self.forces.at(Q.reshape(-1, 2 * n), keep=free)
         F = np.matmul(self.Ew, f.reshape(b, N, 2 * n)[:, :, free])
-        kff = hs[:, free[:, None], free[None, :]].reshape(b, N, nf, nf)
+        kff = kff.reshape(b, N, nf, nf)
         DX = np.matmul(D, Xs)
         return [(DX[r] - F[r], DX[r], F[r], kff[r]) for r in range(b)]
 
