@@ -277,7 +277,7 @@ def _operators(cs: np.ndarray) -> np.ndarray:
     return np.array([dynamic_operator(cc) for cc in cs])
 
 
-_AT_REST: OrderedDict = OrderedDict()  # {packing: (K_ff at rest, {c: inverses})}, the last few
+_PACKINGS: OrderedDict = OrderedDict()  # {packing: [_Forces, K_ff at rest, {c: inverses}]}, the last few
 
 
 class _System:
@@ -301,7 +301,16 @@ class _System:
         w[0] = 1.0 / N
         self.Ew = (self.E * w).T  # [A, N]: the Galerkin projection
         self.q0 = np.asarray(pos, float).ravel()
-        self.forces = _Forces(k, diameter, lx, ly, mixing, contact)
+        # per packing, kept for its next solves: the forces (their stacks per batch size), the
+        # tangent at rest and the preconditioner's inverses per operator
+        key = (self.q0.tobytes(), np.asarray(k, float).tobytes(), diameter, lx, ly, mixing, contact,
+               self.free.tobytes())
+        if key not in _PACKINGS:
+            _PACKINGS[key] = [_Forces(k, diameter, lx, ly, mixing, contact), None, {}]
+            if len(_PACKINGS) > 2:  # the start and the correction are of the same packing
+                _PACKINGS.popitem(last=False)
+        self._packing = _PACKINGS[key]
+        self.forces = self._packing[0]
         # round-off floor of the residual: the contact forces themselves are O(k strain / D) at
         # every sample, and summing them leaves ~1e-16 of that (reached at tiny amplitudes)
         self.floor = 1e-13 * float(np.max(k)) / diameter
@@ -334,13 +343,9 @@ class _System:
         the period), harmonic by harmonic in complex form (z = a - i b): (K_ff + c_h) dz = r_z;
         one inversion per distinct operator, kept for the later solves of the same packing (the
         start's, the correction's and each omega's)."""
-        k, diameter, lx, ly, mixing, contact = self.forces.args
-        key = (self.q0.tobytes(), k.tobytes(), diameter, lx, ly, mixing, contact, self.free.tobytes())
-        if key not in _AT_REST:
-            _AT_REST[key] = (self.forces.at(self.q0[None])[1][0][np.ix_(self.free, self.free)], {})
-            if len(_AT_REST) > 8:
-                _AT_REST.popitem(last=False)
-        k0, inv = _AT_REST[key]
+        if self._packing[1] is None:
+            self._packing[1] = self.forces.at(self.q0[None], keep=self.free)[1][0]
+        k0, inv = self._packing[1], self._packing[2]
         for cc in cs:
             if cc.tobytes() not in inv:
                 inv[cc.tobytes()] = np.linalg.inv(k0[None] + cc[:, None, None] * np.eye(self.nf))
