@@ -346,10 +346,13 @@ class _System:
         if self._packing[1] is None:
             self._packing[1] = self.forces.at(self.q0[None], keep=self.free)[1][0]
         k0, inv = self._packing[1], self._packing[2]
-        for cc in cs:
-            if cc.tobytes() not in inv:
-                inv[cc.tobytes()] = np.linalg.inv(k0[None] + cc[:, None, None] * np.eye(self.nf))
-        return np.array([inv[cc.tobytes()] for cc in cs])
+        key = ("stack", cs.tobytes())
+        if key not in inv:  # the stack of this set of operators (the cases of one omega share one)
+            for cc in cs:
+                if ("one", cc.tobytes()) not in inv:
+                    inv["one", cc.tobytes()] = np.linalg.inv(k0[None] + cc[:, None, None] * np.eye(self.nf))
+            inv[key] = np.array([inv["one", cc.tobytes()] for cc in cs])
+        return inv[key]
 
     def steps(self, states, D, cs=None, rtol: float = GMRES_RTOL):
         """The Newton steps ``[A, nf]`` of several cases from their states: one GMRES on the
@@ -384,8 +387,9 @@ class _System:
             return out.ravel()
 
         size_ = b * A * nf
-        J = scipy.sparse.linalg.LinearOperator((size_, size_), matvec=jv)
-        pre = scipy.sparse.linalg.LinearOperator((size_, size_), matvec=precondition)
+        # dtype given: LinearOperator otherwise finds it by calling matvec once
+        J = scipy.sparse.linalg.LinearOperator((size_, size_), matvec=jv, dtype=float)
+        pre = scipy.sparse.linalg.LinearOperator((size_, size_), matvec=precondition, dtype=float)
         scale = np.array([max(np.linalg.norm(st[0]), 1e-300) for st in states])
         rhs = -np.concatenate([st[0].ravel() / sc for st, sc in zip(states, scale)])
         step, _ = scipy.sparse.linalg.gmres(J, rhs, M=pre, rtol=rtol, atol=0.0, restart=60, maxiter=20)
