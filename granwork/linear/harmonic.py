@@ -18,7 +18,8 @@ sampled at the MD steps, solves the recurrence exactly up to the truncation), an
 Galerkin projection of the contact and wall forces evaluated at N samples per period
 (alternating frequency-time). The Jacobian is exact: the time-domain tangent stiffness (the
 packing's own Hessian, ``granwork.linear.packing`` / ``granwork.linear.batch``) at each sample,
-projected on the basis. Newton from zero displacement (its first step is the linear response),
+projected on the basis. Newton from zero displacement (its first step is the linear response)
+or from a nearby orbit (:func:`solve_cases`' starts, :func:`step_cases`),
 with a backtracking line search on the residual norm, which the contact law's kink at touching
 needs.
 

@@ -72,10 +72,11 @@ def _keep(key: tuple, o: harmonic.Orbit) -> None:
 
 def items_orbits(m: Material, model: Model, positions: np.ndarray, items, harmonics: int = harmonic.HARMONICS,
                  exact: bool = False, samples: int | None = None, starts: dict | None = None):
-    """The orbits of several ``(case, omega)`` items, those of one omega solved together, each kept for the next call with the same material, model, packing and drive.
-    ``starts``: {item: X or Orbit} to start Newton from (the other operator's orbit: they differ
-    by the time-step error only). A discrete orbit keeps its forces and tangent (for
-    :func:`continuous_step`), a continuous one does not."""
+    """The orbits of several ``(case, omega)`` items, those of one omega solved together, each
+    kept for the next call with the same material, model, packing and drive. ``starts``: {item:
+    X or Orbit} to start Newton from (the other operator's orbit: they differ by the time-step
+    error only). A discrete orbit keeps its forces and tangent (for :func:`continuous_step`)
+    until that step has used them, a continuous one does not keep them."""
     lat = m.lattice
     phase = m.phase if m.phase is not None else model.phase
     pos = np.ascontiguousarray(positions, float)
@@ -107,8 +108,9 @@ def continuous_step(m: Material, model: Model, positions: np.ndarray, items, dis
     """The continuous model's orbits of ``items`` from their converged discrete orbits by one
     Newton step, accepted at a residual <= 1e-6, else Newton on to convergence
     (``harmonic.step_cases``; the correction's continuous orbit: the gains move by <= 3e-6 of
-    themselves against Newton's, README Accuracy), cached apart from the Newton-converged ones. The discrete orbits' stored state is dropped
-    once used (a later step without it re-evaluates the same state, to the same bits)."""
+    themselves against Newton's, README Accuracy), cached apart from the Newton-converged ones.
+    The discrete orbits' stored state is dropped once used (a later step without it evaluates
+    the same state again, to the same bits)."""
     lat = m.lattice
     phase = m.phase if m.phase is not None else model.phase
     pos = np.ascontiguousarray(positions, float)
@@ -173,7 +175,6 @@ def initial_states(m: Material, model: Model, positions: np.ndarray, scene: Scen
     mp = effective_mass(model, lat)
     n = m.n
     want = [r for r, ok in enumerate(on_orbit(m, model, opos, scene, where)) if ok]
-    # every omega's orbits in one Newton
     orbits = dict(zip(want, items_orbits(m, model, opos, [(scene[r][0], float(scene[r][1])) for r in want],
                                          harmonics, exact)))
     on = []
