@@ -291,3 +291,21 @@ def test_stepped_correction_where_one_step_is_not_enough():
         ref = (abs(oc.harmonic(1)[col]) - abs(od.harmonic(1)[col])) / port_amplitudes(c, model.amplitude).sum()
         assert abs(corr[20.0][CASES.index(c), 0] - ref) < 1e-6
     orbit._CACHE.clear()
+
+
+def test_newton_from_rest_starts_on_the_linear_response():
+    # _System.linear_starts: the at-rest linear response to the ports' motion, which Newton from
+    # rest starts on; at a tiny drive it is the orbit itself (measured 1.3e-5 of it: the nonlinearity)
+    m = _random_material()
+    model = model_for("accurate", amplitude=1e-6)
+    pos = _relaxed(m, model)
+    lat = m.lattice
+    ports = [m.source_index, m.input1, m.input2]
+    c = harmonic.continuous_c(20.0, 4, model.mass, model.damping)
+    o = harmonic.solve(pos, m.k, lat.diameter, lat.lx, lat.ly, ports, port_amplitudes("11", 1e-6), port_phases(0.0),
+                       20.0, c)
+    sys_ = harmonic._System(pos, m.k, lat.diameter, lat.lx, lat.ly, ports, port_phases(0.0), 4, "published",
+                            "harmonic", None)
+    x = sys_.linear_starts([o.port_coefficients], c[None])[0]
+    assert o.converged and np.max(np.abs(x - o.coefficients)) < 1e-4 * np.max(np.abs(o.coefficients))
+    assert np.max(np.abs(o.coefficients)) > 1e-8

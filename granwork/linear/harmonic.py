@@ -278,6 +278,22 @@ def _operators(cs: np.ndarray) -> np.ndarray:
     return np.array([dynamic_operator(cc) for cc in cs])
 
 
+def _at_rest_solve(inv: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """``[b, A, nf]``: the Jacobian at rest applied inversely to r ``[b, A, nf]``, harmonic by
+    harmonic in complex form (z = a - i b), ``inv`` ``[b, H+1, nf, nf]`` (``_System._inverse``)."""
+    b, A, nf = r.shape
+    H = (A - 1) // 2
+    z = np.empty((b, H + 1, nf), complex)
+    z[:, 0] = r[:, 0]
+    z[:, 1:] = r[:, 1::2] - 1j * r[:, 2::2]
+    d = np.matmul(inv, z[..., None])[..., 0]
+    out = np.empty((b, A, nf))
+    out[:, 0] = d[:, 0].real
+    out[:, 1::2] = d[:, 1:].real
+    out[:, 2::2] = -d[:, 1:].imag
+    return out
+
+
 _PACKINGS: OrderedDict = OrderedDict()  # {packing: [_Forces, K_ff at rest, {c: inverses}]}, the last few
 
 
@@ -339,14 +355,27 @@ class _System:
     def size(self, R, DX, tol):
         return float(np.abs(R).max() / max(np.abs(DX).max(), self.floor / tol, 1e-300))
 
+    def _at_rest(self):
+        """(K_ff, K_fp) at rest: the free-free tangent and the free rows' coupling to the ports'
+        x ``[nf, 3]``."""
+        if self._packing[1] is None:
+            h = self.forces.at(self.q0[None])[1][0]
+            self._packing[1] = (h[np.ix_(self.free, self.free)], h[np.ix_(self.free, 2 * self.ports)])
+        return self._packing[1]
+
+    def linear_starts(self, P, cs) -> np.ndarray:
+        """``[b, A, nf]``: the linear response at rest to the ports' motion ``P`` (``[A, 3]`` per
+        case) under operators ``cs`` ``[b, H+1]``: what Newton's first step from zero gives, to
+        the nonlinearity of the ports' own contacts, without evaluating the orbit at zero."""
+        kfp = self._at_rest()[1]
+        return _at_rest_solve(self._inverse(cs), -np.matmul(np.asarray(P), kfp.T))
+
     def _inverse(self, cs):
         """[b, H+1, nf, nf]: per case, the exact inverse of the Jacobian at rest (K constant over
         the period), harmonic by harmonic in complex form (z = a - i b): (K_ff + c_h) dz = r_z;
         one inversion per distinct operator, kept for the later solves of the same packing (the
         start's, the correction's and each omega's)."""
-        if self._packing[1] is None:
-            self._packing[1] = self.forces.at(self.q0[None], keep=self.free)[1][0]
-        k0, inv = self._packing[1], self._packing[2]
+        k0, inv = self._at_rest()[0], self._packing[2]
         key = ("stack", cs.tobytes())
         if key not in inv:  # the stack of this set of operators (the cases of one omega share one)
             for cc in cs:
@@ -360,7 +389,7 @@ class _System:
         block-diagonal system of all of them (one call's overhead instead of one per case), each
         right-hand side scaled to unit norm so that each case is solved to GMRES_RTOL of its own.
         ``D`` ``[b, A, A]``; ``cs`` ``[b, H+1]`` for the preconditioner (default: from D)."""
-        b, A, H, N, nf = len(states), self.A, self.H, self.N, self.nf
+        b, A, N, nf = len(states), self.A, self.N, self.nf
         if cs is None:
             cs = np.concatenate([D[:, :1, 0], D[:, 1::2, 1::2].diagonal(axis1=1, axis2=2)
                                  + 1j * D[:, 1::2, 2::2].diagonal(axis1=1, axis2=2)], axis=1)
@@ -376,16 +405,7 @@ class _System:
             return (np.matmul(D, v) + np.matmul(Ew, kv)).ravel()
 
         def precondition(r):
-            r = r.reshape(b, A, nf)
-            z = np.empty((b, H + 1, nf), complex)
-            z[:, 0] = r[:, 0]
-            z[:, 1:] = r[:, 1::2] - 1j * r[:, 2::2]
-            d = np.matmul(inv, z[..., None])[..., 0]
-            out = np.empty((b, A, nf))
-            out[:, 0] = d[:, 0].real
-            out[:, 1::2] = d[:, 1:].real
-            out[:, 2::2] = -d[:, 1:].imag
-            return out.ravel()
+            return _at_rest_solve(inv, r.reshape(b, A, nf)).ravel()
 
         size_ = b * A * nf
         # dtype given: LinearOperator otherwise finds it by calling matvec once
@@ -402,7 +422,7 @@ class _System:
         ``[c]`` with operators ``cs`` ``[c, H+1]``."""
         if P is None:
             P = [port_coefficients(a, self.phases, self.H) for a in amps]  # [A, 3] each
-        nc, A, nf = len(P), self.A, self.nf
+        nc = len(P)
         q_ports = np.array([self.E @ p for p in P])  # [c, N, 3]
         D = _operators(cs)
         starts = [None] * nc if starts is None else list(starts)
@@ -414,8 +434,12 @@ class _System:
                 X[ci] = np.array(st.coefficients, float)
                 state[ci] = self.restate(st, D[ci])
                 continue
-            X[ci] = np.zeros((A, nf)) if st is None else np.array(getattr(st, "coefficients", st), float)
+            X[ci] = None if st is None else np.array(getattr(st, "coefficients", st), float)
             fresh.append(ci)
+        cold = [ci for ci in fresh if X[ci] is None]
+        if cold:  # from rest: start on the linear response (Newton's first step from zero)
+            for ci, x in zip(cold, self.linear_starts([P[ci] for ci in cold], cs[cold])):
+                X[ci] = x
         if fresh:
             for ci, s in zip(fresh, self.evaluate(q_ports[fresh], D[fresh], [X[ci] for ci in fresh])):
                 state[ci] = s
