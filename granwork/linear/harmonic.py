@@ -18,8 +18,8 @@ sampled at the MD steps, solves the recurrence exactly up to the truncation), an
 Galerkin projection of the contact and wall forces evaluated at N samples per period
 (alternating frequency-time). The Jacobian is exact: the time-domain tangent stiffness (the
 packing's own Hessian, ``granwork.linear.packing`` / ``granwork.linear.batch``) at each sample,
-projected on the basis. Newton from zero displacement (its first step is the linear response)
-or from a nearby orbit (:func:`solve_cases`' starts, :func:`step_cases`),
+projected on the basis. Newton from the linear response at rest (what its first step from zero
+displacement would give) or from a nearby orbit (:func:`solve_cases`' starts, :func:`step_cases`),
 with a backtracking line search on the residual norm, which the contact law's kink at touching
 needs.
 
@@ -184,8 +184,8 @@ def solve_cases(pos, k, diameter, lx, ly, ports, port_amplitudes, port_phases, o
             below the tolerance).
         tol: convergence on max |residual| relative to max |D X| (the inertial-damping force),
             or to the round-off floor of the contact forces where that is larger.
-        starts: per case where Newton starts: None (zero displacement, whose first step is the
-            linear response), X ``[2H+1, nf]``, or an :class:`Orbit` of the same drive (e.g. of a
+        starts: per case where Newton starts: None (the linear response at rest, which a first
+            step from zero displacement would give), X ``[2H+1, nf]``, or an :class:`Orbit` of the same drive (e.g. of a
             nearby operator), whose stored forces and tangent then save the first evaluation.
         continuation: a case whose Newton from its start fails is solved again along the drive
             amplitude, in this many equal steps, each starting from the last orbit scaled (the
