@@ -185,8 +185,9 @@ def solve_cases(pos, k, diameter, lx, ly, ports, port_amplitudes, port_phases, o
         tol: convergence on max |residual| relative to max |D X| (the inertial-damping force),
             or to the round-off floor of the contact forces where that is larger.
         starts: per case where Newton starts: None (the linear response at rest, which a first
-            step from zero displacement would give), X ``[2H+1, nf]``, or an :class:`Orbit` of the same drive (e.g. of a
-            nearby operator), whose stored forces and tangent then save the first evaluation.
+            step from zero displacement would give), X ``[2H+1, nf]``, or an :class:`Orbit` of
+            the same drive (e.g. of a nearby operator), whose stored forces and tangent then save
+            the first evaluation.
         continuation: a case whose Newton from its start fails is solved again along the drive
             amplitude, in this many equal steps, each starting from the last orbit scaled (the
             kink at touching can trap Newton far from the orbit of a strongly opening drive).
