@@ -37,7 +37,8 @@ _MODEL = tuple(SPECS)  # every Model field has its option (commands.common.add_m
 _SELECTION = {"selection_fitness": "fitness", "selection_fill": "fill",
               "selection_max_error_estimate": "max_error_estimate"}
 _POLISH = {f"polish_{k}": k for k in ("every", "which", "count", "iterations", "hops", "grid",
-                                                   "final", "final_seconds", "final_starts", "final_hops")}
+                                                   "final", "final_seconds", "final_starts", "final_hops",
+                                                   "ports", "final_ports")}
 _GENES = ("evolve", "omega_range", "omega_sigma", "phase_sigma")
 _RESUMABLE = ("generations", "workers")
 
@@ -96,7 +97,9 @@ def add_parser(sub):
                             ("final", int, "members given the MD-checked multistart polish in the last generation"),
                             ("final-seconds", float, "time bound of each final polish"),
                             ("final-starts", int, "descents per final polish (the member and random sets)"),
-                            ("final-hops", int, "perturbed restarts per final polish")):
+                            ("final-hops", int, "perturbed restarts per final polish"),
+                            ("ports", int, "input pairs per polish: the member's and PORTS-1 screened others"),
+                            ("final-ports", int, "input pairs per final polish: the member's and the best of a screen")):
         g.add_argument(f"--polish-{opt}", type=kind, help=f"[polish] {opt}: {text}")
     return p
 

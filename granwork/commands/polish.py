@@ -21,6 +21,7 @@ EXAMPLES = """examples:
   granwork polish best.json --objectives nand@10,nand@20 --starts 4 --seed 1 --grid 0.1
   granwork polish best.json --robust 0.05 --samples 8 --max-seconds 300
   granwork polish best.json --objectives nand@10,nand@20 --starts 4 --seed 1 --plot convergence.png
+  granwork polish best.json --objectives nand@10,nand@20 --ports 3 --seed 1 --grid 0.1 --json
 
 --out writes the continuous result (with --grid: a {"materials": [continuous, grid]} batch), each
 with its MD fitness (the worst objective's published F) and the objective labels."""
@@ -54,6 +55,9 @@ def add_parser(sub):
                     help="perturbation samples of --robust (default 8, fixed by --seed)")
     ms.add_argument("--max-seconds", type=positive_float("--max-seconds"),
                     help="wall-clock bound of the whole polish (default 120)")
+    ms.add_argument("--ports", type=positive_int("--ports"), metavar="N",
+                    help="also move the input ports: the material's own pair and the N-1 best of a linear "
+                         "screen of every other pair (granwork.design.ports), each polished; MD picks")
     p.add_argument("--out", metavar="FILE", help="write the polished material JSON")
     p.add_argument("--json", action="store_true", help="one JSON object: before and after, MD first")
     p.add_argument("--plot", metavar="FILE",
@@ -98,6 +102,11 @@ def _print_human(summary: dict, labels, out=sys.stdout) -> None:
             per = "  ".join(f"{lab}: F={s['objectives'][lab]['F']:.2f} ({s['objectives'][lab]['minimax']:.4f})"
                             for lab in labels)
             print(f"{engine:6s} {key:12s} F={s['F']:.2f}  {per}", file=out)
+    if "ports" in summary:
+        pr = summary["ports"]
+        tried = ", ".join(f"({a}, {b}) F={row['md_F']:.2f}" for row in pr["polished"] for a, b in [row["pair"]])
+        print(f"ports  screened {len(pr['screen'])} pairs in {pr['screen_seconds']:.1f} s; polished {tried}; "
+              f"winner ({pr['winner'][0]}, {pr['winner'][1]})", file=out)
     print(f"{summary['seconds']:.1f} s, {summary['md_runs']} MD and {summary['linear_runs']} linear evaluations",
           file=out)
 
@@ -131,13 +140,21 @@ def run(args) -> int:
     given = {key: v for key, v in extra.items() if v is not None}
     if args.samples is not None and args.robust is None:
         raise InputError("--samples", "is the sample count of --robust: give --robust SIGMA too")
-    if given:
+    if args.ports is not None:
+        from granwork.design import ports
+        phase = m.phase if m.phase is not None else model.phase
+        most = len(ports.candidate_pairs(m, ports.symmetric_inputs(objectives, phase)))
+        if args.ports > most:
+            raise InputError("--ports", f"must be in [1, {most}] (the material's pair and the other candidate "
+                                        f"pairs), got {args.ports}")
+        res = ports.polish_ports(m, model, objectives, args.ports, rounds=args.rounds, grid=args.grid, **given)
+    elif given:
         from granwork.design.multistart import polish_multistart
         res = polish_multistart(m, model, objectives, rounds=args.rounds, grid=args.grid, **given)
     else:
         res = polish(m, model, objectives, rounds=args.rounds, steps=args.iterations, grid=args.grid)
     summary = _summary(res, labels)
-    for key in ("improvements", "trace", "robust"):
+    for key in ("improvements", "trace", "robust", "ports"):
         if hasattr(res, key):
             summary[key] = getattr(res, key)
     if args.out:

@@ -14,6 +14,8 @@ An experiment's optional ``[polish]`` table::
     final_seconds = 120 #   by the MD-checked multistart polish (granwork.design.multistart), this many
     final_starts = 4    #   seconds at most each, from the member and final_starts - 1 random stiffness
     final_hops = 200    #   sets, then final_hops perturbed restarts of the best
+    ports = 1           # each polish also tries ports - 1 other input pairs (below)
+    final_ports = 1     # the final polish at the member's pair and the final_ports - 1 best of a screen
 
 "Best" is the worst objective on unrounded gains (then the id). Each chosen member's polished
 genome joins that generation's candidates as its child (same clade and age, so selection treats it
@@ -33,6 +35,21 @@ members join the last generation as children and, with ``engine = "auto"``, are 
 before selection. Its draws come from a stream of the seed and the member's id; a polish that
 reaches its time bound ``final_seconds`` before its ``final_hops`` restarts are done is the one
 part of a run whose result depends on the machine's speed (evolve.log says when it did).
+
+``ports`` (Lamarckian port moves): the polish decides what stiffnesses can reach at the member's
+input ports, and the ports decide what a polish can reach. With ``ports = K > 1`` each chosen
+member's polish also runs at K - 1 other input pairs: PORT_DRAWS (K - 1) candidate pairs drawn at
+random (never the source, the output or the member's own pair; unordered for input-symmetric
+gates), ranked by the linear screen of granwork.design.ports from the member's stiffnesses, the
+K - 1 best polished as the member's own pair is (same iterations and hops; no MD offset, which
+belongs to the member's pair). The genome written back is the best of the K by the linear
+engine's error estimate first (a result whose predicted contact opening exceeds LINEAR_TRUST
+comes after every one that does not: there the linear gains are not MD's) and then its polished
+worst error; it carries its ports. The pairs and the other pairs' hops draw from a stream of the
+seed, generation, id and 1, so ``ports = 1`` draws exactly as before. The screen's, the polishes'
+and the estimates' linear evaluations are all counted in ``polish_evaluations``.
+``final_ports``: the final polish is granwork.design.ports.polish_ports (the member's pair and the
+``final_ports - 1`` best pairs of the full screen, MD picks), in the same ``final_seconds``.
 """
 from __future__ import annotations
 
@@ -42,7 +59,8 @@ from granwork.errors import InputError
 
 WHICH = ("clades", "best")
 DEFAULTS = {"every": 10, "which": "clades", "count": 2, "iterations": 100, "hops": 0, "grid": 0.1,
-            "final": 0, "final_seconds": 120.0, "final_starts": 4, "final_hops": 200}
+            "final": 0, "final_seconds": 120.0, "final_starts": 4, "final_hops": 200, "ports": 1, "final_ports": 1}
+PORT_DRAWS = 3  # candidate pairs screened per extra pair polished
 
 
 def check_table(table: dict, where: str = "") -> dict:
@@ -53,7 +71,7 @@ def check_table(table: dict, where: str = "") -> dict:
     if extra:
         raise InputError(f"{where}polish.{extra[0]}", f"unknown key (allowed: {', '.join(sorted(DEFAULTS))})")
     out = {}
-    for key in ("every", "count", "iterations", "hops", "final", "final_starts", "final_hops"):
+    for key in ("every", "count", "iterations", "hops", "final", "final_starts", "final_hops", "ports", "final_ports"):
         if key in table:
             v = table[key]
             lo = 0 if key in ("hops", "final", "final_hops") else 1
@@ -128,14 +146,53 @@ def polished_children(evo) -> list:
             p = _Problem(ind.material, evo.model, evo.objectives, None, engine)
             offset = _offset(ind, evo.objectives, evo.model, p.linear_gains(ind.material.k, False)[0])
         rng = np.random.default_rng([evo.exp.seed, evo.generation, ind.id])
-        m, evals, _ = polish_linear(ind.material, evo.model, evo.objectives, offset, cfg["iterations"],
+        m, evals, v = polish_linear(ind.material, evo.model, evo.objectives, offset, cfg["iterations"],
                                     cfg["grid"] or None, cfg["hops"], rng, linear_engine=engine)
+        if cfg["ports"] > 1:
+            m, more = _port_moves(evo, ind, m, v, cfg, engine)
+            evals += more
         evo.counters["polish_evaluations"] = evo.counters.get("polish_evaluations", 0) + evals
         key = genome_key(m)
         if key not in seen:  # a fixed point (or a twin) adds nothing
             seen.add(key)
             children.append(evo._new(ind, m, ind.age))
     return children
+
+
+def _trusted_key(m, v: float, model, objectives, engine) -> tuple:
+    """(predicted contact opening beyond LINEAR_TRUST, polished worst error): the ranking of port moves."""
+    from granwork.design.ports import LINEAR_TRUST
+    from granwork.evaluation import evaluate
+    omegas = list(dict.fromkeys(o.drive(m.omega, model.omega) for o in objectives))
+    ev = evaluate(m, model, omegas, engine)
+    est = max(ev.error_estimate.values()) if ev.ok and ev.error_estimate else np.inf
+    return (bool(est > LINEAR_TRUST), v)
+
+
+def _port_moves(evo, ind, m_own, v_own: float, cfg: dict, engine):
+    """The member's polished genome ``m_own`` (worst error ``v_own``) against ``ports - 1`` other
+    input pairs polished the same way (module docstring): (the best genome, linear evaluations)."""
+    from granwork.design import ports as P
+    from granwork.design.multistart import polish_linear
+    mat = ind.material
+    sym = P.symmetric_inputs(evo.objectives, mat.phase if mat.phase is not None else evo.model.phase)
+    own = (mat.input1, mat.input2)
+    pool = [p for p in P.candidate_pairs(mat, sym) if not P.same_pair(p, own, sym)]
+    rng = np.random.default_rng([evo.exp.seed, evo.generation, ind.id, 1])
+    extra = cfg["ports"] - 1
+    draws = [pool[i] for i in sorted(rng.choice(len(pool), size=min(len(pool), PORT_DRAWS * extra), replace=False))]
+    rows, info = P.screen(mat, evo.model, evo.objectives, draws, linear_engine=engine)
+    evals = info["linear_runs"] + 1
+    best_key, best = _trusted_key(m_own, v_own, evo.model, evo.objectives, engine), m_own
+    for row in rows[:extra]:
+        start = mat.with_(input1=row.pair[0], input2=row.pair[1])
+        m, e, v = polish_linear(start, evo.model, evo.objectives, None, cfg["iterations"], cfg["grid"] or None,
+                                cfg["hops"], rng, linear_engine=engine)
+        key = _trusted_key(m, v, evo.model, evo.objectives, engine)
+        evals += e + 1
+        if key < best_key:
+            best_key, best = key, m
+    return best, evals
 
 
 def final_children(evo) -> list:
@@ -150,9 +207,14 @@ def final_children(evo) -> list:
     from granwork.evolution.afpo import genome_key
     children, seen = [], {genome_key(i.material) for i in evo.population}
     for ind in choose(evo.population, cfg["final"], cfg["which"]):
-        res = polish_multistart(ind.material, evo.model, evo.objectives, starts=cfg["final_starts"],
-                                hops=cfg["final_hops"], seed=[evo.exp.seed, evo.generation, ind.id],
-                                max_seconds=cfg["final_seconds"])
+        kw = dict(starts=cfg["final_starts"], hops=cfg["final_hops"], seed=[evo.exp.seed, evo.generation, ind.id],
+                  max_seconds=cfg["final_seconds"])
+        if cfg["final_ports"] > 1:
+            from granwork.design.ports import polish_ports
+            res = polish_ports(ind.material, evo.model, evo.objectives, cfg["final_ports"], **kw)
+            evo.folder.log(f"final polish of {ind.id}: ports {res.ports['polished']}, winner {res.ports['winner']}")
+        else:
+            res = polish_multistart(ind.material, evo.model, evo.objectives, **kw)
         # the search stops at its stop value, after all its descents, or at the time bound
         timed_out = len(res.trace) < cfg["final_starts"] + cfg["final_hops"] and res.trace[-1]["best"] >= STOP
         evo.folder.log(f"final polish of {ind.id}: MD F {res.before['md'].key[0]:.2f} -> {res.after['md'].key[0]:.2f}"
