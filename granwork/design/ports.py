@@ -13,7 +13,7 @@ otherwise) descends ``steps`` SLP iterations from each start (the material's sti
 linear gains only, no MD offset (the offset is a property of one pair). The proxy of a pair is its
 best worst gain error V over the starts, plus ``max(0, e - LINEAR_TRUST)`` where e is the linear
 engine's own error estimate at that point (the predicted contact opening: beyond it MD departs
-from the linear gains, granwork.evolution.loop.LINEAR_TRUST). Ties go to the pair, so a seed gives
+from the linear gains, granwork.measure.errors.LINEAR_TRUST). Ties go to the pair, so a seed gives
 one ranking on every machine.
 """
 from __future__ import annotations
@@ -26,12 +26,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from granwork.errors import InputError
+from granwork.measure.errors import LINEAR_TRUST
 from granwork.measure.score import GATES
 from granwork.system.material import K_MAX, K_MIN, Material
 from granwork.system.model import Model
 
 SCREEN_STEPS = 10  # SLP iterations per start in the screen (measured: README, issue 10)
-LINEAR_TRUST = 0.02  # as granwork.evolution.loop.LINEAR_TRUST: the estimate beyond which MD departs
 
 
 @dataclass(frozen=True)

@@ -37,15 +37,11 @@ from granwork.measure import objectives as objmod
 from granwork.evolution.experiment import Experiment
 from granwork.system.material import Material, from_dict
 from granwork.evolution.parallel import Task
+from granwork.measure.errors import LINEAR_TRUST  # auto: a linear result estimated above it goes to MD
 from granwork.evolution.runstore import Durability, RunFolder, append_generations, dumps, init_results, rebuild_results
 
 CONFIRM_ENGINE = "lammps"
 SCREEN_ENGINE = "linear"
-# auto: a linear result whose error estimate (granwork.measure.errors.linear_estimate, from the
-# predicted contact opening) is above this goes straight to MD. 0.02 is a drive at about 0.8 of
-# the amplitude at which a contact first opens: beyond it the linear gains drift from MD by up
-# to 1.2 (ratio - 0.8), measured on the tuning materials of the accuracy study.
-LINEAR_TRUST = 0.02
 # run.h5 is appended once this many rows are waiting or this long after the last append (and at
 # the end): population 50 on the linear engine (~30 ms a generation) every 10 generations, an MD
 # run or a population of 500 and up every generation

@@ -161,7 +161,7 @@ def polished_children(evo) -> list:
 
 def _trusted_key(m, v: float, model, objectives, engine) -> tuple:
     """(predicted contact opening beyond LINEAR_TRUST, polished worst error): the ranking of port moves."""
-    from granwork.design.ports import LINEAR_TRUST
+    from granwork.measure.errors import LINEAR_TRUST
     from granwork.evaluation import evaluate
     omegas = list(dict.fromkeys(o.drive(m.omega, model.omega) for o in objectives))
     ev = evaluate(m, model, omegas, engine)

@@ -135,6 +135,13 @@ def md_estimate(dev: float, drift: float, settle: float, rate: float, omega: flo
             + timestep(dev, omega, dt, corrected, linear_part, scheme) + spectral_gap + FLOOR)
 
 
+# A linear result whose estimate is above this is not trusted (engine auto sends it to MD; the port
+# screen and the memetic port moves rank it after every trusted one). 0.02 is a drive at about 0.8
+# of the amplitude at which a contact first opens: beyond it the linear gains drift from MD by up
+# to 1.2 (ratio - 0.8), measured on the tuning materials of the accuracy study.
+LINEAR_TRUST = 0.02
+
+
 def linear_estimate(opening_ratio: float) -> float:
     """The linear engine's error estimate from A / A_open (the drive against the amplitude at which
     the linear response first opens a contact, ``granwork.linear.packing.opening_amplitude``).
