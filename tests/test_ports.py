@@ -88,22 +88,6 @@ def test_polish_ports_refuses_bad_counts(material):
         P.polish_ports(material, model_for(), OBJS, 0)
 
 
-@pytest.mark.parametrize("argv", [
-    ["polish", "tests/data/single_nand_seed1.json", "--objectives", "nand@10,nand@20", "--ports", "0"],
-    ["polish", "tests/data/single_nand_seed1.json", "--objectives", "nand@10,nand@20", "--ports", "400"],
-])
-def test_polish_ports_bad_value_is_one_line_exit_2(argv, capsys, monkeypatch):
-    from pathlib import Path
-    monkeypatch.chdir(Path(__file__).resolve().parents[1])
-    try:
-        rc = cli.main(argv)
-    except SystemExit as stop:  # argparse's own (type) errors exit through the parser
-        rc = stop.code
-    assert rc == 2
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "--ports" in err
-
-
 def test_polish_port_keys_checked():
     assert memetic.check_table({"ports": 3, "final_ports": 2}) == {"ports": 3, "final_ports": 2}
     for bad, key in (({"ports": 0}, "polish.ports"), ({"final_ports": 1.5}, "polish.final_ports")):

@@ -1,20 +1,13 @@
 """Interleaved A/B of the orbit start's own work (no LAMMPS): orbit.initial_states(full scene, opening) +
 orbit.correction, main's modules against the branch's, per material of the truths sets; medians of R."""
-import importlib.util, json, os, sys, time
+import json, sys, time
 import numpy as np
 import granwork.linear.orbit as orbit_br
 from granwork.linear.engine import LinearEngine
 from granwork.system.material import from_dict
 from granwork.system.model import model_for
 from granwork.system.drive import full_scene
-PREV = os.environ.get("PREVIOUS") or sys.exit("set PREVIOUS to a checkout of the code to compare against (its granwork/linear/orbit.py and harmonic.py)")
-def load(name, path):
-    spec = importlib.util.spec_from_file_location(name, path)
-    mod = importlib.util.module_from_spec(spec); sys.modules[name] = mod; spec.loader.exec_module(mod); return mod
-hb_main = load("hb_main", os.path.join(PREV, "granwork/linear/harmonic.py"))
-src = open(os.path.join(PREV, "granwork/linear/orbit.py")).read().replace("from granwork.linear import discrete, harmonic, packing as linear",
-                                                                 "from granwork.linear import discrete, packing as linear\nimport hb_main as harmonic")
-orbit_main = type(sys)("orbit_main"); sys.modules["orbit_main"] = orbit_main; exec(compile(src, "orbit_main", "exec"), orbit_main.__dict__)
+from _previous import orbit_main  # the PREVIOUS checkout's orbit modules
 R = int(sys.argv[1]) if len(sys.argv) > 1 else 5
 db = json.load(open("docs/studies/harmonic_balance/truths.json"))
 OM = [10.0, 20.0]

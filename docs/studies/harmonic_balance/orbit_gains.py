@@ -2,7 +2,6 @@
 KIND hb: harmonic-balance gains (continuous) vs truth, H in 4 8 12
 KIND md: MD accurate with today's start vs the orbit start (settles 2, 4, 8)"""
 import json, sys, time
-from dataclasses import replace
 import numpy as np
 from granwork.system.material import from_dict
 from granwork.system.model import model_for

@@ -1,26 +1,13 @@
-"""Population A/B (bench.speed.random_materials seed 0, 50): off / main opening / branch opening, interleaved.
-Interleaved A/B in one process: main's orbit/harmonic modules against the branch's, accurate preset
-(orbit_start opening) and orbit_start off, omega 10 and 20 in one evaluation, R repeats, medians per material.
-python ab_main.py [R] [sets]"""
-import importlib.util, json, os, sys, time
+"""Population A/B in one process (bench.speed.random_materials seed 0, 50 materials): orbit_start off,
+the PREVIOUS checkout's orbit start (opening) and the current one, interleaved; mean ms per material.
+python population_ab.py OMEGAS (e.g. 10 or 10,20)"""
+import sys, time
 import numpy as np
-import granwork.linear as gl
 import granwork.linear.orbit as orbit_br
-import granwork.md.engine as mde
-from granwork.system.material import from_dict
 from granwork.system.model import model_for
 from granwork.evaluation import evaluate, make_engine
 
-PREV = os.environ.get("PREVIOUS") or sys.exit("set PREVIOUS to a checkout of the code to compare against (its granwork/linear/orbit.py and harmonic.py)")
-def load(name, path):
-    spec = importlib.util.spec_from_file_location(name, path)
-    mod = importlib.util.module_from_spec(spec); sys.modules[name] = mod; spec.loader.exec_module(mod); return mod
-hb_main = load("hb_main", os.path.join(PREV, "granwork/linear/harmonic.py"))
-src = open(os.path.join(PREV, "granwork/linear/orbit.py")).read().replace("from granwork.linear import discrete, harmonic, packing as linear",
-                                                                 "from granwork.linear import discrete, packing as linear\nimport hb_main as harmonic")
-orbit_main = type(sys)("orbit_main"); sys.modules["orbit_main"] = orbit_main; exec(compile(src, "orbit_main", "exec"), orbit_main.__dict__)
-def use(mod):
-    gl.orbit = mod; mde.orbit = mod; mod._CACHE.clear()
+from _previous import orbit_main, use  # the PREVIOUS checkout's orbit modules
 from granwork.bench import speed as bench
 OM = [float(w) for w in sys.argv[1].split(",")]
 mats = bench.random_materials(50, np.random.default_rng(0))

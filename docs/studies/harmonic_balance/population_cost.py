@@ -4,7 +4,7 @@ import sys, time
 import numpy as np
 from granwork.bench import speed as bench
 from granwork.system.model import model_for
-from granwork.evaluation import evaluate, make_engine, run_scene
+from granwork.evaluation import evaluate, make_engine
 from granwork.system.drive import full_scene
 OM = [float(w) for w in sys.argv[1].split(",")]
 mats = bench.random_materials(50, np.random.default_rng(0))

@@ -9,7 +9,6 @@ from granwork.md.engine import LammpsEngine
 from granwork.linear.engine import LinearEngine
 from granwork.evaluation import engine_gains
 from granwork.system.model import model_for
-from granwork.system.material import from_dict
 
 PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), "truths.json")
 OM = [10.0, 20.0]
