@@ -184,16 +184,21 @@ def test_sigkill_at_random_moments_then_resume_is_identical(reference, tmp_path)
     final = (reference / "journal.jsonl").stat().st_size
     for _ in range(40):
         args = ["--resume", "run"] if gen >= 0 else SMALL + ["--out", "run"]
+        started = time.time_ns()
         p = subprocess.Popen([sys.executable, "-m", "granwork.cli", "evolve", *args], cwd=tmp_path, env=env,
                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         # kill when the journal has grown past a random fraction of its final size, a random few
         # milliseconds later: anywhere in evaluation, journal, run.h5 append or checkpoint
         journal = run / "journal.jsonl"
-        now = journal.stat().st_size if gen >= 0 else 0
+        # what the resume keeps of the journal (its checkpoint's prefix): a line written after the
+        # last checkpoint is truncated, so measuring from the file's end could aim every later kill
+        # at the moment the process starts, before it has done anything
+        now = json.loads((run / "checkpoint.json").read_text())["journal_bytes"] if gen >= 0 else 0
         # at most 40% of what is left, so that several kills land before the run can finish
         target = now + rng.uniform(0.0, 0.4) * (final - now)
         while p.poll() is None:
-            if journal.exists() and journal.stat().st_size >= target:
+            # this process's own journal (a resume first truncates what the last one left)
+            if journal.exists() and (st := journal.stat()).st_mtime_ns > started and st.st_size >= target:
                 break
             time.sleep(0.002)
         time.sleep(rng.uniform(0.0, 0.08))
