@@ -215,3 +215,22 @@ def test_fill_objectives_two_objectives_and_tiebreak():
     ids = np.arange(5)
     assert select(ages, objs, ids, 4, fill="objectives").keep == [0, 1, 2, 4]
     assert select(ages, objs, ids, 4, tiebreak=raw, fill="objectives").keep == [0, 1, 3, 4]
+
+
+def test_mutation_stream_is_pinned():
+    # the genomes a seed gives are the record of every run in the README: a faster mutation must
+    # draw the same numbers (sha256 of 2 x 3000 mutated genomes' keys, made before rng.choice of a
+    # port was replaced by the integer draw it makes)
+    import hashlib
+
+    from granwork.evolution.afpo import genome_key
+    h = hashlib.sha256()
+    for space in (GenomeSpace(), GenomeSpace(evolve_omega=True, evolve_phase=True, evolve_output=True,
+                                             omega_range=(5.0, 25.0))):
+        rng = np.random.default_rng(11)
+        m = random_genome(space, rng)
+        for _ in range(3000):
+            m = mutate(m, space, rng)
+            h.update(genome_key(m).encode())
+        h.update(str(rng.random()).encode())
+    assert h.hexdigest() == "0010977c09969ace96f866393b59bb7b1f9ac68b5d59acd497b52395637425d1"

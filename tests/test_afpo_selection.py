@@ -190,3 +190,12 @@ def test_bad_input_refused():
     with pytest.raises(ValueError):
         fronts(np.array([[0.0], [1.0]]), np.array([3, 3]))
     assert fronts(np.zeros((0, 2)), np.zeros(0, int)) == []
+
+
+@pytest.mark.parametrize("k", [1, 2, 3])
+def test_pareto_front_is_the_first_front_of_large_pools(k):
+    # more distinct vectors than one block of dominance rows (afpo._BLOCK), many exact ties
+    rng = np.random.default_rng(7 + k)
+    objs = np.round(rng.uniform(0, 1, (1500, k)), 2)
+    ids = rng.permutation(5000)[:1500]
+    assert pareto_front(objs, ids) == fronts(objs, ids)[0]

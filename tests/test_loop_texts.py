@@ -188,3 +188,10 @@ def test_durability_writes_in_order_and_hands_errors_to_the_master(tmp_path):
     d.close()
     assert json.loads(folder.checkpoint_path.read_text()) == {"generation": 6}
     assert d._thread is None
+
+
+def test_remembered_stiffness_texts_keep_types_and_signs_apart():
+    # 2 == 2.0 and 0.0 == -0.0 are one dict key each, but json writes them differently
+    for values in ([2.0] * 30, [2] * 30, [0.0] * 15 + [-0.0] * 15, [-0.0] * 15 + [0.0] * 15, [2.0] * 29 + [2]):
+        m = Material(tuple(values), 0, 1)
+        assert material_texts(m) == plain_texts(m)

@@ -367,3 +367,18 @@ def test_resume_on_a_full_disk_is_refused_untouched(reference, tmp_path):
                check=False)
     assert p.returncode == 2 and "--resume" in p.stderr and "full" in p.stderr
     assert {p.name: p.read_bytes() for p in (tmp_path / "run").iterdir()} == before
+
+
+def test_a_tasks_material_object_stays_in_the_master_and_changes_nothing():
+    import pickle
+
+    from granwork.evolution.parallel import evaluate_tasks
+    from granwork.system.material import from_dict
+    from granwork.system.model import model_for
+    d = {"stiffness": [1.0 + 0.3 * i for i in range(30)], "input1": 7, "input2": 20, "rows": 5, "cols": 6}
+    model = model_for("accurate").to_dict()
+    plain = Task(d, model, (10.0, 20.0), "linear")
+    built = Task(d, model, (10.0, 20.0), "linear", from_dict(d))
+    assert pickle.loads(pickle.dumps(built)).built is None  # a worker makes its own from the dict
+    a, b = evaluate_tasks([plain, plain]), evaluate_tasks([built, built])
+    assert [r["gains"] for r in a] == [r["gains"] for r in b] and a[0]["status"] == "ok"

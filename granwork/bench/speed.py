@@ -274,7 +274,7 @@ LOOP_PARTS = (("selection", "_select"), ("scoring", "_score_all"), ("journal", "
               ("run.h5", "_append_results"), ("checkpoint", "state_json"))
 
 
-def loop(populations=LOOP_POPULATIONS, objectives=LOOP_OBJECTIVES, generations: int = 5, seed: int = 0,
+def loop(populations=LOOP_POPULATIONS, objectives=LOOP_OBJECTIVES, generations: int = 20, seed: int = 0,
          fitness: str = "rounded", fill: str = "fronts") -> list[dict]:
     """The master's time per generation (mutation, selection, scoring, journal, run.h5 append,
     checkpoint) against population size and number of objectives, synthetic evaluations.
@@ -345,6 +345,13 @@ def loop(populations=LOOP_POPULATIONS, objectives=LOOP_OBJECTIVES, generations: 
                     master.append(time.perf_counter() - t0 - inside)
                     cpu.append(time.process_time() - c0 - inside)
                     parts.append(dict(evo.parts))
+                # the run.h5 rows still waiting (loop.H5_BATCH_SECONDS) are the last generation's
+                # cost: a run writes them at its end, so the mean over generations counts them
+                t0, c0 = time.perf_counter(), time.process_time()
+                evo._write_results()
+                master[-1] += time.perf_counter() - t0
+                cpu[-1] += time.process_time() - c0
+                parts[-1]["run.h5"] += time.process_time() - c0
                 evo.flush()
             m = np.array(master)
             # means: what a long run pays per generation (the median hides a dear one)

@@ -36,8 +36,8 @@ def add_parser(sub):
                     help=f"population sizes (default {' '.join(map(str, bench.LOOP_POPULATIONS))})")
     lp.add_argument("--objectives", type=positive_int("--objectives", 1), nargs="+", default=None,
                     choices=range(1, 4), metavar="K", help="numbers of objectives, 1 to 3 (default 1 2 3)")
-    lp.add_argument("--generations", type=positive_int("--generations", 2), default=5,
-                    help="generations timed per configuration (default 5)")
+    lp.add_argument("--generations", type=positive_int("--generations", 2), default=20,
+                    help="generations timed per configuration (default 20)")
     lp.add_argument("--fitness", choices=["rounded", "tiebreak", "unrounded"], default="rounded",
                     help="[selection] fitness (default rounded)")
     lp.add_argument("--fill", choices=["fronts", "objectives"], default="fronts",

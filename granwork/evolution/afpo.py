@@ -152,7 +152,8 @@ def mutate(m: Material, space: GenomeSpace, rng: np.random.Generator) -> Materia
             if not allowed:  # a lattice too small to move the port: change a stiffness instead
                 _mutate_stiffness(k, space, rng)
             else:
-                new = int(rng.choice(allowed))
+                # rng.choice(allowed) draws exactly this (the same stream), without making an array
+                new = allowed[int(rng.integers(0, len(allowed)))]
                 assert new != current
                 if gene == "input1":
                     in1 = new
@@ -175,9 +176,8 @@ def mutate(m: Material, space: GenomeSpace, rng: np.random.Generator) -> Materia
                 if p != phase:
                     phase = p
                     break
-    child = _make(space, k, in1, in2, out, omega, phase)
-    assert child != m, "a mutation must change the genome"
-    return child
+    # every branch above changes its gene (tests/test_afpo.py checks that a mutation changes one)
+    return _make(space, k, in1, in2, out, omega, phase)
 
 
 _KEY_ENCODER = json.JSONEncoder(sort_keys=True, separators=(",", ":"))  # made once: see runstore.dumps
@@ -447,8 +447,27 @@ def select(ages: np.ndarray, objectives: np.ndarray, ids: np.ndarray, size: int,
 
 
 def pareto_front(objectives: np.ndarray, ids: np.ndarray) -> list[int]:
-    """Row indices non-dominated on the objectives alone (no age), ties to the lower id."""
-    return fronts(np.asarray(objectives, dtype=float), np.asarray(ids))[0]
+    """Row indices non-dominated on the objectives alone (no age), ties to the lower id: ``fronts(...)[0]``,
+    sorted by id, without the later fronts (the loop asks for it every generation)."""
+    vectors = np.asarray(objectives, dtype=float) + 0.0
+    if vectors.ndim == 1:
+        vectors = vectors[:, None]
+    ids = np.asarray(ids)
+    _check(vectors, ids)
+    if len(vectors) == 0:
+        return []
+    w, cls = _classes(vectors)
+    dominated = np.zeros(len(w), dtype=bool)
+    for a in range(0, len(w), _BLOCK):
+        lo, blk = _dominance_rows(w, np.arange(a, min(len(w), a + _BLOCK)))
+        dominated[lo:] |= blk.any(axis=0)
+    # of equal vectors only the lowest id is not dominated (``dominates`` without tiebreak)
+    order = np.lexsort((ids, cls))
+    c = cls[order]
+    first = np.ones(len(c), dtype=bool)
+    first[1:] = c[1:] != c[:-1]
+    rows = order[first & ~dominated[c]]
+    return rows[np.argsort(ids[rows], kind="stable")].tolist()
 
 
 def knee(objectives: np.ndarray) -> int:

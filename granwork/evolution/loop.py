@@ -25,6 +25,7 @@ import math
 import signal
 import sys
 import time
+from itertools import chain
 from dataclasses import dataclass, field
 from importlib import metadata
 from json.encoder import encode_basestring_ascii
@@ -42,10 +43,11 @@ from granwork.evolution.runstore import Durability, RunFolder, append_generation
 
 CONFIRM_ENGINE = "lammps"
 SCREEN_ENGINE = "linear"
-# run.h5 is appended once this many rows are waiting or this long after the last append (and at
-# the end): population 50 on the linear engine (~30 ms a generation) every 10 generations, an MD
-# run or a population of 500 and up every generation
-H5_BATCH_ROWS = 500
+# run.h5 is appended once this long after the last append (and at the end, and on Ctrl-C or
+# SIGTERM), or once this many rows wait (a memory bound, ~10 MB of columns for 5 x 6 disks): an
+# append costs about the same for one generation as for twenty (per dataset written), so a linear
+# run at population 50 (~50 ms a generation) appends every ~20 generations, an MD run every one
+H5_BATCH_ROWS = 20000
 H5_BATCH_SECONDS = 1.0
 
 
@@ -141,14 +143,18 @@ def _tail_text(r: dict, objectives: np.ndarray, gains: np.ndarray) -> str:
     """``dumps`` of the record's entries status ... error_estimate, without the braces, written
     directly (json writes a float as ``float.__repr__``, NaN gains as null)."""
     obj = objectives.tolist()
+    flat = gains.tolist()
     est = r.get("error_estimate")
-    if not (all(map(math.isfinite, obj)) and not np.isinf(gains).any() and (est is None or (type(est) is float and math.isfinite(est)))
+    # python's checks on the few numbers: numpy's isinf/isnan cost more on arrays this small
+    values = list(chain.from_iterable(flat))
+    finite = all(map(math.isfinite, values))
+    if not (all(map(math.isfinite, obj)) and (finite or not any(map(math.isinf, values)))
+            and (est is None or (type(est) is float and math.isfinite(est)))
             and all(type(r[key]) is str or r[key] is None for key in ("status", "reason", "engine"))):
-        g = [[None if math.isnan(v) else v for v in row] for row in gains.tolist()]
+        g = [[None if math.isnan(v) else v for v in row] for row in flat]
         return dumps({"status": r["status"], "reason": r["reason"], "engine": r["engine"],
                       "objectives": obj, "gains": g, "error_estimate": est})[1:-1]
-    flat = gains.tolist()
-    if np.isnan(gains).any():
+    if not finite:  # NaN gains (no inf: above), json's null
         rows = ",".join("[" + ",".join("null" if v != v else float.__repr__(v) for v in row) + "]" for row in flat)
     else:
         rows = "[" + "],[".join(",".join(map(float.__repr__, row)) for row in flat) + "]"
@@ -161,14 +167,30 @@ def _json_str(v: str | None) -> str:
     return "null" if v is None else encode_basestring_ascii(v)
 
 
+class _FloatTexts(dict):
+    """``float.__repr__`` of stiffnesses, remembered: a run's genomes share few values (the 0.1
+    grid has 91; a child keeps all but one of its parent's), and a lookup costs a quarter of a
+    repr. Positive floats only (0.0 and -0.0 are one key with two texts); bounded."""
+    LIMIT = 1 << 16
+
+    def __missing__(self, v: float) -> str:
+        text = float.__repr__(v)
+        if v > 0.0 and len(self) < self.LIMIT:
+            self[v] = text
+        return text
+
+
+_FLOAT_TEXT = _FloatTexts()
+
+
 def material_texts(m: Material) -> tuple[str, str, str]:
     """``dumps(m.to_dict())``, ``dumps(m.to_dict() | {"rows": m.rows, "cols": m.cols})`` and
     ``afpo.genome_key(m)``, the same texts, with the stiffnesses encoded once (they are most of
     each; ``float.__repr__`` is how json writes a float)."""
     try:
-        if m.scoring is not None:
+        if m.scoring is not None or set(map(type, m.stiffness)) != {float}:
             raise TypeError
-        k = ",".join(map(float.__repr__, m.stiffness))
+        k = ",".join(map(_FLOAT_TEXT.__getitem__, m.stiffness))
         opt = [(name, dumps(v)) for name in ("source", "output", "omega", "phase")
                if (v := getattr(m, name)) is not None]
         ports = f'"input1":{int.__repr__(m.input1)},"input2":{int.__repr__(m.input2)}'
@@ -436,7 +458,7 @@ class Evolution:
                 w_m = ind.material.omega
                 if w_m not in drives:
                     drives[w_m] = tuple(objmod.drive_frequencies(self.objectives, w_m, self.model.omega))
-                todo[key] = Task(ind.material_dict(), model, drives[w_m], engine)
+                todo[key] = Task(ind.material_dict(), model, drives[w_m], engine, ind.material)
         fresh = {}
         if todo:
             self.folder.on_event("evaluating", self.generation)
@@ -603,10 +625,15 @@ class Evolution:
         }
         return cols, np.array([round(i.seconds, 6) for i in pool], dtype=float)
 
+    @functools.cached_property
+    def _experiment_dict(self) -> dict:
+        """``exp.to_dict()`` (a frozen dataclass: asdict once, not every checkpoint); read only."""
+        return self.exp.to_dict()
+
     def _state_parts(self) -> tuple[dict, dict]:
         """The checkpoint's entries before and after ``population``."""
         from granwork.evolution.runstore import FORMAT, FORMAT_VERSION
-        head = {"format": FORMAT, "version": FORMAT_VERSION, "experiment": self.exp.to_dict(),
+        head = {"format": FORMAT, "version": FORMAT_VERSION, "experiment": self._experiment_dict,
                 "generation": self.generation, "next_id": self.next_id,
                 "rng": self.rng.bit_generator.state, "counters": self.counters,
                 "journal_bytes": self.journal_bytes,

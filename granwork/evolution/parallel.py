@@ -14,7 +14,7 @@ import signal
 import time
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 _ENGINES: dict = {}
 TIMEOUT_ENV = "GRANWORK_TASK_TIMEOUT"
@@ -46,6 +46,13 @@ class Task:
     model: dict  # Model.to_dict()
     omegas: tuple[float, ...]
     engine: str  # "lammps" | "linear"
+    # the Material the master already holds (the loop's own, valid), so a serial run does not
+    # validate it again from the dictionary (35 us, 5% of a linear evaluation); not sent to
+    # other processes, which make it from ``material``
+    built: object = field(default=None, compare=False, repr=False)
+
+    def __getstate__(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k != "built"}
 
 
 def evaluate_task(task: Task, engine=None, material=None, model=None) -> dict:
@@ -63,7 +70,7 @@ def evaluate_task(task: Task, engine=None, material=None, model=None) -> dict:
     t0 = time.perf_counter()
     try:
         eng = engine if engine is not None else _engine(task.engine)
-        m = from_dict(task.material) if material is None else material
+        m = material if material is not None else task.built if task.built is not None else from_dict(task.material)
         ev = evaluate(m, Model(**task.model) if model is None else model, list(task.omegas), engine=eng)
         name = getattr(ev, "engine", None) or getattr(eng, "name", task.engine)
         gains = {w: [float(v) for v in g] for w, g in ev.gains.items()} if ev.ok else None
@@ -89,7 +96,7 @@ def evaluate_tasks(tasks, engine=None) -> list[dict]:
     from granwork.system.material import from_dict
     from granwork.system.model import Model
     try:  # made once here for the prefetch and the evaluations alike
-        mats = [from_dict(t.material) for t in tasks]
+        mats = [from_dict(t.material) if t.built is None else t.built for t in tasks]
         made: dict = {}  # a batch shares one model dict (loop._run_tasks)
         models = [made.setdefault(id(t.model), Model(**t.model)) for t in tasks]
     except Exception:  # noqa: BLE001 - a bad task: evaluate_task reports it as failed, one by one
