@@ -3,7 +3,7 @@
 ``runs/NAME/``::
 
     run.h5           results (layout below), appended after every generation, or every few
-                     where generations are quick (granwork.evolution.loop.H5_BATCH_ROWS)
+                     where generations are quick (granwork.evolution.loop.H5_BATCH_SECONDS)
     checkpoint.json  the state to continue from: population, RNG state, counters, journal length
     journal.jsonl    one JSON line per generation with every candidate (the source of run.h5 and
                      of the evaluation cache); only its first ``journal_bytes`` bytes are valid
@@ -519,6 +519,12 @@ def _columns(gen: dict, k: int, n: int) -> dict[str, np.ndarray]:
 # (population 50, 500 generations: about 15 MB uncompressed), so only columns created with at least
 # this many rows (population 1,000 and up, or a rebuild's many generations) are compressed.
 COMPRESS_ROWS = 1000
+# Of those, the columns that compress: stiffness (on the 0.1 grid, or a parent's values) and the
+# rounded objectives. The gains are float noise to gzip (a 1.5% smaller file for a third of the
+# append's time) and the byte shuffle made the file larger here. Population 2,000, 10 generations
+# (synthetic gains): stiffness, gains, objectives with shuffle 37 ms a generation, 11.1 MB;
+# stiffness and objectives without 13-16 ms, 9.9-10.4 MB; nothing compressed 11 ms, 18.4 MB.
+COMPRESSED = ("stiffness", "objectives")
 
 
 def _append(group, name: str, values: np.ndarray) -> int:
@@ -530,10 +536,10 @@ def _append(group, name: str, values: np.ndarray) -> int:
         kwargs = {}
         if values.dtype == object:
             kwargs["dtype"] = h5py.string_dtype()
-        if values.ndim > 1 and len(values) >= COMPRESS_ROWS:
+        if values.ndim > 1 and len(values) >= COMPRESS_ROWS and name in COMPRESSED:
             # level 1: at population 2000 the default level (4) costs 40 ms a generation, level 1
             # 3 times less, for a file 3% larger (measured; readers see no difference)
-            kwargs.update(compression="gzip", compression_opts=1, shuffle=True)
+            kwargs.update(compression="gzip", compression_opts=1)
         chunk = (max(256, len(values)),) + values.shape[1:]
         group.create_dataset(name, data=values, maxshape=(None,) + values.shape[1:], chunks=chunk, **kwargs)
         return 0
