@@ -173,6 +173,9 @@ def test_memetic_run_counts_the_polish_and_is_reproducible(tmp_path):
     (["tolerance", "tests/data/single_nand_seed1.json", "--sigma", "0.05", "--plot", "x.txt"], "--plot"),
     (["polish", "tests/data/single_nand_seed1.json", "--objectives", "nand@10,nand@20", "--ports", "0"], "--ports"),
     (["polish", "tests/data/single_nand_seed1.json", "--objectives", "nand@10,nand@20", "--ports", "400"], "--ports"),
+    (["polish", "tests/data/single_nand_seed1.json", "--local", "--starts", "2"], "--starts"),
+    (["polish", "tests/data/single_nand_seed1.json", "--local", "--ports", "2"], "--ports"),
+    (["polish", "tests/data/single_nand_seed1.json", "--iterations", "3"], "--iterations"),
 ])
 def test_bad_input_is_one_line_exit_2(argv, field, capsys, monkeypatch):
     from pathlib import Path

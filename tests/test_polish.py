@@ -87,7 +87,7 @@ def test_cli_json_md_first_and_out(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(Path(__file__).resolve().parents[1])
     out = tmp_path / "polished.json"
     png = tmp_path / "convergence.png"
-    assert cli.main(["polish", SEED1, "--rounds", "1", "--iterations", "3", "--json", "--out", str(out),
+    assert cli.main(["polish", SEED1, "--local", "--rounds", "1", "--iterations", "3", "--json", "--out", str(out),
                      "--plot", str(png)]) == 0
     assert png.stat().st_size > 1000  # the convergence figure
     d = json.loads(capsys.readouterr().out)
@@ -100,3 +100,14 @@ def test_cli_json_md_first_and_out(tmp_path, capsys, monkeypatch):
     assert written["model"]["engine"] == "lammps" and m.scoring is not None
     assert cli.main(["evaluate", str(out), "--json"]) == 0
     assert json.loads(capsys.readouterr().out.splitlines()[0])["fitness"] == written["fitness"]
+
+
+def test_cli_default_is_the_multistart_search(capsys, monkeypatch):
+    # the single local descent stops in the minimax corner (published seed 1 for NAND at 10 and 20:
+    # MD F 0.42, against 0.04-0.12 from the multistart): the command's default is the search
+    from pathlib import Path
+    monkeypatch.chdir(Path(__file__).resolve().parents[1])
+    assert cli.main(["polish", SEED1, "--max-seconds", "3", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["trace"] and d["trace"][0]["kind"] == "material"
+    assert d["md"]["after"]["F"] <= d["md"]["before"]["F"]

@@ -17,6 +17,7 @@ from granwork.commands.common import add_model_options, model_from_args, positiv
 
 EXAMPLES = """examples:
   granwork polish tests/data/single_nand_seed1.json --json
+  granwork polish tests/data/single_nand_seed1.json --local --json
   granwork polish best.json --objectives nand@10,nand@20 --grid 0.1 --out polished.json
   granwork polish best.json --objectives nand@10,nand@20 --starts 4 --seed 1 --grid 0.1
   granwork polish best.json --robust 0.05 --samples 8 --max-seconds 300
@@ -39,9 +40,12 @@ def add_parser(sub):
                    help="then a grid-aware search on this stiffness grid (the published genome: 0.1)")
     p.add_argument("--rounds", type=positive_int("--rounds"), default=12,
                    help="MD-checked rounds of the continuous polish (default 12)")
-    p.add_argument("--iterations", type=positive_int("--iterations"), default=8,
-                   help="SLSQP iterations per round, between MD refreshes of the offset (default 8)")
-    ms = p.add_argument_group("escaping corners (granwork.design.multistart: used when any of these is given)")
+    p.add_argument("--local", action="store_true",
+                   help="one local descent from the material alone (granwork.design.polish: MD-corrected "
+                        "SLSQP rounds, seconds) instead of the multistart search (the default)")
+    p.add_argument("--iterations", type=positive_int("--iterations"),
+                   help="with --local: SLSQP iterations per round, between MD refreshes of the offset (default 8)")
+    ms = p.add_argument_group("escaping corners (granwork.design.multistart, the default search)")
     ms.add_argument("--starts", type=positive_int("--starts"),
                     help="linear descents from the material and STARTS-1 random stiffness sets (default 4)")
     ms.add_argument("--hops", type=positive_int("--hops", 0),
@@ -138,6 +142,11 @@ def run(args) -> int:
     extra = {"starts": args.starts, "hops": args.hops, "perturb": args.perturb, "seed": args.seed,
              "robust": args.robust, "samples": args.samples, "max_seconds": args.max_seconds}
     given = {key: v for key, v in extra.items() if v is not None}
+    if args.local and (given or args.ports is not None):
+        flag = "--ports" if args.ports is not None else "--" + next(iter(given)).replace("_", "-")
+        raise InputError(flag, "is an option of the multistart search: leave out --local")
+    if args.iterations is not None and not args.local:
+        raise InputError("--iterations", "is the SLSQP iterations of --local: give --local too")
     if args.samples is not None and args.robust is None:
         raise InputError("--samples", "is the sample count of --robust: give --robust SIGMA too")
     if args.ports is not None:
@@ -148,11 +157,11 @@ def run(args) -> int:
             raise InputError("--ports", f"must be in [1, {most}] (the material's pair and the other candidate "
                                         f"pairs), got {args.ports}")
         res = ports.polish_ports(m, model, objectives, args.ports, rounds=args.rounds, grid=args.grid, **given)
-    elif given:
+    elif args.local:
+        res = polish(m, model, objectives, rounds=args.rounds, steps=args.iterations or 8, grid=args.grid)
+    else:
         from granwork.design.multistart import polish_multistart
         res = polish_multistart(m, model, objectives, rounds=args.rounds, grid=args.grid, **given)
-    else:
-        res = polish(m, model, objectives, rounds=args.rounds, steps=args.iterations, grid=args.grid)
     summary = _summary(res, labels)
     for key in ("improvements", "trace", "robust", "ports"):
         if hasattr(res, key):
