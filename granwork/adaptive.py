@@ -125,7 +125,7 @@ def md_estimates(m: Material, run: Run, raw: dict, corr: dict | None, lin: Linea
     except ValueError:
         wins = None
     orb = None
-    if model.warm_start and model.orbit_start != "off" and corr is not None and run.meta.get("orbit_start"):
+    if model.orbit_warm_start and corr is not None and run.meta.get("orbit_start"):
         from granwork.linear import orbit
         orb = orbit.correction(m, model, run.relaxed, ws, [m.output_index])  # the orbits are cached
     out = {}

@@ -54,7 +54,7 @@ def material_inputs(m, model, omegas) -> dict[str, str]:
         from granwork.linear.discrete import initial_states
         from granwork.linear.engine import LinearEngine
         relaxed = LinearEngine().relax(m, model).relaxed
-        if model.warm_start and model.orbit_start != "off":
+        if model.orbit_warm_start:
             # the MD engine's start, the nonlinear orbit where asked (granwork.linear.orbit)
             from granwork.linear import orbit
 

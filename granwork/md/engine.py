@@ -166,7 +166,7 @@ class LammpsEngine:
             part_traces, part_starts = self._drive_part(m, model, packing, part, list(tracked))
             traces += part_traces
             starts += part_starts
-        meta = {"orbit_start": starts} if model.warm_start and model.orbit_start != "off" else {}
+        meta = {"orbit_start": starts} if model.orbit_warm_start else {}
         return Run(packing, tuple(scene), list(tracked), traces, model, time.perf_counter() - t0, meta=meta)
 
     def _drive_part(self, m: Material, model: Model, packing: Packing, scene: Scene,

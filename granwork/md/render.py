@@ -396,7 +396,7 @@ def _header(m: Material, model: Model, what: str) -> str:
     if model.linear_correction:
         lines.append("# which adds the linear time-step correction G_linear - G_linear,discrete to the gains "
                      "the dumps show (--json prints md_gains and correction apart)")
-    if model.warm_start and model.orbit_start != "off":
+    if model.orbit_warm_start:
         lines.append("# The driven run starts on the periodic orbit of the discrete equations (harmonic balance, "
                      f"orbit_start {model.orbit_start}; the linear steady state where not asked for or unconverged)"
                      " (the set atom lines), not at rest")

@@ -73,7 +73,7 @@ def gain_parts(m: Material, run: Run, omegas=None) -> tuple[dict[float, np.ndarr
         out[w] = np.array(rows)
     if not (model.linear_correction and corrected):
         return out, None
-    if model.warm_start and model.orbit_start != "off" and not any(any(extras(item)) for item in run.scene):
+    if model.orbit_warm_start and not any(any(extras(item)) for item in run.scene):
         # the copies started on their nonlinear orbit get its nonlinear correction
         from granwork.linear import orbit
         return out, orbit.correction(m, model, run.relaxed, ws, run.tracked)[0]

@@ -159,6 +159,12 @@ class Model:
     def in_time_units(self) -> bool:
         return self.settle is not None
 
+    @property
+    def orbit_warm_start(self) -> bool:
+        """The MD start may be a copy's nonlinear periodic orbit (granwork.linear.orbit), so its gains
+        get that orbit's own time-step correction: the warm start with ``orbit_start`` on."""
+        return self.warm_start and self.orbit_start != "off"
+
     def resolve(self, lattice: Lattice) -> "Model":
         """This model counted in steps on ``lattice``: ``settle`` + ``record`` time units become
         ``round((settle + record) / dt) + 1`` samples with the first ``round(settle / dt)``
