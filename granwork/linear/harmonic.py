@@ -32,8 +32,7 @@ from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.sparse
-import scipy.sparse.linalg
+import scipy.linalg
 
 from granwork.linear import batch, packing as linear
 
@@ -295,6 +294,74 @@ def _at_rest_solve(inv: np.ndarray, r: np.ndarray) -> np.ndarray:
     return out
 
 
+def gmres_cases(apply, precondition, b: np.ndarray, rtol: float, restart: int = 60,
+                cycles: int = 20) -> np.ndarray:
+    """x ``[c, n]`` with ``A_i x_i = b_i`` for c independent systems (``b`` ``[c, n]``), each
+    to a true residual ``|b_i - A_i x_i| <= rtol |b_i|``: right-preconditioned GMRES, each
+    system in its own Krylov space, the products of all systems still iterating evaluated in
+    one call. ``apply(idx, V)`` and ``precondition(idx, V)`` map ``V`` ``[len(idx), n]`` for
+    the systems ``idx`` (ascending; the preconditioner M ~ A^-1 fixed). Classical Gram-Schmidt
+    twice (batched products instead of one per basis vector), Givens rotations per system."""
+    b = np.asarray(b, float)
+    c, n = b.shape
+    x = np.zeros((c, n))
+    goal = rtol * np.linalg.norm(b, axis=1)
+    r = b
+    m = min(restart, n)
+    for cycle in range(cycles):
+        if cycle:
+            r = b - apply(np.arange(c), x)
+        beta = np.linalg.norm(r, axis=1)
+        act = np.flatnonzero(beta > goal)
+        if not len(act):
+            break
+        V = np.zeros((c, m + 1, n))  # zeros: a system stopped early leaves its later rows unset
+        V[act, 0] = r[act] / beta[act, None]
+        rot = {i: [] for i in act}  # per system: its Givens rotations (cos, sin)
+        R = {i: np.zeros((m, m)) for i in act}  # the rotated Hessenberg matrix, upper triangular
+        g = {i: [float(beta[i])] for i in act}  # beta e1 rotated
+        size = np.zeros(c, int)  # Krylov dimension each system stopped at
+        for j in range(m):
+            W = apply(act, precondition(act, V[act, j]))
+            Vj = V[act, :j + 1]
+            h = np.matmul(Vj, W[:, :, None])[:, :, 0]
+            W -= np.matmul(h[:, None, :], Vj)[:, 0]
+            h2 = np.matmul(Vj, W[:, :, None])[:, :, 0]  # once more: CGS loses orthogonality, CGS2 not
+            W -= np.matmul(h2[:, None, :], Vj)[:, 0]
+            h += h2
+            hn = np.linalg.norm(W, axis=1)
+            V[act, j + 1] = W / np.where(hn > 0, hn, 1.0)[:, None]
+            keep = []
+            for a, i in enumerate(act):
+                col = h[a].tolist()
+                for k, (cs, sn) in enumerate(rot[i]):
+                    col[k], col[k + 1] = cs * col[k] + sn * col[k + 1], cs * col[k + 1] - sn * col[k]
+                last = float(hn[a])
+                mag = math.hypot(col[j], last)
+                cs, sn = (1.0, 0.0) if mag == 0 else (col[j] / mag, last / mag)
+                rot[i].append((cs, sn))
+                col[j] = mag
+                R[i][:j + 1, j] = col
+                gj = g[i][j]
+                g[i][j:] = [cs * gj, -sn * gj]
+                if abs(g[i][j + 1]) <= goal[i] or last <= 1e-14 * mag or j == m - 1:
+                    size[i] = j + 1
+                else:
+                    keep.append(a)
+            act = act[keep]
+            if not len(act):
+                break
+        idx = np.flatnonzero(size)
+        ys = np.zeros((len(idx), m))
+        for a, i in enumerate(idx):
+            k = size[i]
+            ys[a, :k] = scipy.linalg.solve_triangular(R[i][:k, :k], np.array(g[i][:k]))
+        x[idx] += precondition(idx, np.matmul(ys[:, None, :], V[idx, :m])[:, 0])
+        if np.all(size[idx] < m):  # every system reached its residual within one cycle
+            break
+    return x
+
+
 _PACKINGS: OrderedDict = OrderedDict()  # {packing: [_Forces, K_ff at rest, {c: inverses}]}, the last few
 
 
@@ -386,35 +453,44 @@ class _System:
         return inv[key]
 
     def steps(self, states, D, cs=None, rtol: float = GMRES_RTOL):
-        """The Newton steps ``[A, nf]`` of several cases from their states: one GMRES on the
-        block-diagonal system of all of them (one call's overhead instead of one per case), each
-        right-hand side scaled to unit norm so that each case is solved to GMRES_RTOL of its own.
-        ``D`` ``[b, A, A]``; ``cs`` ``[b, H+1]`` for the preconditioner (default: from D)."""
+        """The Newton steps ``[A, nf]`` of several cases from their states: :func:`gmres_cases`,
+        each case in its own Krylov space (one shared GMRES on the block-diagonal system took
+        the iterations of its hardest case, about twice the others') and its right-hand side
+        scaled to unit norm, solved to ``rtol`` of its own residual. ``D`` ``[b, A, A]``; ``cs``
+        ``[b, H+1]`` for the preconditioner (default: from D)."""
         b, A, N, nf = len(states), self.A, self.N, self.nf
         if cs is None:
             cs = np.concatenate([D[:, :1, 0], D[:, 1::2, 1::2].diagonal(axis1=1, axis2=2)
                                  + 1j * D[:, 1::2, 2::2].diagonal(axis1=1, axis2=2)], axis=1)
         # the samples' tangent stiffnesses as a stack of small dense matrices: measured faster
         # than a block-diagonal sparse matrix, whose assembly costs more than the products it saves
-        kffs = np.array([st[3] for st in states]).reshape(b * N, nf, nf)
+        kffs = np.array([st[3] for st in states])  # [b, N, nf, nf]
         E, Ew = self.E, self.Ew
         inv = self._inverse(cs)
 
-        def jv(v):
-            v = v.reshape(b, A, nf)
-            kv = np.matmul(kffs, np.matmul(E, v).reshape(b * N, nf, 1)).reshape(b, N, nf)
-            return (np.matmul(D, v) + np.matmul(Ew, kv)).ravel()
+        subset = {}
 
-        def precondition(r):
-            return _at_rest_solve(inv, r.reshape(b, A, nf)).ravel()
+        def of(idx):  # the cases' tangents, operators and inverses: copied once per subset
+            key = idx.tobytes()
+            if key not in subset:
+                whole = len(idx) == b
+                subset.clear()
+                subset[key] = (kffs if whole else kffs[idx]).reshape(-1, nf, nf), D if whole else D[idx], \
+                    inv if whole else inv[idx]
+            return subset[key]
 
-        size_ = b * A * nf
-        # dtype given: LinearOperator otherwise finds it by calling matvec once
-        J = scipy.sparse.linalg.LinearOperator((size_, size_), matvec=jv, dtype=float)
-        pre = scipy.sparse.linalg.LinearOperator((size_, size_), matvec=precondition, dtype=float)
+        def jv(idx, v):
+            k, d, _ = of(idx)
+            v = v.reshape(len(idx), A, nf)
+            kv = np.matmul(k, np.matmul(E, v).reshape(-1, nf, 1)).reshape(len(idx), N, nf)
+            return (np.matmul(d, v) + np.matmul(Ew, kv)).reshape(len(idx), -1)
+
+        def precondition(idx, r):
+            return _at_rest_solve(of(idx)[2], r.reshape(len(idx), A, nf)).reshape(len(idx), -1)
+
         scale = np.array([max(np.linalg.norm(st[0]), 1e-300) for st in states])
-        rhs = -np.concatenate([st[0].ravel() / sc for st, sc in zip(states, scale)])
-        step, _ = scipy.sparse.linalg.gmres(J, rhs, M=pre, rtol=rtol, atol=0.0, restart=60, maxiter=20)
+        rhs = -np.array([st[0].ravel() / sc for st, sc in zip(states, scale)])
+        step = gmres_cases(jv, precondition, rhs, rtol)
         return [st * sc for st, sc in zip(step.reshape(b, A, nf), scale)]
 
     def newton(self, amps, omegas, cs, tol, maxiter, starts=None, P=None) -> list[Orbit]:
