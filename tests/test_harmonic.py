@@ -309,3 +309,26 @@ def test_newton_from_rest_starts_on_the_linear_response():
     x = sys_.linear_starts([o.port_coefficients], c[None])[0]
     assert o.converged and np.max(np.abs(x - o.coefficients)) < 1e-4 * np.max(np.abs(o.coefficients))
     assert np.max(np.abs(o.coefficients)) > 1e-8
+
+
+@pytest.mark.parametrize("restart", [60, 7])
+def test_gmres_cases_solves_each_system_to_its_own_residual(restart):
+    # systems of different difficulty stop at different Krylov sizes; restart 7 forces cycles
+    rng = np.random.default_rng(3)
+    c, n = 4, 40
+    A = np.array([np.eye(n) * 3 + s * rng.normal(size=(n, n)) / np.sqrt(n) for s in (0.1, 0.5, 1.0, 1.5)])
+    M = np.linalg.inv(A + 0.05 * rng.normal(size=(c, n, n)) / np.sqrt(n))
+    b = rng.normal(size=(c, n)) * np.array([1.0, 1e3, 1e-3, 1.0])[:, None]
+    calls = []
+
+    def apply(idx, V):
+        calls.append(tuple(idx))
+        return np.einsum("aij,aj->ai", A[idx], V)
+
+    for pre in (lambda idx, V: np.einsum("aij,aj->ai", M[idx], V), lambda idx, V: V):
+        for rtol in (1e-2, 1e-8):
+            x = harmonic.gmres_cases(apply, pre, b, rtol, restart=restart)
+            res = np.linalg.norm(b - np.einsum("aij,aj->ai", A, x), axis=1) / np.linalg.norm(b, axis=1)
+            assert np.all(res <= rtol * (1 + 1e-6)), res
+            assert np.all(res > 0)
+    assert any(len(i) < c for i in calls)  # the easy systems left the products early
