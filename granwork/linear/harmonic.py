@@ -278,20 +278,21 @@ def _operators(cs: np.ndarray) -> np.ndarray:
     return np.array([dynamic_operator(cc) for cc in cs])
 
 
-def _at_rest_solve(inv: np.ndarray, r: np.ndarray) -> np.ndarray:
+def _at_rest_solve(pre, r: np.ndarray) -> np.ndarray:
     """``[b, A, nf]``: the Jacobian at rest applied inversely to r ``[b, A, nf]``, harmonic by
-    harmonic in complex form (z = a - i b), ``inv`` ``[b, H+1, nf, nf]`` (``_System._inverse``)."""
+    harmonic in complex form (z = a - i b), in the eigenbasis of the tangent at rest: ``pre`` =
+    (Q ``[nf, nf]``, 1 / (lambda + c_h) ``[b, H+1, nf]``) (``_System._inverse``). Q is real, so
+    it acts on the coefficient rows as they are: two products of all rows at once in place of
+    one complex product per case and harmonic."""
+    Q, d = pre
     b, A, nf = r.shape
-    H = (A - 1) // 2
-    z = np.empty((b, H + 1, nf), complex)
-    z[:, 0] = r[:, 0]
-    z[:, 1:] = r[:, 1::2] - 1j * r[:, 2::2]
-    d = np.matmul(inv, z[..., None])[..., 0]
+    rq = np.matmul(r, Q)  # each row in the eigenbasis (Q^T r_row)
     out = np.empty((b, A, nf))
-    out[:, 0] = d[:, 0].real
-    out[:, 1::2] = d[:, 1:].real
-    out[:, 2::2] = -d[:, 1:].imag
-    return out
+    out[:, 0] = rq[:, 0] * d[:, 0].real
+    z = (rq[:, 1::2] - 1j * rq[:, 2::2]) * d[:, 1:]
+    out[:, 1::2] = z.real
+    out[:, 2::2] = -z.imag
+    return np.matmul(out, Q.T)
 
 
 def gmres_cases(apply, precondition, b: np.ndarray, rtol: float, restart: int = 60,
@@ -362,7 +363,7 @@ def gmres_cases(apply, precondition, b: np.ndarray, rtol: float, restart: int = 
     return x
 
 
-_PACKINGS: OrderedDict = OrderedDict()  # {packing: [_Forces, K_ff at rest, {c: inverses}]}, the last few
+_PACKINGS: OrderedDict = OrderedDict()  # {packing: [_Forces, K_ff at rest, its eigh]}, the last few
 
 
 class _System:
@@ -387,11 +388,11 @@ class _System:
         self.Ew = (self.E * w).T  # [A, N]: the Galerkin projection
         self.q0 = np.asarray(pos, float).ravel()
         # per packing, kept for its next solves: the forces (their stacks per batch size), the
-        # tangent at rest and the preconditioner's inverses per operator
+        # tangent at rest and its eigendecomposition (the preconditioner of every operator)
         key = (self.q0.tobytes(), np.asarray(k, float).tobytes(), diameter, lx, ly, mixing, contact,
                self.free.tobytes())
         if key not in _PACKINGS:
-            _PACKINGS[key] = [_Forces(k, diameter, lx, ly, mixing, contact), None, {}]
+            _PACKINGS[key] = [_Forces(k, diameter, lx, ly, mixing, contact), None, None]
             if len(_PACKINGS) > 2:  # the start and the correction are of the same packing
                 _PACKINGS.popitem(last=False)
         self._packing = _PACKINGS[key]
@@ -439,18 +440,16 @@ class _System:
         return _at_rest_solve(self._inverse(cs), -np.matmul(np.asarray(P), kfp.T))
 
     def _inverse(self, cs):
-        """[b, H+1, nf, nf]: per case, the exact inverse of the Jacobian at rest (K constant over
-        the period), harmonic by harmonic in complex form (z = a - i b): (K_ff + c_h) dz = r_z;
-        one inversion per distinct operator, kept for the later solves of the same packing (the
-        start's, the correction's and each omega's)."""
-        k0, inv = self._at_rest()[0], self._packing[2]
-        key = ("stack", cs.tobytes())
-        if key not in inv:  # the stack of this set of operators (the cases of one omega share one)
-            for cc in cs:
-                if ("one", cc.tobytes()) not in inv:
-                    inv["one", cc.tobytes()] = np.linalg.inv(k0[None] + cc[:, None, None] * np.eye(self.nf))
-            inv[key] = np.array([inv["one", cc.tobytes()] for cc in cs])
-        return inv[key]
+        """(Q, 1 / (lambda + c_h) ``[b, H+1, nf]``): per case, the exact inverse of the Jacobian at
+        rest (K constant over the period), harmonic by harmonic: (K_ff + c_h) dz = r_z, from the
+        eigendecomposition K_ff = Q diag(lambda) Q^T kept for the packing's later solves (the
+        start's, the correction's and each omega's operators; one inversion per operator took
+        longer than the products it served; measured 1-3% of the orbit start)."""
+        if self._packing[2] is None:
+            k0 = self._at_rest()[0]
+            self._packing[2] = np.linalg.eigh(0.5 * (k0 + k0.T))
+        lam, Q = self._packing[2]
+        return Q, 1.0 / (lam[None, None, :] + np.asarray(cs)[:, :, None])
 
     def steps(self, states, D, cs=None, rtol: float = GMRES_RTOL):
         """The Newton steps ``[A, nf]`` of several cases from their states: :func:`gmres_cases`,
@@ -470,13 +469,13 @@ class _System:
 
         subset = {}
 
-        def of(idx):  # the cases' tangents, operators and inverses: copied once per subset
+        def of(idx):  # the cases' tangents, operators and preconditioners: copied once per subset
             key = idx.tobytes()
             if key not in subset:
                 whole = len(idx) == b
                 subset.clear()
                 subset[key] = (kffs if whole else kffs[idx]).reshape(-1, nf, nf), D if whole else D[idx], \
-                    inv if whole else inv[idx]
+                    inv if whole else (inv[0], inv[1][idx])
             return subset[key]
 
         def jv(idx, v):
