@@ -183,3 +183,6 @@ def test_stack_hessian_of_kept_dofs_is_the_full_hessians_rows_and_columns():
     _, g2, h2, _ = st.at(np.arange(64), q, lift=False, keep=keep)
     assert np.array_equal(h[:, keep[:, None], keep[None, :]], h2) and np.array_equal(g, g2)
     assert np.any(h2 != 0)
+    # hessian=False: the same gradients, no Hessian (the residual where no Newton step follows)
+    _, g3, h3, _ = st.at(np.arange(64), q, lift=False, keep=keep, hessian=False)
+    assert h3 is None and np.array_equal(g, g3)

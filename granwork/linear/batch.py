@@ -62,7 +62,8 @@ class _Stack:
         self.half_k, self.neg_k, self.c2 = (v[:, sel] for v in self._per_pair)
         self._kept_key = None
 
-    def at(self, rows: np.ndarray, q: np.ndarray, lift: bool = True, keep: np.ndarray | None = None):
+    def at(self, rows: np.ndarray, q: np.ndarray, lift: bool = True, keep: np.ndarray | None = None,
+           hessian: bool = True):
         """(energies [r], gradients [r, 2n], the Hessians lifted as ``packing._lift``'s: r pairs
         (scale, [2n, 2n])) of materials ``rows`` at q ``[r, 2n]``. ``lift`` False: the Hessians
         ``[r, 2n, 2n]`` themselves in place of the lifted pairs, and no energies (None): what harmonic
@@ -104,6 +105,8 @@ class _Stack:
         f[:, 1::2] -= np.where(bot, dew, -dew)
         energy = None if not lift else np.array(
             [float(e[a][on[a]].sum() + np.concatenate([ew[a][bot[a]], ew[a][top[a]]]).sum()) for a in range(b)])
+        if not hessian:  # forces only (harmonic balance's residual where no step follows)
+            return energy, -f, None, None
         # the Hessian, as dense.Packing.hessian
         nxy = dxy / rb
         t = de / r

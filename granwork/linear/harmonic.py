@@ -128,15 +128,16 @@ class _Forces:
         self._stacks: dict = {}  # by batch size: a stack keeps its pair selection (dense.DRIFT)
         self._batched = (contact == "harmonic" and self.n <= linear._ALL_PAIRS_MAX_N and ly >= diameter)
 
-    def at(self, q: np.ndarray, keep: np.ndarray | None = None):
+    def at(self, q: np.ndarray, keep: np.ndarray | None = None, hessian: bool = True):
         """(forces [N, 2n], Hessians [N, 2n, 2n], or with ``keep`` only those DOFs' rows and
-        columns [N, k, k]) at q ``[N, 2n]``."""
+        columns [N, k, k], or None without ``hessian``: the forces alone, a tenth of the cost) at q
+        ``[N, 2n]``."""
         k, diameter, lx, ly, mixing, contact = self.args
         N = len(q)
         if self._batched:
             if N not in self._stacks:
                 self._stacks[N] = batch._Stack(np.tile(k, (N, 1)), diameter, lx, ly, mixing)
-            _, g, hess, _ = self._stacks[N].at(np.arange(N), q, lift=False, keep=keep)
+            _, g, hess, _ = self._stacks[N].at(np.arange(N), q, lift=False, keep=keep, hessian=hessian)
             return -g, hess
         f = np.empty((N, 2 * self.n))
         hs = np.empty((N, 2 * self.n, 2 * self.n))
@@ -144,7 +145,10 @@ class _Forces:
             pos = q[s].reshape(self.n, 2)
             terms = linear.contact_terms(pos, *self.args)
             f[s] = linear.energy_and_forces(pos, *self.args, terms=terms)[1].ravel()
-            hs[s] = linear.hessian(pos, *self.args, terms=terms)
+            if hessian:
+                hs[s] = linear.hessian(pos, *self.args, terms=terms)
+        if not hessian:
+            return f, None
         return (f, hs) if keep is None else (f, hs[:, keep[:, None], keep[None, :]])
 
 
@@ -221,12 +225,13 @@ def step_cases(pos, k, diameter, lx, ly, ports, port_phases, omega, c, starts, m
     """The orbits of a nearby operator ``c`` from ``starts`` (converged :class:`Orbit`s of the
     same packing and drives; ``omega``, ``c`` as in :func:`solve_cases`): one Newton step (no
     force evaluation where a start has its forces and tangent stored, else they are evaluated
-    again: the same state, to the same bits), then one evaluation; a case whose residual is
-    then at most ``accept`` is done, the others go on with Newton to ``tol``. The step's error
-    is second order in the change: from the discrete orbit to the continuous one (a change of
-    ~1e-3) it usually leaves ~1e-7 of residual; where a contact's switching moves, more (measured,
-    README Accuracy). ``samples`` as in :func:`solve_cases` (where no start has its tangent).
-    No forces or tangent are kept on the orbits returned."""
+    again: the same state, to the same bits), then one evaluation of the forces alone; a case
+    whose residual is then at most ``accept`` is done, the others go on with Newton to ``tol``
+    (evaluated again, with their tangents). The step's error is second order in the change:
+    from the discrete orbit to the continuous one (a change of ~1e-3) it usually leaves ~1e-7 of
+    residual; where a contact's switching moves, more (measured, README Accuracy). ``samples``
+    as in :func:`solve_cases` (where no start has its tangent). No forces or tangent are kept
+    on the orbits returned."""
     starts = list(starts)
     H = (starts[0].coefficients.shape[0] - 1) // 2
     N = samples
@@ -245,12 +250,13 @@ def step_cases(pos, k, diameter, lx, ly, ports, port_phases, omega, c, starts, m
             states[i] = st
     steps = sys_.steps(states, D, cs, STEP_RTOL)
     X = [o.coefficients + dx for o, dx in zip(starts, steps)]
-    after = sys_.evaluate(q_ports, D, X)
+    # the forces alone: a case accepted needs no tangent (the Hessians were ~90% of an
+    # evaluation), one not accepted is evaluated again where its Newton starts
+    after = sys_.evaluate(q_ports, D, X, tangent=False)
     out = []
     for o, x, st, w in zip(starts, X, after, omegas):
         err = sys_.size(st[0], st[1], tol)
-        out.append(Orbit(x, o.free, o.port_coefficients, float(w), o.converged and err <= accept, err, 1,
-                         forces=st[2], tangent=st[3]))
+        out.append(Orbit(x, o.free, o.port_coefficients, float(w), o.converged and err <= accept, err, 1))
     rest = [i for i, o in enumerate(out) if starts[i].converged and not o.converged]
     if rest:
         more = sys_.newton(None, omegas[rest], cs[rest], tol, maxiter, [out[i] for i in rest],
@@ -401,18 +407,19 @@ class _System:
         # every sample, and summing them leaves ~1e-16 of that (reached at tiny amplitudes)
         self.floor = 1e-13 * float(np.max(k)) / diameter
 
-    def evaluate(self, q_ports, D, Xs):
-        """(R [A, nf], D X, Galerkin forces F(X) [A, nf], tangent [N, nf, nf]) of each case at X
-        ``[b, A, nf]``, its ports at ``q_ports`` ``[b, N, 3]`` and operator ``D`` ``[b, A, A]``."""
+    def evaluate(self, q_ports, D, Xs, tangent: bool = True):
+        """(R [A, nf], D X, Galerkin forces F(X) [A, nf], tangent [N, nf, nf] or None without
+        ``tangent``) of each case at X ``[b, A, nf]``, its ports at ``q_ports`` ``[b, N, 3]`` and
+        operator ``D`` ``[b, A, A]``."""
         n, N, free, nf = self.n, self.N, self.free, self.nf
         Xs = np.asarray(Xs)
         b = len(Xs)
         Q = np.tile(self.q0, (b * N, 1)).reshape(b, N, 2 * n)
         Q[:, :, free] += np.matmul(self.E, Xs)
         Q[:, :, 2 * self.ports] += q_ports
-        f, kff = self.forces.at(Q.reshape(-1, 2 * n), keep=free)
+        f, kff = self.forces.at(Q.reshape(-1, 2 * n), keep=free, hessian=tangent)
         F = np.matmul(self.Ew, f.reshape(b, N, 2 * n)[:, :, free])
-        kff = kff.reshape(b, N, nf, nf)
+        kff = [None] * b if kff is None else kff.reshape(b, N, nf, nf)
         DX = np.matmul(D, Xs)
         return [(DX[r] - F[r], DX[r], F[r], kff[r]) for r in range(b)]
 
