@@ -216,8 +216,10 @@ def test_step_to_the_continuous_operator_against_its_newton_orbit():
     # orbit.correction's continuous orbit: one Newton step from the discrete orbit (step_cases),
     # accepted at a residual <= 1e-6, against Newton to convergence; the change of the fundamental
     # (what the correction is) must agree to 1e-3 of itself (measured 5e-4 at worst on the study's
-    # materials), and the step from a start without its stored state (evaluated again) is the
-    # same to the bit
+    # materials), and the step from a start without its stored state (evaluated again at its
+    # coefficients) agrees with the stored one's (Newton's last step evaluated the forces alone, so
+    # the stored tangent is of the iterate before: a second-order difference, measured 1.4e-8 of
+    # the step here)
     geo, amps, ph, cd, cc = _opening_setup()
     disc = harmonic.solve_cases(*geo, amps, ph, np.array([10.0, 20.0]), cd)
     assert all(o.converged and o.tangent is not None for o in disc)
@@ -232,7 +234,9 @@ def test_step_to_the_continuous_operator_against_its_newton_orbit():
     bare = [harmonic.Orbit(o.coefficients, o.free, o.port_coefficients, o.omega, o.converged, o.residual,
                            o.iterations) for o in disc]
     again = harmonic.step_cases(*geo, ph, np.array([10.0, 20.0]), cc, bare)
-    assert all(np.array_equal(a.coefficients, b.coefficients) for a, b in zip(again, step))
+    for a, b, d in zip(again, step, disc):
+        assert a.converged and np.max(np.abs(a.coefficients - b.coefficients)) < 1e-6 * np.max(
+            np.abs(b.coefficients - d.coefficients))
     # a step not accepted goes on with Newton to its tolerance: the orbit Newton finds
     strict = harmonic.step_cases(*geo, ph, np.array([10.0, 20.0]), cc, bare, accept=0.0)
     for o, on in zip(strict, newton):
@@ -353,3 +357,23 @@ def test_start_orbits_at_their_tolerance_against_newton_to_1e_10(monkeypatch):
         assert np.max(np.abs(loose[0][w] - tight[0][w])) < 1e-7
         used = loose[1][w]
         assert np.max(np.abs(loose[2][w][used] - tight[2][w][used]) / tight[2][w][used]) < 1e-7
+
+
+def test_newton_last_step_evaluates_the_forces_alone(monkeypatch):
+    # a step predicted to be the last (err <= sqrt(tol)) is evaluated without tangents: the
+    # same orbit to the bit as with every evaluation's tangents, fewer tangents evaluated
+    geo, amps, ph, cd, _ = _opening_setup()
+    real = harmonic._Forces.at
+    seen = []
+
+    def counted(self, q, keep=None, hessian=True):
+        seen.append(hessian)
+        return real(self, q, keep, hessian)
+    monkeypatch.setattr(harmonic._Forces, "at", counted)
+    lean = harmonic.solve_cases(*geo, amps, ph, np.array([10.0, 20.0]), cd)
+    assert False in seen
+    monkeypatch.setattr(harmonic._Forces, "at", lambda self, q, keep=None, hessian=True: real(self, q, keep))
+    full = harmonic.solve_cases(*geo, amps, ph, np.array([10.0, 20.0]), cd)
+    for a, b in zip(lean, full):
+        assert a.converged and a.iterations == b.iterations and np.array_equal(a.coefficients, b.coefficients)
+        assert np.array_equal(a.forces, b.forces) and not np.array_equal(a.tangent, b.tangent)

@@ -55,9 +55,11 @@ class Orbit:
     converged: bool
     residual: float  # final max |residual| / max |D X| (scale-free)
     iterations: int
-    # at the coefficients, for a start on a nearby operator (:func:`solve_cases`' ``starts``): the
-    # Galerkin forces F(X) [2H+1, nf] and the free-free tangent stiffness at the samples
-    # [N, nf, nf] (None once dropped: ``orbit`` keeps it only until the partner orbit is solved)
+    # for a start on a nearby operator (:func:`solve_cases`' ``starts``): the Galerkin forces
+    # F(X) [2H+1, nf] at the coefficients and the free-free tangent stiffness at the samples
+    # [N, nf, nf], of the coefficients or, where Newton's last step was evaluated for its forces
+    # alone, of the iterate before it (None once dropped: ``orbit`` keeps it only until the
+    # partner orbit is solved)
     forces: np.ndarray | None = field(default=None, repr=False)
     tangent: np.ndarray | None = field(default=None, repr=False)
 
@@ -533,18 +535,32 @@ class _System:
         for _ in range(maxiter):
             if not active:
                 break
+            now = {ci: self.size(state[ci][0], state[ci][1], tol) for ci in active}
             # inexact Newton (forcing): far from the orbit the step need not be solved further
             # than the residual will fall (quadratic convergence: to err^2), near it to GMRES_RTOL
-            rtol = max(GMRES_RTOL, min(1e-2, min(self.size(state[ci][0], state[ci][1], tol) for ci in active)))
+            rtol = max(GMRES_RTOL, min(1e-2, min(now.values())))
             steps = dict(zip(active, self.steps([state[ci] for ci in active], D[active], cs[active], rtol)))
             norms = {ci: np.linalg.norm(state[ci][0]) for ci in active}
+            before = {ci: state[ci][3] for ci in active}
+            # a step that quadratic convergence will take below tol (from err <= sqrt(tol))
+            # is evaluated for its forces alone (the tangents are ~90% of an evaluation): the
+            # orbit keeps the tangent of the iterate before, which is what a step to a nearby
+            # operator needs (step_cases: its error is of second order, and it is checked)
+            last = {ci: now[ci] <= math.sqrt(tol) for ci in active}
             alpha = {ci: 1.0 for ci in active}
             trial = list(active)
             # backtracking on the residual norm, the cases still searching evaluated together
             while trial:
-                res = self.evaluate(q_ports[trial], D[trial], [X[ci] + alpha[ci] * steps[ci] for ci in trial])
+                res = {}
+                for forces_only in (False, True):
+                    part = [ci for ci in trial if last[ci] == forces_only]
+                    if part:
+                        res.update(zip(part, self.evaluate(q_ports[part], D[part],
+                                                           [X[ci] + alpha[ci] * steps[ci] for ci in part],
+                                                           tangent=not forces_only)))
                 again = []
-                for ci, st in zip(trial, res):
+                for ci in trial:
+                    st = res[ci]
                     if np.linalg.norm(st[0]) < norms[ci] or alpha[ci] < 1e-3:
                         X[ci] = X[ci] + alpha[ci] * steps[ci]
                         state[ci] = st
@@ -558,8 +574,14 @@ class _System:
                 err[ci] = self.size(state[ci][0], state[ci][1], tol)
                 if err[ci] < tol and np.all(np.isfinite(X[ci])):
                     done[ci] = True
+                    if state[ci][3] is None:
+                        state[ci] = state[ci][:3] + (before[ci],)
                 else:
                     still.append(ci)
+            short = [ci for ci in still if state[ci][3] is None]  # predicted last, and not: evaluated again
+            if short:
+                for ci, st in zip(short, self.evaluate(q_ports[short], D[short], [X[ci] for ci in short])):
+                    state[ci] = st
             active = still
         return [Orbit(X[ci], self.free, P[ci], float(omegas[ci]), done[ci], err[ci], its[ci],
                       forces=state[ci][2], tangent=state[ci][3]) for ci in range(nc)]
