@@ -470,31 +470,24 @@ class _System:
         if cs is None:
             cs = np.concatenate([D[:, :1, 0], D[:, 1::2, 1::2].diagonal(axis1=1, axis2=2)
                                  + 1j * D[:, 1::2, 2::2].diagonal(axis1=1, axis2=2)], axis=1)
-        # the samples' tangent stiffnesses as a stack of small dense matrices: measured faster
-        # than a block-diagonal sparse matrix, whose assembly costs more than the products it saves
-        kffs = np.array([st[3] for st in states])  # [b, N, nf, nf]
+        # the samples' tangent stiffnesses as stacks of small dense matrices (measured faster
+        # than a block-diagonal sparse matrix, whose assembly costs more than the products it
+        # saves), one product per case on its own stack: copying them into one stack took 0.6 ms
+        # a solve, 12% of the orbit start
+        kffs = [st[3] for st in states]  # [N, nf, nf] each
         E, Ew = self.E, self.Ew
-        inv = self._inverse(cs)
-
-        subset = {}
-
-        def of(idx):  # the cases' tangents, operators and preconditioners: copied once per subset
-            key = idx.tobytes()
-            if key not in subset:
-                whole = len(idx) == b
-                subset.clear()
-                subset[key] = (kffs if whole else kffs[idx]).reshape(-1, nf, nf), D if whole else D[idx], \
-                    inv if whole else (inv[0], inv[1][idx])
-            return subset[key]
+        Q, dinv = self._inverse(cs)
 
         def jv(idx, v):
-            k, d, _ = of(idx)
             v = v.reshape(len(idx), A, nf)
-            kv = np.matmul(k, np.matmul(E, v).reshape(-1, nf, 1)).reshape(len(idx), N, nf)
-            return (np.matmul(d, v) + np.matmul(Ew, kv)).reshape(len(idx), -1)
+            x = np.matmul(E, v)  # [c, N, nf] at the samples
+            kv = np.empty_like(x)
+            for a, i in enumerate(idx):
+                np.matmul(kffs[i], x[a, :, :, None], out=kv[a, :, :, None])
+            return (np.matmul(D[idx], v) + np.matmul(Ew, kv)).reshape(len(idx), -1)
 
         def precondition(idx, r):
-            return _at_rest_solve(of(idx)[2], r.reshape(len(idx), A, nf)).reshape(len(idx), -1)
+            return _at_rest_solve((Q, dinv[idx]), r.reshape(len(idx), A, nf)).reshape(len(idx), -1)
 
         scale = np.array([max(np.linalg.norm(st[0]), 1e-300) for st in states])
         rhs = -np.array([st[0].ravel() / sc for st, sc in zip(states, scale)])
