@@ -199,7 +199,7 @@ def solve_cases(pos, k, diameter, lx, ly, ports, port_amplitudes, port_phases, o
     Returns one :class:`Orbit` per case (``converged`` False when Newton did not get below
     ``tol`` in ``maxiter`` steps, continuation included), each with its forces and tangent. The
     cases are independent Newton iterations whose force evaluations share calls (one stack of
-    all their samples) and whose linear solves share one GMRES.
+    all their samples) and whose linear solves share one call of :func:`gmres_cases`.
     """
     amps = np.atleast_2d(np.asarray(port_amplitudes, float))
     omegas, cs = _per_case(omega, c, len(amps))
@@ -452,8 +452,8 @@ class _System:
         """(Q, 1 / (lambda + c_h) ``[b, H+1, nf]``): per case, the exact inverse of the Jacobian at
         rest (K constant over the period), harmonic by harmonic: (K_ff + c_h) dz = r_z, from the
         eigendecomposition K_ff = Q diag(lambda) Q^T kept for the packing's later solves (the
-        start's, the correction's and each omega's operators; one inversion per operator took
-        longer than the products it served; measured 1-3% of the orbit start)."""
+        start's, the correction's and each omega's operators), in place of one complex inverse
+        per operator and harmonic (measured 1-3% less CPU for the orbit start)."""
         if self._packing[2] is None:
             k0 = self._at_rest()[0]
             self._packing[2] = np.linalg.eigh(0.5 * (k0 + k0.T))

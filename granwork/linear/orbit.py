@@ -93,8 +93,8 @@ def items_orbits(m: Material, model: Model, positions: np.ndarray, items, harmon
     keys = {it: _key(m, model, pos, it[1], harmonics, exact, samples, tol=tol) + (it[0],) for it in items}
     out = {it: _CACHE[keys[it]] for it in items if keys[it] in _CACHE}
     todo = [it for it in dict.fromkeys(items) if it not in out]
-    # one Newton per omega: the cases of one GMRES all take as many iterations as its hardest,
-    # and omega 20's need about twice omega 10's (measured: one Newton for both was slower)
+    # one Newton per omega (measured: one for both was slower with one GMRES for all cases, and
+    # no faster since each case has its own Krylov space, harmonic.gmres_cases)
     for todo in [[it for it in todo if it[1] == w] for w in dict.fromkeys(w for _, w in todo)]:
         if not todo:
             continue
