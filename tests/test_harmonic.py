@@ -377,3 +377,21 @@ def test_newton_last_step_evaluates_the_forces_alone(monkeypatch):
     for a, b in zip(lean, full):
         assert a.converged and a.iterations == b.iterations and np.array_equal(a.coefficients, b.coefficients)
         assert np.array_equal(a.forces, b.forces) and not np.array_equal(a.tangent, b.tangent)
+
+
+def test_opening_ratios_are_the_per_case_opening_amplitudes():
+    # orbit.opening_ratios (the "opening" screen every material pays): the contacts once and
+    # every case in one call, the same numbers as packing.opening_amplitude case by case
+    m = _random_material()
+    model = model_for("accurate")
+    pos = _relaxed(m, model)
+    lat = m.lattice
+    orbit._RATIOS.clear()
+    got = orbit.opening_ratios(m, model, pos, full_scene([10.0, 20.0]))
+    u = discrete.responses(m, model, pos, [10.0, 20.0], False)
+    want = [model.amplitude / float(linear.opening_amplitude(pos, lat.diameter, lat.lx, lat.ly, u[j, i], model.amplitude))
+            for j in range(2) for i in range(len(CASES))]
+    scene = full_scene([10.0, 20.0])
+    order = {(c, w): r for (c, w), r in zip(scene, got)}
+    assert [order[(c, w)] for w in (10.0, 20.0) for c in CASES] == want
+    orbit._RATIOS.clear()

@@ -271,9 +271,11 @@ def opening_ratios(m: Material, model: Model, positions: np.ndarray, scene: Scen
     if todo:
         u = discrete.responses(m, model, pos, todo, False)  # [n_omega, 4, n, 2]
         a = model.amplitude
+        # the contacts once, every case of every omega in one call (the same numbers as one by one)
+        at = linear.contacts(pos, lat.diameter, lat.lx, lat.ly), linear._wall_contacts(pos, lat.diameter, lat.ly)
+        opens = linear.opening_amplitude(pos, lat.diameter, lat.lx, lat.ly, u, a, contacts_at=at)  # [n_omega, 4]
         for j, w in enumerate(todo):
-            _RATIOS[base + (w,)] = np.array([a / float(linear.opening_amplitude(pos, lat.diameter, lat.lx, lat.ly,
-                                                                               u[j, i], a)) for i in range(len(CASES))])
+            _RATIOS[base + (w,)] = a / opens[j]
             if len(_RATIOS) > _CACHE_SIZE:
                 _RATIOS.popitem(last=False)
     return np.array([_RATIOS[base + (float(item[1]),)][CASES.index(item[0])] for item in scene])
