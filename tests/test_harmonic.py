@@ -338,27 +338,6 @@ def test_gmres_cases_solves_each_system_to_its_own_residual(restart):
     assert any(len(i) < c for i in calls)  # the easy systems left the products early
 
 
-def test_start_orbits_at_their_tolerance_against_newton_to_1e_10(monkeypatch):
-    # orbit.START_TOL: the MD start's discrete orbits and their correction solved to a residual
-    # of 1e-8 move the correction and the discrete orbit's gains by < 1e-7 of the gain
-    m = from_dict(reference("hb_opening_truth.json")["material"])
-    model = model_for("accurate")
-    pos = _relaxed(m, model)
-    orbit._CACHE.clear()
-    loose = orbit.correction(m, model, pos, [10.0, 20.0], [m.output_index])
-    disc = [o for k, o in orbit._CACHE.items() if k[-3] == "newton"]  # not the stepped continuous ones
-    assert disc and all(o.converged and o.residual < orbit.START_TOL for o in disc)
-    orbit._CACHE.clear()
-    monkeypatch.setattr(orbit, "START_TOL", 1e-10)
-    tight = orbit.correction(m, model, pos, [10.0, 20.0], [m.output_index])
-    orbit._CACHE.clear()
-    for w in (10.0, 20.0):
-        assert loose[1][w].any() and np.array_equal(loose[1][w], tight[1][w])
-        assert np.max(np.abs(loose[0][w] - tight[0][w])) < 1e-7
-        used = loose[1][w]
-        assert np.max(np.abs(loose[2][w][used] - tight[2][w][used]) / tight[2][w][used]) < 1e-7
-
-
 def test_newton_last_step_evaluates_the_forces_alone(monkeypatch):
     # a step predicted to be the last (err <= sqrt(tol)) is evaluated without tangents: the
     # same orbit to the bit as with every evaluation's tangents, fewer tangents evaluated

@@ -23,13 +23,6 @@ from granwork.system.model import Model, effective_mass
 # needs fewer than the gains themselves (harmonic.HARMONICS)
 START_HARMONICS = 4  # measured: the same MD gains as with 8 on the held-out materials (README, Accuracy)
 
-# Newton's tolerance (harmonic.solve_cases' scaled residual) for the discrete orbits of the MD
-# start and its correction: their error reaches the gains through the start and the discrete
-# orbit's gain. Measured against 1e-10 on the study's 17 materials and 50 random ones (omega 10,
-# 20): gains moved by <= 4e-8 of themselves (1e-7: 3e-7), for 9% (study) and 17% (population)
-# fewer tangent evaluations and 11% / 24% fewer GMRES products
-START_TOL = 1e-8
-
 # "opening": a copy whose linear response opens a contact at this fraction of the drive amplitude
 OPENING_THRESHOLD = 0.5  # measured on the tuning materials: 0.75 leaves 2.1e-3 there, 0.5 4.0e-4 (README, Accuracy)
 
@@ -63,12 +56,12 @@ def cases_orbits(m: Material, model: Model, positions: np.ndarray, cases, omega:
 
 
 def _key(m: Material, model: Model, pos: np.ndarray, omega: float, harmonics: int, exact: bool,
-         samples: int | None, how: str = "newton", tol: float | None = None) -> tuple:
+         samples: int | None, how: str = "newton") -> tuple:
     lat = m.lattice
     phase = m.phase if m.phase is not None else model.phase
     return (m.stiffness, m.source_index, m.input1, m.input2, model.mixing, contact_law(model), model.amplitude,
             phase, model.mass, model.damping, float(omega), harmonics, samples,
-            (model.timestep(lat), model.damping_scheme) if exact else None, pos.tobytes(), how, tol)
+            (model.timestep(lat), model.damping_scheme) if exact else None, pos.tobytes(), how)
 
 
 def _keep(key: tuple, o: harmonic.Orbit) -> None:
@@ -78,19 +71,17 @@ def _keep(key: tuple, o: harmonic.Orbit) -> None:
 
 
 def items_orbits(m: Material, model: Model, positions: np.ndarray, items, harmonics: int = harmonic.HARMONICS,
-                 exact: bool = False, samples: int | None = None, starts: dict | None = None,
-                 tol: float | None = None):
+                 exact: bool = False, samples: int | None = None, starts: dict | None = None):
     """The orbits of several ``(case, omega)`` items, those of one omega solved together, each
     kept for the next call with the same material, model, packing and drive. ``starts``: {item:
     X or Orbit} to start Newton from (the other operator's orbit: they differ by the time-step
     error only). A discrete orbit keeps its forces and tangent (for :func:`continuous_step`)
-    until that step has used them, a continuous one does not keep them. ``tol``: Newton's
-    (default ``harmonic.solve_cases``' 1e-10; the MD start's: ``START_TOL``)."""
+    until that step has used them, a continuous one does not keep them."""
     lat = m.lattice
     phase = m.phase if m.phase is not None else model.phase
     pos = np.ascontiguousarray(positions, float)
     items = [(c, float(w)) for c, w in items]
-    keys = {it: _key(m, model, pos, it[1], harmonics, exact, samples, tol=tol) + (it[0],) for it in items}
+    keys = {it: _key(m, model, pos, it[1], harmonics, exact, samples) + (it[0],) for it in items}
     out = {it: _CACHE[keys[it]] for it in items if keys[it] in _CACHE}
     todo = [it for it in dict.fromkeys(items) if it not in out]
     # one Newton per omega (measured: one for both was slower with one GMRES for all cases, and
@@ -103,8 +94,7 @@ def items_orbits(m: Material, model: Model, positions: np.ndarray, items, harmon
         cs = np.array([_c(m, model, w, harmonics, exact) for w in omegas])
         solved = harmonic.solve_cases(pos, m.k, lat.diameter, lat.lx, lat.ly, [m.source_index, m.input1, m.input2],
                                       amps, port_phases(phase), omegas, cs, model.mixing, contact_law(model), samples,
-                                      starts=None if starts is None else [starts.get(it) for it in todo],
-                                      **({} if tol is None else {"tol": tol}))
+                                      starts=None if starts is None else [starts.get(it) for it in todo])
         for it, o in zip(todo, solved):
             if not exact:
                 o.forces = o.tangent = None  # nothing starts from a continuous orbit's state
@@ -186,7 +176,7 @@ def initial_states(m: Material, model: Model, positions: np.ndarray, scene: Scen
     n = m.n
     want = [r for r, ok in enumerate(on_orbit(m, model, opos, scene, where)) if ok]
     orbits = dict(zip(want, items_orbits(m, model, opos, [(scene[r][0], float(scene[r][1])) for r in want],
-                                         harmonics, exact, tol=START_TOL)))
+                                         harmonics, exact)))
     on = []
     for r, item in enumerate(scene):
         if r not in orbits:
@@ -233,7 +223,7 @@ def correction(m: Material, model: Model, positions: np.ndarray, omegas, tracked
     items = [(c, w) for w, cs in want.items() for c in cs]
     if items:
         exact = model.damping_scheme in discrete.SCHEMES
-        disc = items_orbits(m, model, positions, items, harmonics, exact, tol=START_TOL)
+        disc = items_orbits(m, model, positions, items, harmonics, exact)
         ok = [(it, od) for it, od in zip(items, disc) if od.converged]
         if exact:
             cont = continuous_step(m, model, positions, [it for it, _ in ok], [od for _, od in ok], harmonics)
