@@ -216,8 +216,10 @@ def test_step_to_the_continuous_operator_against_its_newton_orbit():
     # orbit.correction's continuous orbit: one Newton step from the discrete orbit (step_cases),
     # accepted at a residual <= 1e-6, against Newton to convergence; the change of the fundamental
     # (what the correction is) must agree to 1e-3 of itself (measured 5e-4 at worst on the study's
-    # materials), and the step from a start without its stored state (evaluated again) is the
-    # same to the bit
+    # materials), and the step from a start without its stored state (evaluated again at its
+    # coefficients) agrees with the stored one's (Newton's last step evaluated the forces alone, so
+    # the stored tangent is of the iterate before: a second-order difference, measured 1.4e-8 of
+    # the step here)
     geo, amps, ph, cd, cc = _opening_setup()
     disc = harmonic.solve_cases(*geo, amps, ph, np.array([10.0, 20.0]), cd)
     assert all(o.converged and o.tangent is not None for o in disc)
@@ -232,7 +234,9 @@ def test_step_to_the_continuous_operator_against_its_newton_orbit():
     bare = [harmonic.Orbit(o.coefficients, o.free, o.port_coefficients, o.omega, o.converged, o.residual,
                            o.iterations) for o in disc]
     again = harmonic.step_cases(*geo, ph, np.array([10.0, 20.0]), cc, bare)
-    assert all(np.array_equal(a.coefficients, b.coefficients) for a, b in zip(again, step))
+    for a, b, d in zip(again, step, disc):
+        assert a.converged and np.max(np.abs(a.coefficients - b.coefficients)) < 1e-6 * np.max(
+            np.abs(b.coefficients - d.coefficients))
     # a step not accepted goes on with Newton to its tolerance: the orbit Newton finds
     strict = harmonic.step_cases(*geo, ph, np.array([10.0, 20.0]), cc, bare, accept=0.0)
     for o, on in zip(strict, newton):
@@ -309,3 +313,64 @@ def test_newton_from_rest_starts_on_the_linear_response():
     x = sys_.linear_starts([o.port_coefficients], c[None])[0]
     assert o.converged and np.max(np.abs(x - o.coefficients)) < 1e-4 * np.max(np.abs(o.coefficients))
     assert np.max(np.abs(o.coefficients)) > 1e-8
+
+
+@pytest.mark.parametrize("restart", [60, 7])
+def test_gmres_cases_solves_each_system_to_its_own_residual(restart):
+    # systems of different difficulty stop at different Krylov sizes; restart 7 forces cycles
+    rng = np.random.default_rng(3)
+    c, n = 4, 40
+    A = np.array([np.eye(n) * 3 + s * rng.normal(size=(n, n)) / np.sqrt(n) for s in (0.1, 0.5, 1.0, 1.5)])
+    M = np.linalg.inv(A + 0.05 * rng.normal(size=(c, n, n)) / np.sqrt(n))
+    b = rng.normal(size=(c, n)) * np.array([1.0, 1e3, 1e-3, 1.0])[:, None]
+    calls = []
+
+    def apply(idx, V):
+        calls.append(tuple(idx))
+        return np.einsum("aij,aj->ai", A[idx], V)
+
+    for pre in (lambda idx, V: np.einsum("aij,aj->ai", M[idx], V), lambda idx, V: V):
+        for rtol in (1e-2, 1e-8):
+            x = harmonic.gmres_cases(apply, pre, b, rtol, restart=restart)
+            res = np.linalg.norm(b - np.einsum("aij,aj->ai", A, x), axis=1) / np.linalg.norm(b, axis=1)
+            assert np.all(res <= rtol * (1 + 1e-6)), res
+            assert np.all(res > 0)
+    assert any(len(i) < c for i in calls)  # the easy systems left the products early
+
+
+def test_newton_last_step_evaluates_the_forces_alone(monkeypatch):
+    # a step predicted to be the last (err <= sqrt(tol)) is evaluated without tangents: the
+    # same orbit to the bit as with every evaluation's tangents, fewer tangents evaluated
+    geo, amps, ph, cd, _ = _opening_setup()
+    real = harmonic._Forces.at
+    seen = []
+
+    def counted(self, q, keep=None, hessian=True):
+        seen.append(hessian)
+        return real(self, q, keep, hessian)
+    monkeypatch.setattr(harmonic._Forces, "at", counted)
+    lean = harmonic.solve_cases(*geo, amps, ph, np.array([10.0, 20.0]), cd)
+    assert False in seen
+    monkeypatch.setattr(harmonic._Forces, "at", lambda self, q, keep=None, hessian=True: real(self, q, keep))
+    full = harmonic.solve_cases(*geo, amps, ph, np.array([10.0, 20.0]), cd)
+    for a, b in zip(lean, full):
+        assert a.converged and a.iterations == b.iterations and np.array_equal(a.coefficients, b.coefficients)
+        assert np.array_equal(a.forces, b.forces) and not np.array_equal(a.tangent, b.tangent)
+
+
+def test_opening_ratios_are_the_per_case_opening_amplitudes():
+    # orbit.opening_ratios (the "opening" screen every material pays): the contacts once and
+    # every case in one call, the same numbers as packing.opening_amplitude case by case
+    m = _random_material()
+    model = model_for("accurate")
+    pos = _relaxed(m, model)
+    lat = m.lattice
+    orbit._RATIOS.clear()
+    got = orbit.opening_ratios(m, model, pos, full_scene([10.0, 20.0]))
+    u = discrete.responses(m, model, pos, [10.0, 20.0], False)
+    want = [model.amplitude / float(linear.opening_amplitude(pos, lat.diameter, lat.lx, lat.ly, u[j, i], model.amplitude))
+            for j in range(2) for i in range(len(CASES))]
+    scene = full_scene([10.0, 20.0])
+    order = {(c, w): r for (c, w), r in zip(scene, got)}
+    assert [order[(c, w)] for w in (10.0, 20.0) for c in CASES] == want
+    orbit._RATIOS.clear()

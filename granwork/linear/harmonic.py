@@ -32,8 +32,7 @@ from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.sparse
-import scipy.sparse.linalg
+import scipy.linalg
 
 from granwork.linear import batch, packing as linear
 
@@ -56,9 +55,11 @@ class Orbit:
     converged: bool
     residual: float  # final max |residual| / max |D X| (scale-free)
     iterations: int
-    # at the coefficients, for a start on a nearby operator (:func:`solve_cases`' ``starts``): the
-    # Galerkin forces F(X) [2H+1, nf] and the free-free tangent stiffness at the samples
-    # [N, nf, nf] (None once dropped: ``orbit`` keeps it only until the partner orbit is solved)
+    # for a start on a nearby operator (:func:`solve_cases`' ``starts``): the Galerkin forces
+    # F(X) [2H+1, nf] at the coefficients and the free-free tangent stiffness at the samples
+    # [N, nf, nf], of the coefficients or, where Newton's last step was evaluated for its forces
+    # alone, of the iterate before it (None once dropped: ``orbit`` keeps it only until the
+    # partner orbit is solved)
     forces: np.ndarray | None = field(default=None, repr=False)
     tangent: np.ndarray | None = field(default=None, repr=False)
 
@@ -129,15 +130,16 @@ class _Forces:
         self._stacks: dict = {}  # by batch size: a stack keeps its pair selection (dense.DRIFT)
         self._batched = (contact == "harmonic" and self.n <= linear._ALL_PAIRS_MAX_N and ly >= diameter)
 
-    def at(self, q: np.ndarray, keep: np.ndarray | None = None):
+    def at(self, q: np.ndarray, keep: np.ndarray | None = None, hessian: bool = True):
         """(forces [N, 2n], Hessians [N, 2n, 2n], or with ``keep`` only those DOFs' rows and
-        columns [N, k, k]) at q ``[N, 2n]``."""
+        columns [N, k, k], or None without ``hessian``: the forces alone, a tenth of the cost) at q
+        ``[N, 2n]``."""
         k, diameter, lx, ly, mixing, contact = self.args
         N = len(q)
         if self._batched:
             if N not in self._stacks:
                 self._stacks[N] = batch._Stack(np.tile(k, (N, 1)), diameter, lx, ly, mixing)
-            _, g, hess, _ = self._stacks[N].at(np.arange(N), q, lift=False, keep=keep)
+            _, g, hess, _ = self._stacks[N].at(np.arange(N), q, lift=False, keep=keep, hessian=hessian)
             return -g, hess
         f = np.empty((N, 2 * self.n))
         hs = np.empty((N, 2 * self.n, 2 * self.n))
@@ -145,7 +147,10 @@ class _Forces:
             pos = q[s].reshape(self.n, 2)
             terms = linear.contact_terms(pos, *self.args)
             f[s] = linear.energy_and_forces(pos, *self.args, terms=terms)[1].ravel()
-            hs[s] = linear.hessian(pos, *self.args, terms=terms)
+            if hessian:
+                hs[s] = linear.hessian(pos, *self.args, terms=terms)
+        if not hessian:
+            return f, None
         return (f, hs) if keep is None else (f, hs[:, keep[:, None], keep[None, :]])
 
 
@@ -194,7 +199,7 @@ def solve_cases(pos, k, diameter, lx, ly, ports, port_amplitudes, port_phases, o
     Returns one :class:`Orbit` per case (``converged`` False when Newton did not get below
     ``tol`` in ``maxiter`` steps, continuation included), each with its forces and tangent. The
     cases are independent Newton iterations whose force evaluations share calls (one stack of
-    all their samples) and whose linear solves share one GMRES.
+    all their samples) and whose linear solves share one call of :func:`gmres_cases`.
     """
     amps = np.atleast_2d(np.asarray(port_amplitudes, float))
     omegas, cs = _per_case(omega, c, len(amps))
@@ -222,12 +227,13 @@ def step_cases(pos, k, diameter, lx, ly, ports, port_phases, omega, c, starts, m
     """The orbits of a nearby operator ``c`` from ``starts`` (converged :class:`Orbit`s of the
     same packing and drives; ``omega``, ``c`` as in :func:`solve_cases`): one Newton step (no
     force evaluation where a start has its forces and tangent stored, else they are evaluated
-    again: the same state, to the same bits), then one evaluation; a case whose residual is
-    then at most ``accept`` is done, the others go on with Newton to ``tol``. The step's error
-    is second order in the change: from the discrete orbit to the continuous one (a change of
-    ~1e-3) it usually leaves ~1e-7 of residual; where a contact's switching moves, more (measured,
-    README Accuracy). ``samples`` as in :func:`solve_cases` (where no start has its tangent).
-    No forces or tangent are kept on the orbits returned."""
+    again: the same state, to the same bits), then one evaluation of the forces alone; a case
+    whose residual is then at most ``accept`` is done, the others go on with Newton to ``tol``
+    (evaluated again, with their tangents). The step's error is second order in the change:
+    from the discrete orbit to the continuous one (a change of ~1e-3) it usually leaves ~1e-7 of
+    residual; where a contact's switching moves, more (measured, README Accuracy). ``samples``
+    as in :func:`solve_cases` (where no start has its tangent). No forces or tangent are kept
+    on the orbits returned."""
     starts = list(starts)
     H = (starts[0].coefficients.shape[0] - 1) // 2
     N = samples
@@ -246,12 +252,13 @@ def step_cases(pos, k, diameter, lx, ly, ports, port_phases, omega, c, starts, m
             states[i] = st
     steps = sys_.steps(states, D, cs, STEP_RTOL)
     X = [o.coefficients + dx for o, dx in zip(starts, steps)]
-    after = sys_.evaluate(q_ports, D, X)
+    # the forces alone: a case accepted needs no tangent (the Hessians were ~90% of an
+    # evaluation), one not accepted is evaluated again where its Newton starts
+    after = sys_.evaluate(q_ports, D, X, tangent=False)
     out = []
     for o, x, st, w in zip(starts, X, after, omegas):
         err = sys_.size(st[0], st[1], tol)
-        out.append(Orbit(x, o.free, o.port_coefficients, float(w), o.converged and err <= accept, err, 1,
-                         forces=st[2], tangent=st[3]))
+        out.append(Orbit(x, o.free, o.port_coefficients, float(w), o.converged and err <= accept, err, 1))
     rest = [i for i, o in enumerate(out) if starts[i].converged and not o.converged]
     if rest:
         more = sys_.newton(None, omegas[rest], cs[rest], tol, maxiter, [out[i] for i in rest],
@@ -279,23 +286,92 @@ def _operators(cs: np.ndarray) -> np.ndarray:
     return np.array([dynamic_operator(cc) for cc in cs])
 
 
-def _at_rest_solve(inv: np.ndarray, r: np.ndarray) -> np.ndarray:
+def _at_rest_solve(pre, r: np.ndarray) -> np.ndarray:
     """``[b, A, nf]``: the Jacobian at rest applied inversely to r ``[b, A, nf]``, harmonic by
-    harmonic in complex form (z = a - i b), ``inv`` ``[b, H+1, nf, nf]`` (``_System._inverse``)."""
+    harmonic in complex form (z = a - i b), in the eigenbasis of the tangent at rest: ``pre`` =
+    (Q ``[nf, nf]``, 1 / (lambda + c_h) ``[b, H+1, nf]``) (``_System._inverse``). Q is real, so
+    it acts on the coefficient rows as they are: two products of all rows at once in place of
+    one complex product per case and harmonic."""
+    Q, d = pre
     b, A, nf = r.shape
-    H = (A - 1) // 2
-    z = np.empty((b, H + 1, nf), complex)
-    z[:, 0] = r[:, 0]
-    z[:, 1:] = r[:, 1::2] - 1j * r[:, 2::2]
-    d = np.matmul(inv, z[..., None])[..., 0]
+    rq = np.matmul(r, Q)  # each row in the eigenbasis (Q^T r_row)
     out = np.empty((b, A, nf))
-    out[:, 0] = d[:, 0].real
-    out[:, 1::2] = d[:, 1:].real
-    out[:, 2::2] = -d[:, 1:].imag
-    return out
+    out[:, 0] = rq[:, 0] * d[:, 0].real
+    z = (rq[:, 1::2] - 1j * rq[:, 2::2]) * d[:, 1:]
+    out[:, 1::2] = z.real
+    out[:, 2::2] = -z.imag
+    return np.matmul(out, Q.T)
 
 
-_PACKINGS: OrderedDict = OrderedDict()  # {packing: [_Forces, K_ff at rest, {c: inverses}]}, the last few
+def gmres_cases(apply, precondition, b: np.ndarray, rtol: float, restart: int = 60,
+                cycles: int = 20) -> np.ndarray:
+    """x ``[c, n]`` with ``A_i x_i = b_i`` for c independent systems (``b`` ``[c, n]``), each
+    to a true residual ``|b_i - A_i x_i| <= rtol |b_i|``: right-preconditioned GMRES, each
+    system in its own Krylov space, the products of all systems still iterating evaluated in
+    one call. ``apply(idx, V)`` and ``precondition(idx, V)`` map ``V`` ``[len(idx), n]`` for
+    the systems ``idx`` (ascending; the preconditioner M ~ A^-1 fixed). Classical Gram-Schmidt
+    twice (batched products instead of one per basis vector), Givens rotations per system."""
+    b = np.asarray(b, float)
+    c, n = b.shape
+    x = np.zeros((c, n))
+    goal = rtol * np.linalg.norm(b, axis=1)
+    r = b
+    m = min(restart, n)
+    for cycle in range(cycles):
+        if cycle:
+            r = b - apply(np.arange(c), x)
+        beta = np.linalg.norm(r, axis=1)
+        act = np.flatnonzero(beta > goal)
+        if not len(act):
+            break
+        V = np.zeros((c, m + 1, n))  # zeros: a system stopped early leaves its later rows unset
+        V[act, 0] = r[act] / beta[act, None]
+        rot = {i: [] for i in act}  # per system: its Givens rotations (cos, sin)
+        R = {i: np.zeros((m, m)) for i in act}  # the rotated Hessenberg matrix, upper triangular
+        g = {i: [float(beta[i])] for i in act}  # beta e1 rotated
+        size = np.zeros(c, int)  # Krylov dimension each system stopped at
+        for j in range(m):
+            W = apply(act, precondition(act, V[act, j]))
+            Vj = V[act, :j + 1]
+            h = np.matmul(Vj, W[:, :, None])[:, :, 0]
+            W -= np.matmul(h[:, None, :], Vj)[:, 0]
+            h2 = np.matmul(Vj, W[:, :, None])[:, :, 0]  # once more: CGS loses orthogonality, CGS2 not
+            W -= np.matmul(h2[:, None, :], Vj)[:, 0]
+            h += h2
+            hn = np.linalg.norm(W, axis=1)
+            V[act, j + 1] = W / np.where(hn > 0, hn, 1.0)[:, None]
+            keep = []
+            for a, i in enumerate(act):
+                col = h[a].tolist()
+                for k, (cs, sn) in enumerate(rot[i]):
+                    col[k], col[k + 1] = cs * col[k] + sn * col[k + 1], cs * col[k + 1] - sn * col[k]
+                last = float(hn[a])
+                mag = math.hypot(col[j], last)
+                cs, sn = (1.0, 0.0) if mag == 0 else (col[j] / mag, last / mag)
+                rot[i].append((cs, sn))
+                col[j] = mag
+                R[i][:j + 1, j] = col
+                gj = g[i][j]
+                g[i][j:] = [cs * gj, -sn * gj]
+                if abs(g[i][j + 1]) <= goal[i] or last <= 1e-14 * mag or j == m - 1:
+                    size[i] = j + 1
+                else:
+                    keep.append(a)
+            act = act[keep]
+            if not len(act):
+                break
+        idx = np.flatnonzero(size)
+        ys = np.zeros((len(idx), m))
+        for a, i in enumerate(idx):
+            k = size[i]
+            ys[a, :k] = scipy.linalg.solve_triangular(R[i][:k, :k], np.array(g[i][:k]))
+        x[idx] += precondition(idx, np.matmul(ys[:, None, :], V[idx, :m])[:, 0])
+        if np.all(size[idx] < m):  # every system reached its residual within one cycle
+            break
+    return x
+
+
+_PACKINGS: OrderedDict = OrderedDict()  # {packing: [_Forces, K_ff at rest, its eigh]}, the last few
 
 
 class _System:
@@ -320,11 +396,11 @@ class _System:
         self.Ew = (self.E * w).T  # [A, N]: the Galerkin projection
         self.q0 = np.asarray(pos, float).ravel()
         # per packing, kept for its next solves: the forces (their stacks per batch size), the
-        # tangent at rest and the preconditioner's inverses per operator
+        # tangent at rest and its eigendecomposition (the preconditioner of every operator)
         key = (self.q0.tobytes(), np.asarray(k, float).tobytes(), diameter, lx, ly, mixing, contact,
                self.free.tobytes())
         if key not in _PACKINGS:
-            _PACKINGS[key] = [_Forces(k, diameter, lx, ly, mixing, contact), None, {}]
+            _PACKINGS[key] = [_Forces(k, diameter, lx, ly, mixing, contact), None, None]
             if len(_PACKINGS) > 2:  # the start and the correction are of the same packing
                 _PACKINGS.popitem(last=False)
         self._packing = _PACKINGS[key]
@@ -333,18 +409,19 @@ class _System:
         # every sample, and summing them leaves ~1e-16 of that (reached at tiny amplitudes)
         self.floor = 1e-13 * float(np.max(k)) / diameter
 
-    def evaluate(self, q_ports, D, Xs):
-        """(R [A, nf], D X, Galerkin forces F(X) [A, nf], tangent [N, nf, nf]) of each case at X
-        ``[b, A, nf]``, its ports at ``q_ports`` ``[b, N, 3]`` and operator ``D`` ``[b, A, A]``."""
+    def evaluate(self, q_ports, D, Xs, tangent: bool = True):
+        """(R [A, nf], D X, Galerkin forces F(X) [A, nf], tangent [N, nf, nf] or None without
+        ``tangent``) of each case at X ``[b, A, nf]``, its ports at ``q_ports`` ``[b, N, 3]`` and
+        operator ``D`` ``[b, A, A]``."""
         n, N, free, nf = self.n, self.N, self.free, self.nf
         Xs = np.asarray(Xs)
         b = len(Xs)
         Q = np.tile(self.q0, (b * N, 1)).reshape(b, N, 2 * n)
         Q[:, :, free] += np.matmul(self.E, Xs)
         Q[:, :, 2 * self.ports] += q_ports
-        f, kff = self.forces.at(Q.reshape(-1, 2 * n), keep=free)
+        f, kff = self.forces.at(Q.reshape(-1, 2 * n), keep=free, hessian=tangent)
         F = np.matmul(self.Ew, f.reshape(b, N, 2 * n)[:, :, free])
-        kff = kff.reshape(b, N, nf, nf)
+        kff = [None] * b if kff is None else kff.reshape(b, N, nf, nf)
         DX = np.matmul(D, Xs)
         return [(DX[r] - F[r], DX[r], F[r], kff[r]) for r in range(b)]
 
@@ -372,49 +449,49 @@ class _System:
         return _at_rest_solve(self._inverse(cs), -np.matmul(np.asarray(P), kfp.T))
 
     def _inverse(self, cs):
-        """[b, H+1, nf, nf]: per case, the exact inverse of the Jacobian at rest (K constant over
-        the period), harmonic by harmonic in complex form (z = a - i b): (K_ff + c_h) dz = r_z;
-        one inversion per distinct operator, kept for the later solves of the same packing (the
-        start's, the correction's and each omega's)."""
-        k0, inv = self._at_rest()[0], self._packing[2]
-        key = ("stack", cs.tobytes())
-        if key not in inv:  # the stack of this set of operators (the cases of one omega share one)
-            for cc in cs:
-                if ("one", cc.tobytes()) not in inv:
-                    inv["one", cc.tobytes()] = np.linalg.inv(k0[None] + cc[:, None, None] * np.eye(self.nf))
-            inv[key] = np.array([inv["one", cc.tobytes()] for cc in cs])
-        return inv[key]
+        """(Q, 1 / (lambda + c_h) ``[b, H+1, nf]``): per case, the exact inverse of the Jacobian at
+        rest (K constant over the period), harmonic by harmonic: (K_ff + c_h) dz = r_z, from the
+        eigendecomposition K_ff = Q diag(lambda) Q^T kept for the packing's later solves (the
+        start's, the correction's and each omega's operators), in place of one complex inverse
+        per operator and harmonic (measured 1-3% less CPU for the orbit start)."""
+        if self._packing[2] is None:
+            k0 = self._at_rest()[0]
+            self._packing[2] = np.linalg.eigh(0.5 * (k0 + k0.T))
+        lam, Q = self._packing[2]
+        return Q, 1.0 / (lam[None, None, :] + np.asarray(cs)[:, :, None])
 
     def steps(self, states, D, cs=None, rtol: float = GMRES_RTOL):
-        """The Newton steps ``[A, nf]`` of several cases from their states: one GMRES on the
-        block-diagonal system of all of them (one call's overhead instead of one per case), each
-        right-hand side scaled to unit norm so that each case is solved to GMRES_RTOL of its own.
-        ``D`` ``[b, A, A]``; ``cs`` ``[b, H+1]`` for the preconditioner (default: from D)."""
+        """The Newton steps ``[A, nf]`` of several cases from their states: :func:`gmres_cases`,
+        each case in its own Krylov space (one shared GMRES on the block-diagonal system took
+        the iterations of its hardest case, about twice the others') and its right-hand side
+        scaled to unit norm, solved to ``rtol`` of its own residual. ``D`` ``[b, A, A]``; ``cs``
+        ``[b, H+1]`` for the preconditioner (default: from D)."""
         b, A, N, nf = len(states), self.A, self.N, self.nf
         if cs is None:
             cs = np.concatenate([D[:, :1, 0], D[:, 1::2, 1::2].diagonal(axis1=1, axis2=2)
                                  + 1j * D[:, 1::2, 2::2].diagonal(axis1=1, axis2=2)], axis=1)
-        # the samples' tangent stiffnesses as a stack of small dense matrices: measured faster
-        # than a block-diagonal sparse matrix, whose assembly costs more than the products it saves
-        kffs = np.array([st[3] for st in states]).reshape(b * N, nf, nf)
+        # the samples' tangent stiffnesses as stacks of small dense matrices (measured faster
+        # than a block-diagonal sparse matrix, whose assembly costs more than the products it
+        # saves), one product per case on its own stack: copying them into one stack took 0.6 ms
+        # a solve, 12% of the orbit start
+        kffs = [st[3] for st in states]  # [N, nf, nf] each
         E, Ew = self.E, self.Ew
-        inv = self._inverse(cs)
+        Q, dinv = self._inverse(cs)
 
-        def jv(v):
-            v = v.reshape(b, A, nf)
-            kv = np.matmul(kffs, np.matmul(E, v).reshape(b * N, nf, 1)).reshape(b, N, nf)
-            return (np.matmul(D, v) + np.matmul(Ew, kv)).ravel()
+        def jv(idx, v):
+            v = v.reshape(len(idx), A, nf)
+            x = np.matmul(E, v)  # [c, N, nf] at the samples
+            kv = np.empty_like(x)
+            for a, i in enumerate(idx):
+                np.matmul(kffs[i], x[a, :, :, None], out=kv[a, :, :, None])
+            return (np.matmul(D[idx], v) + np.matmul(Ew, kv)).reshape(len(idx), -1)
 
-        def precondition(r):
-            return _at_rest_solve(inv, r.reshape(b, A, nf)).ravel()
+        def precondition(idx, r):
+            return _at_rest_solve((Q, dinv[idx]), r.reshape(len(idx), A, nf)).reshape(len(idx), -1)
 
-        size_ = b * A * nf
-        # dtype given: LinearOperator otherwise finds it by calling matvec once
-        J = scipy.sparse.linalg.LinearOperator((size_, size_), matvec=jv, dtype=float)
-        pre = scipy.sparse.linalg.LinearOperator((size_, size_), matvec=precondition, dtype=float)
         scale = np.array([max(np.linalg.norm(st[0]), 1e-300) for st in states])
-        rhs = -np.concatenate([st[0].ravel() / sc for st, sc in zip(states, scale)])
-        step, _ = scipy.sparse.linalg.gmres(J, rhs, M=pre, rtol=rtol, atol=0.0, restart=60, maxiter=20)
+        rhs = -np.array([st[0].ravel() / sc for st, sc in zip(states, scale)])
+        step = gmres_cases(jv, precondition, rhs, rtol)
         return [st * sc for st, sc in zip(step.reshape(b, A, nf), scale)]
 
     def newton(self, amps, omegas, cs, tol, maxiter, starts=None, P=None) -> list[Orbit]:
@@ -451,18 +528,32 @@ class _System:
         for _ in range(maxiter):
             if not active:
                 break
+            now = {ci: self.size(state[ci][0], state[ci][1], tol) for ci in active}
             # inexact Newton (forcing): far from the orbit the step need not be solved further
             # than the residual will fall (quadratic convergence: to err^2), near it to GMRES_RTOL
-            rtol = max(GMRES_RTOL, min(1e-2, min(self.size(state[ci][0], state[ci][1], tol) for ci in active)))
+            rtol = max(GMRES_RTOL, min(1e-2, min(now.values())))
             steps = dict(zip(active, self.steps([state[ci] for ci in active], D[active], cs[active], rtol)))
             norms = {ci: np.linalg.norm(state[ci][0]) for ci in active}
+            before = {ci: state[ci][3] for ci in active}
+            # a step that quadratic convergence will take below tol (from err <= sqrt(tol))
+            # is evaluated for its forces alone (the tangents are ~90% of an evaluation): the
+            # orbit keeps the tangent of the iterate before, which is what a step to a nearby
+            # operator needs (step_cases: its error is of second order, and it is checked)
+            last = {ci: now[ci] <= math.sqrt(tol) for ci in active}
             alpha = {ci: 1.0 for ci in active}
             trial = list(active)
             # backtracking on the residual norm, the cases still searching evaluated together
             while trial:
-                res = self.evaluate(q_ports[trial], D[trial], [X[ci] + alpha[ci] * steps[ci] for ci in trial])
+                res = {}
+                for forces_only in (False, True):
+                    part = [ci for ci in trial if last[ci] == forces_only]
+                    if part:
+                        res.update(zip(part, self.evaluate(q_ports[part], D[part],
+                                                           [X[ci] + alpha[ci] * steps[ci] for ci in part],
+                                                           tangent=not forces_only)))
                 again = []
-                for ci, st in zip(trial, res):
+                for ci in trial:
+                    st = res[ci]
                     if np.linalg.norm(st[0]) < norms[ci] or alpha[ci] < 1e-3:
                         X[ci] = X[ci] + alpha[ci] * steps[ci]
                         state[ci] = st
@@ -476,8 +567,14 @@ class _System:
                 err[ci] = self.size(state[ci][0], state[ci][1], tol)
                 if err[ci] < tol and np.all(np.isfinite(X[ci])):
                     done[ci] = True
+                    if state[ci][3] is None:
+                        state[ci] = state[ci][:3] + (before[ci],)
                 else:
                     still.append(ci)
+            short = [ci for ci in still if state[ci][3] is None]  # predicted last, and not: evaluated again
+            if short:
+                for ci, st in zip(short, self.evaluate(q_ports[short], D[short], [X[ci] for ci in short])):
+                    state[ci] = st
             active = still
         return [Orbit(X[ci], self.free, P[ci], float(omegas[ci]), done[ci], err[ci], its[ci],
                       forces=state[ci][2], tangent=state[ci][3]) for ci in range(nc)]

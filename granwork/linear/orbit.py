@@ -84,8 +84,8 @@ def items_orbits(m: Material, model: Model, positions: np.ndarray, items, harmon
     keys = {it: _key(m, model, pos, it[1], harmonics, exact, samples) + (it[0],) for it in items}
     out = {it: _CACHE[keys[it]] for it in items if keys[it] in _CACHE}
     todo = [it for it in dict.fromkeys(items) if it not in out]
-    # one Newton per omega: the cases of one GMRES all take as many iterations as its hardest,
-    # and omega 20's need about twice omega 10's (measured: one Newton for both was slower)
+    # one Newton per omega (measured: one for both was slower with one GMRES for all cases, and
+    # no faster since each case has its own Krylov space, harmonic.gmres_cases)
     for todo in [[it for it in todo if it[1] == w] for w in dict.fromkeys(w for _, w in todo)]:
         if not todo:
             continue
@@ -261,9 +261,11 @@ def opening_ratios(m: Material, model: Model, positions: np.ndarray, scene: Scen
     if todo:
         u = discrete.responses(m, model, pos, todo, False)  # [n_omega, 4, n, 2]
         a = model.amplitude
+        # the contacts once, every case of every omega in one call (the same numbers as one by one)
+        at = linear.contacts(pos, lat.diameter, lat.lx, lat.ly), linear._wall_contacts(pos, lat.diameter, lat.ly)
+        opens = linear.opening_amplitude(pos, lat.diameter, lat.lx, lat.ly, u, a, contacts_at=at)  # [n_omega, 4]
         for j, w in enumerate(todo):
-            _RATIOS[base + (w,)] = np.array([a / float(linear.opening_amplitude(pos, lat.diameter, lat.lx, lat.ly,
-                                                                               u[j, i], a)) for i in range(len(CASES))])
+            _RATIOS[base + (w,)] = a / opens[j]
             if len(_RATIOS) > _CACHE_SIZE:
                 _RATIOS.popitem(last=False)
     return np.array([_RATIOS[base + (float(item[1]),)][CASES.index(item[0])] for item in scene])
