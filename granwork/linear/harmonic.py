@@ -466,7 +466,7 @@ class _System:
         the iterations of its hardest case, about twice the others') and its right-hand side
         scaled to unit norm, solved to ``rtol`` of its own residual. ``D`` ``[b, A, A]``; ``cs``
         ``[b, H+1]`` for the preconditioner (default: from D)."""
-        b, A, N, nf = len(states), self.A, self.N, self.nf
+        b, A, nf = len(states), self.A, self.nf
         if cs is None:
             cs = np.concatenate([D[:, :1, 0], D[:, 1::2, 1::2].diagonal(axis1=1, axis2=2)
                                  + 1j * D[:, 1::2, 2::2].diagonal(axis1=1, axis2=2)], axis=1)
