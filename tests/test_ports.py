@@ -115,3 +115,51 @@ def test_memetic_port_moves_are_counted_and_reproducible(tmp_path):
         np.testing.assert_array_equal(fa["individuals/stiffness"][...], fb["individuals/stiffness"][...])
         np.testing.assert_array_equal(fa["individuals/input1"][...], fb["individuals/input1"][...])
         np.testing.assert_array_equal(pe, fb["observables/polish_evaluations/value"][...])
+
+
+def test_guarded_polish_accepts_on_error_plus_opening_penalty(material):
+    """``guard``: the descents' merit is the worst error plus the predicted opening beyond
+    LINEAR_TRUST; the value returned is that merit at the result, never above the start's."""
+    from granwork.design.polish import _Problem
+    model, rng_k = model_for(), np.random.default_rng(7)
+    start = material.with_(stiffness=list(rng_k.uniform(1, 10, material.n)), input1=28, input2=29)
+    p = _Problem(start, model, OBJS, None, LinearEngine())
+    pen = MS.opening_penalty(p)
+    merit0 = float(np.abs(p.targets - p.linear_gains(start.k, False)[0]).max()) + pen(start.k)
+    m, evals, v = MS.polish_linear(start, model, OBJS, iterations=30, hops=3, rng=np.random.default_rng(1),
+                                   linear_engine=LinearEngine(), guard=True)
+    worst = float(np.abs(p.targets - p.linear_gains(m.k, False)[0]).max())
+    assert v == pytest.approx(worst + pen(m.k), abs=1e-12) and v <= merit0 and evals > 0
+    plain = MS.polish_linear(start, model, OBJS, iterations=30, hops=3, rng=np.random.default_rng(1),
+                             linear_engine=LinearEngine())
+    assert pen(m.k) <= pen(plain[0].k)  # the unguarded polish opens contacts at least as far
+
+
+def test_polish_guard_and_search_keys_checked():
+    keys = {"guard": True, "search": 4, "search_hops": 0, "search_seconds": 60}
+    assert memetic.check_table(keys) == keys | {"search_seconds": 60.0}
+    for bad, key in (({"guard": 1}, "polish.guard"), ({"search": -1}, "polish.search"),
+                     ({"search_hops": 1.5}, "polish.search_hops"), ({"search_seconds": 0}, "polish.search_seconds")):
+        with pytest.raises(InputError) as err:
+            memetic.check_table(bad)
+        assert err.value.field == key
+
+
+@pytest.mark.subprocess
+def test_port_search_adds_last_generation_children_at_other_pairs(tmp_path):
+    import h5py
+    toml = tmp_path / "s.toml"
+    toml.write_text('population = 6\ngenerations = 2\nobjectives = ["nand@10", "nand@20"]\nengine = "linear"\n'
+                    '[lattice]\nrows = 3\ncols = 4\n[polish]\nevery = 5\niterations = 10\ngrid = 0\n'
+                    'search = 2\nsearch_hops = 1\nsearch_seconds = 600\n')
+    for out in ("a", "b"):
+        assert cli.main(["evolve", str(toml), "--out", str(tmp_path / out), "--quiet"]) == 0
+    log = (tmp_path / "a" / "evolve.log").read_text()
+    assert "port search of" in log and "3 of 3 pairs polished" in log
+    with h5py.File(tmp_path / "a" / "run.h5") as fa, h5py.File(tmp_path / "b" / "run.h5") as fb:
+        pe = fa["observables/polish_evaluations/value"][...]
+        assert pe[-1] > 0 and pe[-2] == 0  # only the last generation searches (every = 5 polishes none)
+        gen = fa["individuals/generation"][...]
+        pairs = {(a, b) for a, b, g in zip(fa["individuals/input1"][...], fa["individuals/input2"][...], gen) if g == 2}
+        assert len(pairs) >= 3  # the member's pair and the two screened others among the last candidates
+        np.testing.assert_array_equal(fa["individuals/stiffness"][...], fb["individuals/stiffness"][...])

@@ -38,7 +38,8 @@ _SELECTION = {"selection_fitness": "fitness", "selection_fill": "fill",
               "selection_max_error_estimate": "max_error_estimate"}
 _POLISH = {f"polish_{k}": k for k in ("every", "which", "count", "iterations", "hops", "grid",
                                                    "final", "final_seconds", "final_starts", "final_hops",
-                                                   "ports", "final_ports")}
+                                                   "ports", "final_ports", "guard", "search", "search_hops",
+                                                   "search_seconds")}
 _GENES = ("evolve", "omega_range", "omega_sigma", "phase_sigma")
 _RESUMABLE = ("generations", "workers")
 
@@ -99,8 +100,14 @@ def add_parser(sub):
                             ("final-starts", int, "descents per final polish (the member and random sets)"),
                             ("final-hops", int, "perturbed restarts per final polish"),
                             ("ports", int, "input pairs per polish: the member's and PORTS-1 screened others"),
-                            ("final-ports", int, "input pairs per final polish: the member's and the best of a screen")):
+                            ("final-ports", int, "input pairs per final polish: the member's and the best of a screen"),
+                            ("search", int, "last generation: guarded port search at the best member's pair and "
+                                            "the SEARCH best pairs of a screen"),
+                            ("search-hops", int, "perturbed restarts per port-search polish"),
+                            ("search-seconds", float, "time bound of the port search (screen included)")):
         g.add_argument(f"--polish-{opt}", type=kind, help=f"[polish] {opt}: {text}")
+    g.add_argument("--polish-guard", action=argparse.BooleanOptionalAction, default=None,
+                   help="[polish] guard: the linear polishes penalise predicted contact opening")
     return p
 
 

@@ -87,9 +87,13 @@ def value(p: _Problem, k: np.ndarray, deltas: np.ndarray, offset: np.ndarray) ->
 
 
 def descend(p: _Problem, k0: np.ndarray, deltas: np.ndarray, offset: np.ndarray, lo, hi, steps: int,
-            trace: list | None = None, trust: float = TRUST0):
+            trace: list | None = None, trust: float = TRUST0, penalty=None):
     """Minimise V in the box [lo, hi] from ``k0`` by sequential linear programming in a trust region;
     returns (k, V(k)). ``trace`` gets V after each iteration (accepted or not: V of the current point).
+
+    ``penalty`` (k -> float >= 0, e.g. :func:`opening_penalty`): steps are accepted on V + penalty
+    instead of V (a merit function; the LP still models V alone, so a step the penalty rejects
+    shrinks the trust region as a bad prediction does), and the value returned includes it.
 
     Each iteration linearises every residual, r_s(k + d) ~ r_s + J_s d, and solves the LP
     min mean_s t_s s.t. -t_s <= r_s + J_s d <= t_s, |d| <= trust (HiGHS): the minimax's corners are
@@ -103,6 +107,7 @@ def descend(p: _Problem, k0: np.ndarray, deltas: np.ndarray, offset: np.ndarray,
     k = np.clip(np.asarray(k0, float), lo, hi)
     r, J = sample_errors(p, k, deltas, offset)
     v = float(np.abs(r).max(axis=1).mean())
+    pen = penalty(k) if penalty is not None else 0.0
     m = r.shape[1]
     c = np.concatenate([np.zeros(n), np.full(s_count, 1.0 / s_count)])
     tblock = -np.kron(np.eye(s_count), np.ones((m, 1)))  # -t_s on the rows of sample s
@@ -123,18 +128,38 @@ def descend(p: _Problem, k0: np.ndarray, deltas: np.ndarray, offset: np.ndarray,
         k_new = np.clip(k + d, lo, hi)
         r_new, J_new = sample_errors(p, k_new, deltas, offset)
         v_new = float(np.abs(r_new).max(axis=1).mean())
-        ratio = (v - v_new) / pred
+        pen_new = penalty(k_new) if penalty is not None else 0.0
+        ratio = (v + pen - v_new - pen_new) / pred
         if ratio > 0.75 and np.abs(d).max() > 0.99 * trust:
             trust *= 2.0
         elif ratio <= 0:
             trust /= 4.0
         elif ratio < 0.25:
             trust /= 2.0
-        if v_new < v:
-            k, r, J, v = k_new, r_new, J_new, v_new
+        if v_new + pen_new < v + pen:
+            k, r, J, v, pen = k_new, r_new, J_new, v_new, pen_new
         if trace is not None:
-            trace.append(v)
-    return k, v
+            trace.append(v + pen)
+    return k, v + pen
+
+
+def opening_penalty(p: _Problem, trust: float | None = None):
+    """k -> max(0, e(k) - trust): the linear engine's error estimate e (its predicted contact
+    opening, granwork.measure.errors.linear_estimate) beyond ``trust`` (default LINEAR_TRUST), the
+    screen's penalty (granwork.design.ports). As a :func:`descend` penalty it keeps a linear search
+    where the linear gains are MD's: a linear-only search otherwise ends where contacts open
+    (polycomputation, 4 random starts and hops, 30 s: linear F 0.06 at an estimate of 1.8).
+    Each call is one linear evaluation (counted in ``p.linear_runs``)."""
+    from granwork.evaluation import evaluate
+    from granwork.measure.errors import LINEAR_TRUST
+    limit = LINEAR_TRUST if trust is None else trust
+
+    def penalty(k: np.ndarray) -> float:
+        p.linear_runs += 1
+        ev = evaluate(p.at(k), p.model, p.omegas, p.linear)
+        est = max(ev.error_estimate.values()) if ev.ok and ev.error_estimate else math.inf
+        return max(0.0, est - limit)
+    return penalty
 
 
 def make_starts(k: np.ndarray, count: int, rng: np.random.Generator) -> list[tuple[str, np.ndarray]]:
@@ -310,19 +335,22 @@ def linear_grid_search(p: _Problem, k: np.ndarray, step: float, offset: np.ndarr
 
 def polish_linear(material: Material, model: Model, objectives, offset: np.ndarray | None = None,
                   iterations: int = 100, grid: float | None = None, hops: int = 0, rng=None,
-                  perturb: float = HOP_SIGMA, linear_engine=None) -> tuple[Material, int, float]:
+                  perturb: float = HOP_SIGMA, linear_engine=None,
+                  guard: bool = False) -> tuple[Material, int, float]:
     """A linear-only polish (no MD): :func:`descend` from the material, ``hops`` perturbed restarts
     (``rng`` draws them), then (``grid``) :func:`linear_grid_search`. ``offset`` ``[k_obj, 4]`` is
-    added to the linear gains (e.g. MD minus linear at the start). Returns (material, linear
+    added to the linear gains (e.g. MD minus linear at the start). ``guard``: the descents'
+    penalty is :func:`opening_penalty` (the value returned includes it). Returns (material, linear
     evaluations made, worst error of the result); used by memetic evolution."""
     p = _Problem(material, model, objectives, None, linear_engine)
     n = len(material.k)
     off = np.zeros((len(p.targets), 4)) if offset is None else np.asarray(offset, float)
     box = np.full(n, K_MIN), np.full(n, K_MAX)
     deltas = np.zeros((1, n))
-    k, v = descend(p, _split_equal_neighbours(p, material.k.copy()), deltas, off, *box, iterations)
+    pen = opening_penalty(p) if guard else None
+    k, v = descend(p, _split_equal_neighbours(p, material.k.copy()), deltas, off, *box, iterations, penalty=pen)
     for _ in range(hops):
-        kn, vn = descend(p, hop(k, perturb, rng), deltas, off, *box, iterations)
+        kn, vn = descend(p, hop(k, perturb, rng), deltas, off, *box, iterations, penalty=pen)
         if vn < v:
             k, v = kn, vn
     if grid:

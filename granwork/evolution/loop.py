@@ -498,6 +498,7 @@ class Evolution:
             offspring.append(self._new(parent, child, parent.age))
         newcomer = self._new(None, afpo.random_genome(self.space, self.rng), 0)
         new = offspring + [newcomer] + memetic.polished_children(self)  # [polish] table: memetic.py
+        new += memetic.search_children(self)  # [polish] search: the last generation's port search
         final = memetic.final_children(self)  # [polish] final: the last generation's MD-checked polish
         new += final
         self._evaluate(new)

@@ -16,6 +16,10 @@ An experiment's optional ``[polish]`` table::
     final_hops = 200    #   sets, then final_hops perturbed restarts of the best
     ports = 1           # each polish also tries ports - 1 other input pairs (below)
     final_ports = 1     # the final polish at the member's pair and the final_ports - 1 best of a screen
+    guard = false       # the linear polishes penalise predicted contact opening (below)
+    search = 0          # in the last generation, a guarded port search at the best member's pair and
+    search_hops = 80    #   the `search` best pairs of a full screen, search_hops perturbed restarts
+    search_seconds = 300 #  each, within search_seconds (screen included; below)
 
 "Best" is the worst objective on unrounded gains (then the id). Each chosen member's polished
 genome joins that generation's candidates as its child (same clade and age, so selection treats it
@@ -50,6 +54,22 @@ seed, generation, id and 1, so ``ports = 1`` draws exactly as before. The screen
 and the estimates' linear evaluations are all counted in ``polish_evaluations``.
 ``final_ports``: the final polish is granwork.design.ports.polish_ports (the member's pair and the
 ``final_ports - 1`` best pairs of the full screen, MD picks), in the same ``final_seconds``.
+
+``guard``: every linear polish above (the member's and the port moves') accepts its steps on the
+worst error plus the predicted contact opening beyond LINEAR_TRUST
+(granwork.design.multistart.opening_penalty), so it stays where the linear gains are MD's. Unguarded,
+a linear search with restarts ends where contacts open (polycomputation, ports (28, 29), a random
+start: linear F 0.06 at an estimate of 1.8); guarded, 150 hops of 300 iterations reached linear
+0.011 at an estimate of 0.014, MD F 0.02, in 21 s without one MD run (README, issue 10).
+
+``search = P`` (port search): in the last generation the best member (by ``which``) is screened at
+every candidate pair (granwork.design.ports.screen, from its stiffnesses), and the guarded linear
+polish (``iterations`` SLP steps, ``search_hops`` restarts) runs at its own pair and then at the P
+best of the screen, best first, until ``search_seconds`` (screen included) is spent: how many pairs
+are polished is the one part of such a run that depends on the machine's speed (evolve.log says).
+Every result joins the last generation as a child of the member, scored by the run's engine (under
+``auto`` MD confirms the final front, so MD checks the winners only). Its draws come from a stream
+of the seed, generation, id and 2; its linear evaluations count in ``polish_evaluations``.
 """
 from __future__ import annotations
 
@@ -59,7 +79,8 @@ from granwork.errors import InputError
 
 WHICH = ("clades", "best")
 DEFAULTS = {"every": 10, "which": "clades", "count": 2, "iterations": 100, "hops": 0, "grid": 0.1,
-            "final": 0, "final_seconds": 120.0, "final_starts": 4, "final_hops": 200, "ports": 1, "final_ports": 1}
+            "final": 0, "final_seconds": 120.0, "final_starts": 4, "final_hops": 200, "ports": 1, "final_ports": 1,
+            "guard": False, "search": 0, "search_hops": 80, "search_seconds": 300.0}
 PORT_DRAWS = 3  # candidate pairs screened per extra pair polished
 
 
@@ -71,10 +92,11 @@ def check_table(table: dict, where: str = "") -> dict:
     if extra:
         raise InputError(f"{where}polish.{extra[0]}", f"unknown key (allowed: {', '.join(sorted(DEFAULTS))})")
     out = {}
-    for key in ("every", "count", "iterations", "hops", "final", "final_starts", "final_hops", "ports", "final_ports"):
+    for key in ("every", "count", "iterations", "hops", "final", "final_starts", "final_hops", "ports", "final_ports",
+                "search", "search_hops"):
         if key in table:
             v = table[key]
-            lo = 0 if key in ("hops", "final", "final_hops") else 1
+            lo = 0 if key in ("hops", "final", "final_hops", "search", "search_hops") else 1
             if not isinstance(v, int) or isinstance(v, bool) or v < lo:
                 raise InputError(f"{where}polish.{key}", f"must be an integer >= {lo}, got {v!r}")
             out[key] = v
@@ -87,11 +109,16 @@ def check_table(table: dict, where: str = "") -> dict:
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not (v == 0 or 1e-3 <= v <= 9):
             raise InputError(f"{where}polish.grid", f"must be 0 (continuous) or a step in [0.001, 9], got {v!r}")
         out["grid"] = float(v)
-    if "final_seconds" in table:
-        v = table["final_seconds"]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not 1 <= v <= 86400:
-            raise InputError(f"{where}polish.final_seconds", f"must be a number of seconds in [1, 86400], got {v!r}")
-        out["final_seconds"] = float(v)
+    for key in ("final_seconds", "search_seconds"):
+        if key in table:
+            v = table[key]
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 1 <= v <= 86400:
+                raise InputError(f"{where}polish.{key}", f"must be a number of seconds in [1, 86400], got {v!r}")
+            out[key] = float(v)
+    if "guard" in table:
+        if not isinstance(table["guard"], bool):
+            raise InputError(f"{where}polish.guard", f"must be true or false, got {table['guard']!r}")
+        out["guard"] = table["guard"]
     return out
 
 
@@ -147,7 +174,7 @@ def polished_children(evo) -> list:
             offset = _offset(ind, evo.objectives, evo.model, p.linear_gains(ind.material.k, False)[0])
         rng = np.random.default_rng([evo.exp.seed, evo.generation, ind.id])
         m, evals, v = polish_linear(ind.material, evo.model, evo.objectives, offset, cfg["iterations"],
-                                    cfg["grid"] or None, cfg["hops"], rng, linear_engine=engine)
+                                    cfg["grid"] or None, cfg["hops"], rng, linear_engine=engine, guard=cfg["guard"])
         if cfg["ports"] > 1:
             m, more = _port_moves(evo, ind, m, v, cfg, engine)
             evals += more
@@ -187,7 +214,7 @@ def _port_moves(evo, ind, m_own, v_own: float, cfg: dict, engine):
     for row in rows[:extra]:
         start = mat.with_(input1=row.pair[0], input2=row.pair[1])
         m, e, v = polish_linear(start, evo.model, evo.objectives, None, cfg["iterations"], cfg["grid"] or None,
-                                cfg["hops"], rng, linear_engine=engine)
+                                cfg["hops"], rng, linear_engine=engine, guard=cfg["guard"])
         key = _trusted_key(m, v, evo.model, evo.objectives, engine)
         evals += e + 1
         if key < best_key:
@@ -226,4 +253,47 @@ def final_children(evo) -> list:
         if key not in seen:
             seen.add(key)
             children.append(evo._new(ind, res.material, ind.age))
+    return children
+
+
+def search_children(evo) -> list:
+    """The last generation's port-search children (none unless ``[polish] search`` > 0; module docstring)."""
+    table = evo.exp.polish
+    if not table or evo.generation != evo.exp.generations:
+        return []
+    cfg = settings(table)
+    if not cfg["search"]:
+        return []
+    import time
+    from granwork.design import ports as P
+    from granwork.design.multistart import polish_linear
+    from granwork.evolution.afpo import genome_key
+    from granwork.linear.engine import LinearEngine
+    t0 = time.perf_counter()
+    engine = getattr(evo, "_polish_engine", None) or LinearEngine()
+    evo._polish_engine = engine
+    ind = choose(evo.population, 1, cfg["which"])[0]
+    mat = ind.material
+    sym = P.symmetric_inputs(evo.objectives, mat.phase if mat.phase is not None else evo.model.phase)
+    own = (mat.input1, mat.input2)
+    pool = [p for p in P.candidate_pairs(mat, sym) if not P.same_pair(p, own, sym)]
+    rows, info = P.screen(mat, evo.model, evo.objectives, pool, linear_engine=engine)
+    evals = info["linear_runs"]
+    rng = np.random.default_rng([evo.exp.seed, evo.generation, ind.id, 2])
+    children, seen, done = [], {genome_key(i.material) for i in evo.population}, []
+    for pair in [own] + [r.pair for r in rows[:cfg["search"]]]:
+        if done and time.perf_counter() - t0 > cfg["search_seconds"]:
+            break
+        start = mat.with_(input1=pair[0], input2=pair[1])
+        m, e, v = polish_linear(start, evo.model, evo.objectives, None, cfg["iterations"], None,
+                                cfg["search_hops"], rng, linear_engine=engine, guard=True)
+        evals += e
+        done.append(f"{pair[0]},{pair[1]}:{v:.3f}")
+        key = genome_key(m)
+        if key not in seen:
+            seen.add(key)
+            children.append(evo._new(ind, m, ind.age))
+    evo.counters["polish_evaluations"] = evo.counters.get("polish_evaluations", 0) + evals
+    evo.folder.log(f"port search of {ind.id}: screen {info['seconds']:.0f} s, {len(done)} of {cfg['search'] + 1}"
+                   f" pairs polished in {time.perf_counter() - t0:.0f} s (pair:guarded value) {' '.join(done)}")
     return children
