@@ -216,6 +216,16 @@ def test_sigkill_at_random_moments_then_resume_is_identical(reference, tmp_path)
             continue
         assert p.returncode == -signal.SIGKILL
         gen = _consistent(run, gen)
+        if json.loads((run / "checkpoint.json").read_text())["complete"]:
+            # killed after its last checkpoint (a quick run can finish inside the kill's delay): every
+            # later resume would only be killed while it rebuilds run.h5, the one place left (40
+            # kills at generation 6 on a busy machine); as when the run outran the kill, start again
+            if kills >= 3 and len(places) >= 2:
+                evolve(["--resume", "run"], tmp_path)
+                break
+            shutil.rmtree(run)
+            gen = -1
+            continue
         places.add(gen)
     else:
         evolve(["--resume", "run"], tmp_path)
