@@ -96,17 +96,21 @@ def test_polish_port_keys_checked():
         assert err.value.field == key
 
 
+def _evolve(tmp_path, toml_text: str, *outs: str) -> None:
+    """Run the experiment ``toml_text`` into each of ``outs`` (the same run, to compare)."""
+    toml = tmp_path / f"{outs[0]}.toml"
+    toml.write_text(toml_text)
+    for out in outs:
+        assert cli.main(["evolve", str(toml), "--out", str(tmp_path / out), "--quiet"]) == 0
+
+
 @pytest.mark.subprocess
 def test_memetic_port_moves_are_counted_and_reproducible(tmp_path):
     import h5py
-    toml = tmp_path / "m.toml"
     base = ('population = 8\ngenerations = 4\nobjectives = ["nand@10", "nand@20"]\nengine = "linear"\n'
             '[polish]\nevery = 2\ncount = 2\niterations = 10\ngrid = 0\n')
-    toml.write_text(base + "ports = 3\n")
-    (tmp_path / "one.toml").write_text(base)
-    for out in ("a", "b"):
-        assert cli.main(["evolve", str(toml), "--out", str(tmp_path / out), "--quiet"]) == 0
-    assert cli.main(["evolve", str(tmp_path / "one.toml"), "--out", str(tmp_path / "c"), "--quiet"]) == 0
+    _evolve(tmp_path, base + "ports = 3\n", "a", "b")
+    _evolve(tmp_path, base, "c")
     with h5py.File(tmp_path / "a" / "run.h5") as fa, h5py.File(tmp_path / "b" / "run.h5") as fb, \
             h5py.File(tmp_path / "c" / "run.h5") as fc:
         pe = fa["observables/polish_evaluations/value"][...]
@@ -148,12 +152,9 @@ def test_polish_guard_and_search_keys_checked():
 @pytest.mark.subprocess
 def test_port_search_adds_last_generation_children_at_other_pairs(tmp_path):
     import h5py
-    toml = tmp_path / "s.toml"
-    toml.write_text('population = 6\ngenerations = 2\nobjectives = ["nand@10", "nand@20"]\nengine = "linear"\n'
-                    '[lattice]\nrows = 3\ncols = 4\n[polish]\nevery = 5\niterations = 10\ngrid = 0\n'
-                    'search = 2\nsearch_hops = 1\nsearch_seconds = 600\n')
-    for out in ("a", "b"):
-        assert cli.main(["evolve", str(toml), "--out", str(tmp_path / out), "--quiet"]) == 0
+    _evolve(tmp_path, 'population = 6\ngenerations = 2\nobjectives = ["nand@10", "nand@20"]\nengine = "linear"\n'
+                      '[lattice]\nrows = 3\ncols = 4\n[polish]\nevery = 5\niterations = 10\ngrid = 0\n'
+                      'search = 2\nsearch_hops = 1\nsearch_seconds = 600\n', "a", "b")
     log = (tmp_path / "a" / "evolve.log").read_text()
     assert "port search of" in log and "3 of 3 pairs polished" in log
     with h5py.File(tmp_path / "a" / "run.h5") as fa, h5py.File(tmp_path / "b" / "run.h5") as fb:

@@ -152,6 +152,24 @@ def _offset(ind, objectives, model, linear_gains) -> np.ndarray | None:
     return rec - linear_gains
 
 
+def _engine(evo):
+    """The run's polish engine: one LinearEngine kept on the run (its caches serve every polish)."""
+    engine = getattr(evo, "_polish_engine", None)
+    if engine is None:
+        from granwork.linear.engine import LinearEngine
+        engine = evo._polish_engine = LinearEngine()
+    return engine
+
+
+def _last_generation(evo, key: str) -> dict | None:
+    """The ``[polish]`` settings if this is the run's last generation and ``key`` is on, else None."""
+    table = evo.exp.polish
+    if not table or evo.generation != evo.exp.generations:
+        return None
+    cfg = settings(table)
+    return cfg if cfg[key] else None
+
+
 def polished_children(evo) -> list:
     """The polished children of this generation (none unless it is a polish generation)."""
     table = evo.exp.polish
@@ -163,9 +181,7 @@ def polished_children(evo) -> list:
     from granwork.design.multistart import polish_linear
     from granwork.design.polish import _Problem
     from granwork.evolution.afpo import genome_key
-    from granwork.linear.engine import LinearEngine
-    engine = getattr(evo, "_polish_engine", None) or LinearEngine()
-    evo._polish_engine = engine
+    engine = _engine(evo)
     children, seen = [], {genome_key(i.material) for i in evo.population}
     for ind in choose(evo.population, cfg["count"], cfg["which"]):
         offset = None
@@ -224,11 +240,8 @@ def _port_moves(evo, ind, m_own, v_own: float, cfg: dict, engine):
 
 def final_children(evo) -> list:
     """The last generation's MD-checked polished children (none unless ``[polish] final`` > 0)."""
-    table = evo.exp.polish
-    if not table or evo.generation != evo.exp.generations:
-        return []
-    cfg = settings(table)
-    if not cfg["final"]:
+    cfg = _last_generation(evo, "final")
+    if cfg is None:
         return []
     from granwork.design.multistart import STOP, polish_multistart
     from granwork.evolution.afpo import genome_key
@@ -258,20 +271,15 @@ def final_children(evo) -> list:
 
 def search_children(evo) -> list:
     """The last generation's port-search children (none unless ``[polish] search`` > 0; module docstring)."""
-    table = evo.exp.polish
-    if not table or evo.generation != evo.exp.generations:
-        return []
-    cfg = settings(table)
-    if not cfg["search"]:
+    cfg = _last_generation(evo, "search")
+    if cfg is None:
         return []
     import time
     from granwork.design import ports as P
     from granwork.design.multistart import polish_linear
     from granwork.evolution.afpo import genome_key
-    from granwork.linear.engine import LinearEngine
     t0 = time.perf_counter()
-    engine = getattr(evo, "_polish_engine", None) or LinearEngine()
-    evo._polish_engine = engine
+    engine = _engine(evo)
     ind = choose(evo.population, 1, cfg["which"])[0]
     mat = ind.material
     sym = P.symmetric_inputs(evo.objectives, mat.phase if mat.phase is not None else evo.model.phase)
