@@ -74,3 +74,19 @@ def test_md_estimate_takes_the_larger_of_model_and_window_tail():
     assert errors.md_estimate(0.01, 0.0, 4.0, 0.5, 10.0, 0.025, tail=0.3) == pytest.approx(
         base - errors.transient(0.01, 4.0, 0.5) + 0.3)
     assert errors.md_estimate(0.01, 0.0, 4.0, 0.5, 10.0, 0.025, tail=1e-9) == base
+
+
+def test_window_tail_of_windows_that_swing_about_the_steady_state_is_under_one_change():
+    # held-out material seed 3012 #12 at omega 10, case 11: windows 0.328889, 0.328384, 0.328696
+    # (latest first) about a truth of 0.328633; the monotone rule's Q_MAX read them as a drift that
+    # does not decay and gave 2.9e-2, 180 times the run's error
+    g = np.array([0.328889, 0.328384, 0.328696])[:, None] * np.ones(4)
+    ref = np.full(4, 0.328633)
+    tail = errors.window_tail(g, 1.884, 0.5, ref, np.full(4, 2e-3), 4.0, 2.19)
+    d1, d0 = (g[0, 0] - g[1, 0]) / ref[0], (g[1, 0] - g[2, 0]) / ref[0]
+    r = abs(d1 / d0)
+    assert np.allclose(tail, abs(d1) * r / (1 + r))
+    assert np.all(tail >= abs(g[0, 0] - ref[0]) / ref[0]) and np.all(tail < abs(d1))
+    # the same changes without the turn of sign are a drift still growing: the monotone rule
+    mono = np.array([0.328889, 0.328384, 0.328384 - (0.328696 - 0.328384)])[:, None] * np.ones(4)
+    assert np.all(errors.window_tail(mono, 1.884, 0.5, ref, np.full(4, 2e-3), 4.0, 2.19) > 10 * abs(d1))

@@ -374,3 +374,24 @@ def test_opening_ratios_are_the_per_case_opening_amplitudes():
     order = {(c, w): r for (c, w), r in zip(scene, got)}
     assert [order[(c, w)] for w in (10.0, 20.0) for c in CASES] == want
     orbit._RATIOS.clear()
+
+
+def test_orbit_past_a_fold_is_found_by_scaled_restarts(monkeypatch):
+    # tests/data/hb_fold_truth.json: case 01 at omega 20 is past a fold of the response; without
+    # the restarts of harmonic.JUMP_SCALES Newton and the continuation fail and the MD start fell
+    # back to the linear state (gain error 0.13 after the default settle)
+    data = reference("hb_fold_truth.json")
+    m = from_dict(data["material"])
+    model = model_for("accurate")
+    pos = _relaxed(m, model)
+    t = np.array(data["truth"]["20.0"])[CASES.index(data["case"])]
+    orbit._CACHE.clear()
+    monkeypatch.setattr(harmonic, "JUMP_SCALES", ())
+    stalled = orbit.case_orbit(m, model, pos, data["case"], 20.0)
+    assert not stalled.converged
+    monkeypatch.undo()
+    orbit._CACHE.clear()
+    o = orbit.case_orbit(m, model, pos, data["case"], 20.0)
+    assert o.converged
+    g = harmonic.orbit_gains([o], m.output_index, o.free, model.amplitude, [data["case"]])[0]
+    assert abs(g - t) / max(t, 0.1) < data["hb_tolerance"]

@@ -43,6 +43,10 @@ GMRES_RTOL = 1e-6
 # only through the correction (~1e-3 of the gain), of which 1e-4 is ~1e-7 of the gain
 STEP_RTOL = 1e-4
 HARMONICS = 8  # default H: measured enough for 1e-4 on the opening materials (README, Accuracy)
+# Newton steps per attempt: on the accuracy study's 41 materials (omega 10 and 20, H = 8) the 209
+# attempts that converged took at most 13 steps (all but one at most 7); one still off after
+# MAXITER is past a fold or trapped at the kink, where more steps were wasted (30 before)
+MAXITER = 15
 
 
 @dataclass
@@ -163,7 +167,7 @@ def port_coefficients(amplitudes, phases, H: int) -> np.ndarray:
 
 
 def solve(pos, k, diameter, lx, ly, ports, port_amplitudes, port_phases, omega, c, mixing="published",
-          contact="harmonic", samples: int | None = None, tol: float = 1e-10, maxiter: int = 30) -> Orbit:
+          contact="harmonic", samples: int | None = None, tol: float = 1e-10, maxiter: int = MAXITER) -> Orbit:
     """The periodic orbit of the packing driven at its ports: :func:`solve_cases` of one drive,
     ``port_amplitudes`` ``[3]``."""
     return solve_cases(pos, k, diameter, lx, ly, ports, np.asarray(port_amplitudes, float)[None], port_phases,
@@ -171,7 +175,7 @@ def solve(pos, k, diameter, lx, ly, ports, port_amplitudes, port_phases, omega, 
 
 
 def solve_cases(pos, k, diameter, lx, ly, ports, port_amplitudes, port_phases, omega, c, mixing="published",
-                contact="harmonic", samples: int | None = None, tol: float = 1e-10, maxiter: int = 30,
+                contact="harmonic", samples: int | None = None, tol: float = 1e-10, maxiter: int = MAXITER,
                 continuation: int = 4, starts=None) -> list[Orbit]:
     """The periodic orbits of the packing driven at its ports, one per row of ``port_amplitudes``.
 
@@ -216,14 +220,38 @@ def solve_cases(pos, k, diameter, lx, ly, ports, port_amplitudes, port_phases, o
             if not o.converged:
                 break
             X = o.coefficients
+        if not o.converged:
+            o, its = _jump(sys_, amps[ci], omegas[ci], cs[ci], tol, maxiter, o, its)
         o.iterations = its
         out[ci] = o
     return out
 
 
+# Past a fold of the response (a drive beyond the amplitude where the low branch of an opening
+# material ends) neither Newton nor continuation in the amplitude can reach the orbit the packing
+# jumps to: the continuation stalls at the fold. That orbit responds more strongly than the low
+# branch did; Newton from the linear response at rest scaled up by these factors finds it
+# (measured on the materials of rng seed 4012 of the accuracy study, README Accuracy).
+JUMP_SCALES = (2.0, 3.0)
+
+
+def _jump(sys_, amps, omega, c, tol, maxiter, failed, its):
+    """(orbit, iterations): Newton (``maxiter`` steps) at the full drive ``amps`` ``[3]`` from the
+    linear start scaled by each of ``JUMP_SCALES`` until one converges, else ``failed`` (the
+    iterations added)."""
+    P = port_coefficients(amps, sys_.phases, sys_.H)
+    x_lin = sys_.linear_starts([P], c[None])[0]
+    for scale in JUMP_SCALES:
+        o = sys_.newton(amps[None], np.array([omega]), c[None], tol, maxiter, [scale * x_lin])[0]
+        its += o.iterations
+        if o.converged:
+            return o, its
+    return failed, its
+
+
 def step_cases(pos, k, diameter, lx, ly, ports, port_phases, omega, c, starts, mixing="published",
                contact="harmonic", samples: int | None = None, accept: float = 1e-6, tol: float = 1e-10,
-               maxiter: int = 30) -> list[Orbit]:
+               maxiter: int = MAXITER) -> list[Orbit]:
     """The orbits of a nearby operator ``c`` from ``starts`` (converged :class:`Orbit`s of the
     same packing and drives; ``omega``, ``c`` as in :func:`solve_cases`): one Newton step (no
     force evaluation where a start has its forces and tangent stored, else they are evaluated

@@ -19,9 +19,12 @@ from granwork.system.drive import CASES, Scene, extras, port_amplitudes, port_ph
 from granwork.system.material import Material
 from granwork.system.model import Model, effective_mass
 
-# harmonics of the MD start: what the start leaves of the truncation decays in the settle, so it
-# needs fewer than the gains themselves (harmonic.HARMONICS)
-START_HARMONICS = 4  # measured: the same MD gains as with 8 on the held-out materials (README, Accuracy)
+# harmonics of the MD start (and of its gains' correction). What the start leaves of the truncation
+# decays in the settle, and 4 gave the same MD gains as 8 on the first held-out materials; not on
+# fresher ones (rng seed 5012 of the accuracy study: worst 2.1e-3 at 4, 9.8e-4 at 8), whose
+# orbits near a fold of the response decay slowly (README, Accuracy). 8 costs about 12% more CPU
+# per opening material.
+START_HARMONICS = 8
 
 # "opening": a copy whose linear response opens a contact at this fraction of the drive amplitude
 OPENING_THRESHOLD = 0.5  # measured on the tuning materials: 0.75 leaves 2.1e-3 there, 0.5 4.0e-4 (README, Accuracy)

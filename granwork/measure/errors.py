@@ -39,8 +39,12 @@ DT_FACTOR = 4.0  # nonlinear time-step error / (sqrt(dev) (omega dt)^2), measure
 DT_KNEE = 0.04  # below it the nonlinear time-step error goes as dev itself (20 dev (omega dt)^2)
 FLOOR = 5e-5  # what the window cannot see (the truth's own uncertainty, D/320 against D/640, is <= 2e-5)
 # a run started on its nonlinear orbit (Model.orbit_start) is corrected by G_orbit - G_orbit,discrete;
-# what that leaves is a fraction of the correction's nonlinear part, |that - (G_linear - G_linear,discrete)|
-ORBIT_CORRECTION_FACTOR = 0.5
+# what that leaves is a fraction of the correction's nonlinear part, |that - (G_linear - G_linear,discrete)|:
+# 0.5 with orbits of 4 harmonics, 0.25 with 8 (orbit.START_HARMONICS): on the 33 materials of the
+# accuracy study at omega 10 and 20 (66 cases) the rest of the estimate alone bounded every case
+# whose nonlinear part was above 1e-5, and 0.5 left the estimate above 10x the error (and 1e-3)
+# in 10 cases, 0.25 in 3
+ORBIT_CORRECTION_FACTOR = 0.25
 PUBLISHED_DT_FACTOR = 2.0  # the lagged damping's first-order error against fix viscous's (README, Accuracy)
 
 
@@ -110,9 +114,13 @@ def window_tail(g: np.ndarray, lag: float, rate: float, ref: np.ndarray, dev: np
     that: their change d1 = g[0] - g[1] (d0 = g[1] - g[2]) shrinks at under half the decay
     model's rate, or does not shrink at all (|d1| >= |d0|). There the transient
     is |d1| q / (1 - q), q the measured d1 / d0 where it shrinks (never faster than the model's
-    exp(-DECAY_MARGIN rate lag)), else Q_MAX. Below the opening ratio ``OPENING``, or a change
-    under ``SIGNIFICANT``, the windows' differences are leakage of the linear transient and
-    the model is kept."""
+    exp(-DECAY_MARGIN rate lag)), else Q_MAX. Where the change turns sign (d1 d0 < 0) the windows
+    swing about the steady state instead of approaching it (held-out material seed 3012 #12 at
+    omega 10: +-1.5e-3 from window to window, the whole window 4e-6 from the truth): as a
+    geometric sequence of ratio -r, r = |d1 / d0|, the latest window is |d1| r / (1 + r) from its
+    limit, which is under |d1| for any r, where the monotone rule's Q_MAX would give 19 |d1|.
+    Below the opening ratio ``OPENING``, or a change under ``SIGNIFICANT``, the windows'
+    differences are leakage of the linear transient and the model is kept."""
     g = np.asarray(g, float)
     sc = scale(ref)
     d1, d0 = (g[0] - g[1]) / sc, (g[1] - g[2]) / sc
@@ -121,7 +129,9 @@ def window_tail(g: np.ndarray, lag: float, rate: float, ref: np.ndarray, dev: np
     q = np.clip(np.where(grows, Q_MAX, np.abs(d1) / np.maximum(np.abs(d0), 1e-300)), qlin, Q_MAX)
     slow = np.abs(d1) > math.sqrt(qlin) * np.abs(d0)  # decays at under half the model's rate
     doubt = (opening_ratio > OPENING) & (np.abs(d1) > SIGNIFICANT) & (grows | slow)
-    return np.where(doubt, np.abs(d1) * q / (1 - q), 0.0)
+    r = np.abs(d1) / np.maximum(np.abs(d0), 1e-300)
+    left = np.where(d1 * d0 < 0, np.abs(d1) * r / (1 + r), np.abs(d1) * q / (1 - q))
+    return np.where(doubt, left, 0.0)
 
 
 def md_estimate(dev: float, drift: float, settle: float, rate: float, omega: float, dt: float,

@@ -1,5 +1,6 @@
 """Materials and converged-MD truths for the HB study, cached in /work/scratch/hb/truths.json.
-Sets: 'published' (the 5 of bench accuracy), 'tune' (rng seed 2012), 'held' (rng seed 3012):
+Sets: 'published' (the 5 of bench accuracy), 'tune' (rng seed 2012), 'held' (rng seed 3012), 'held2' (rng seed 4012, drawn after the error estimate's
+window rule was last changed, so that it is held out from it):
 random 5x6 materials (bench.speed.random_materials) whose linear opening ratio >= 1.2 at omega 10
 or 20, kept when the linear engine is >1% off the checked truth."""
 import json, sys, time, os
@@ -34,7 +35,8 @@ if which == "published":
         row = truth_of(m); row["index"] = i; db["published"].append(row); save()
         print("published", i, f"lin err {row['linear_error']:.2e} {row['seconds']:.1f}s", row["check"], flush=True)
 else:
-    seed, want = {"tune": (2012, 4), "held": (3012, 8)}[which]
+    seed, want = {"tune": (2012, 4), "held": (3012, 8), "held2": (4012, 8), "held3": (5012, 8), "held4": (6012, 8)}[which]
+    db.setdefault(which, [])
     mats = bench.random_materials(300, np.random.default_rng(seed))
     done = {r["index"] for r in db[which]} | {r["index"] for r in db["rejected"] if r["set"] == which}
     for i, m in enumerate(mats):
