@@ -126,10 +126,10 @@ def window_tail(g: np.ndarray, lag: float, rate: float, ref: np.ndarray, dev: np
     d1, d0 = (g[0] - g[1]) / sc, (g[1] - g[2]) / sc
     qlin = math.exp(-DECAY_MARGIN * rate * lag)
     grows = np.abs(d1) >= np.abs(d0)
-    q = np.clip(np.where(grows, Q_MAX, np.abs(d1) / np.maximum(np.abs(d0), 1e-300)), qlin, Q_MAX)
+    r = np.abs(d1) / np.maximum(np.abs(d0), 1e-300)
+    q = np.clip(np.where(grows, Q_MAX, r), qlin, Q_MAX)
     slow = np.abs(d1) > math.sqrt(qlin) * np.abs(d0)  # decays at under half the model's rate
     doubt = (opening_ratio > OPENING) & (np.abs(d1) > SIGNIFICANT) & (grows | slow)
-    r = np.abs(d1) / np.maximum(np.abs(d0), 1e-300)
     left = np.where(d1 * d0 < 0, np.abs(d1) * r / (1 + r), np.abs(d1) * q / (1 - q))
     return np.where(doubt, left, 0.0)
 
