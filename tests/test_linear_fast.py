@@ -115,6 +115,26 @@ def test_prefetch_gives_the_evaluations_of_a_plain_engine():
         assert all(_same(a.gains[w], b.gains[w]) for w in (10.0, 20.0))
 
 
+def test_a_port_mutation_reuses_its_parents_point(monkeypatch):
+    # the parent, then others, then the parent's stiffnesses with moved inputs: the child's drive
+    # takes the kept Hessian and contacts (no kernel evaluation), with the gains of a fresh engine
+    model = Model()
+    parent, *others = _materials(4, 6)
+    free = [i for i in range(LAT.n) if i not in (LAT.default_source, LAT.default_output, parent.input1, parent.input2)]
+    child = from_dict(parent.to_dict() | {"input1": free[0], "input2": free[-1]})
+    engine = LinearEngine()
+    for m in (parent, *others):
+        evaluate(m, model, [10.0], engine)
+    calls = []
+    real = dense.Packing.at
+    monkeypatch.setattr(dense.Packing, "at", lambda self, q: calls.append(1) or real(self, q))
+    ev = evaluate(child, model, [10.0], engine)
+    assert calls == []
+    monkeypatch.undo()
+    fresh = evaluate(child, model, [10.0], LinearEngine())
+    assert _same(ev.gains[10.0], fresh.gains[10.0]) and ev.error_estimate == fresh.error_estimate
+
+
 def test_predicted_start_lands_on_the_lattice_start_minimum():
     """The start moves the result only in the round-off: gains within 1e-12 of the lattice start's."""
     lat = LAT

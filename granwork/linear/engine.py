@@ -30,6 +30,7 @@ from granwork.system.contact import law as contact_law
 
 
 PREFETCH_BATCH = 50  # a batch of materials is relaxed this many at a time (evaluate --batch, bench)
+POINT_CACHE = 128  # small-packing points kept (about 50 KB each at 5 x 6)
 
 
 def prefetch_pairs(engine, pairs) -> None:
@@ -54,6 +55,10 @@ class LinearEngine:
         # drive() then has its Hessian and contacts without recomputing them
         self._point: tuple | None = None
         self._prefetched: dict = {}  # key -> that point, for the packings prefetch() relaxed
+        # key -> the point at that key's relaxed packing, the last few: a child whose mutation
+        # moved a port (or a genome met again) reuses its relaxation and, with this, its Hessian
+        # and contacts (rebuilding them was a quarter of the evaluations of a mutation chain)
+        self._points: OrderedDict[tuple, object] = OrderedDict()
 
     @staticmethod
     def _key(m: Material, model: Model) -> tuple:
@@ -89,6 +94,13 @@ class LinearEngine:
                     done += 1
         return done
 
+    def _keep_point(self, key: tuple, point) -> None:
+        self._point = (key, point)
+        self._points[key] = point
+        self._points.move_to_end(key)
+        if len(self._points) > POINT_CACHE:
+            self._points.popitem(last=False)
+
     def _store(self, key: tuple, pos: np.ndarray) -> None:
         self._relaxed[key] = pos
         if len(self._relaxed) > self._cache_size:
@@ -101,7 +113,10 @@ class LinearEngine:
             self._relaxed.move_to_end(key)
             pos = self._relaxed[key].copy()
             if key in self._prefetched:
-                self._point = (key, self._prefetched.pop(key))
+                self._keep_point(key, self._prefetched.pop(key))
+            elif key in self._points:
+                self._points.move_to_end(key)
+                self._point = (key, self._points[key])
         else:
             lat = m.lattice
             tol = relaxation_tolerance(model, m.n)
@@ -123,7 +138,7 @@ class LinearEngine:
             if not np.all(np.isfinite(pos)):
                 raise SimulationFailed("linear relaxation gave non-finite positions")
             if point is not None:
-                self._point = (key, point)
+                self._keep_point(key, point)
             self._store(key, pos)
             pos = pos.copy()
         return Packing(relaxed=pos, native=pos, seconds=time.perf_counter() - t0)
@@ -179,6 +194,7 @@ class LinearEngine:
                 return point
         kernel = dense.Packing(m.k, lat.diameter, lat.lx, lat.ly, model.mixing, contact_law(model))
         point = kernel.at(q.copy())
+        self._keep_point(self._key(m, model), point)
         return point
 
 
