@@ -39,6 +39,12 @@ from granwork.linear import batch, packing as linear
 # inexact Newton: each step's linear solve to this fraction of the residual (the quadratic
 # convergence then still reaches tol in one more step at most; measured: same gains to 1e-12)
 GMRES_RTOL = 1e-6
+# restarts of one GMRES solve: on the accuracy study's 41 materials a solve took at most 33
+# products; where the at-rest preconditioner is far off (a drive that opens every contact, a
+# Newton start far from any orbit) a solve took up to 1,200 (20 cycles) and the Newton failed
+# anyway (one material at amplitude 1e-2: 38,600 products, 7 s, for no orbit). The step of an
+# unfinished solve is still a descent direction for the line search.
+GMRES_CYCLES = 2
 # the one Newton step of step_cases, solved to this fraction of its residual: its result enters
 # only through the correction (~1e-3 of the gain), of which 1e-4 is ~1e-7 of the gain
 STEP_RTOL = 1e-4
@@ -332,7 +338,7 @@ def _at_rest_solve(pre, r: np.ndarray) -> np.ndarray:
 
 
 def gmres_cases(apply, precondition, b: np.ndarray, rtol: float, restart: int = 60,
-                cycles: int = 20) -> np.ndarray:
+                cycles: int = GMRES_CYCLES) -> np.ndarray:
     """x ``[c, n]`` with ``A_i x_i = b_i`` for c independent systems (``b`` ``[c, n]``), each
     to a true residual ``|b_i - A_i x_i| <= rtol |b_i|``: right-preconditioned GMRES, each
     system in its own Krylov space, the products of all systems still iterating evaluated in
