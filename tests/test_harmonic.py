@@ -331,11 +331,17 @@ def test_gmres_cases_solves_each_system_to_its_own_residual(restart):
 
     for pre in (lambda idx, V: np.einsum("aij,aj->ai", M[idx], V), lambda idx, V: V):
         for rtol in (1e-2, 1e-8):
-            x = harmonic.gmres_cases(apply, pre, b, rtol, restart=restart)
+            x = harmonic.gmres_cases(apply, pre, b, rtol, restart=restart, cycles=20)
             res = np.linalg.norm(b - np.einsum("aij,aj->ai", A, x), axis=1) / np.linalg.norm(b, axis=1)
             assert np.all(res <= rtol * (1 + 1e-6)), res
             assert np.all(res > 0)
     assert any(len(i) < c for i in calls)  # the easy systems left the products early
+    # the default cycles bound the products (Newton's steps: harmonic.GMRES_CYCLES)
+    calls.clear()
+    x = harmonic.gmres_cases(apply, lambda idx, V: V, b, 1e-12, restart=restart)
+    assert len(calls) <= restart * harmonic.GMRES_CYCLES
+    res = np.linalg.norm(b - np.einsum("aij,aj->ai", A, x), axis=1) / np.linalg.norm(b, axis=1)
+    assert np.all(res < 1)  # an unfinished solve still lowers every residual
 
 
 def test_newton_last_step_evaluates_the_forces_alone(monkeypatch):
