@@ -339,7 +339,7 @@ def test_gmres_cases_solves_each_system_to_its_own_residual(restart):
     # the default cycles bound the products (Newton's steps: harmonic.GMRES_CYCLES)
     calls.clear()
     x = harmonic.gmres_cases(apply, lambda idx, V: V, b, 1e-12, restart=restart)
-    assert len(calls) <= restart * harmonic.GMRES_CYCLES
+    assert len(calls) <= (restart + 1) * harmonic.GMRES_CYCLES  # a true residual a cycle
     res = np.linalg.norm(b - np.einsum("aij,aj->ai", A, x), axis=1) / np.linalg.norm(b, axis=1)
     assert np.all(res < 1)  # an unfinished solve still lowers every residual
 
