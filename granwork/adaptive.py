@@ -133,7 +133,7 @@ def md_estimates(m: Material, run: Run, raw: dict, corr: dict | None, lin: Linea
         g = raw[w][:, 0] + (corr[w][:, 0] if corr else 0.0)
         # the steady state the run started on: the discrete orbit where it started there
         ref = lin.discrete[w] if orb is None else np.where(orb[1][w], orb[2][w][:, 0], lin.discrete[w])
-        # the correction of those: the nonlinear part's truncation (harmonic.HARMONICS of the orbit)
+        # the correction of those: the nonlinear part's truncation (orbit.START_HARMONICS of the orbit)
         orbit_part = 0.0 if orb is None else float(np.max(
             np.where(orb[1][w], np.abs(corr[w][:, 0] - orb[3][w][:, 0]), 0.0) / errors.scale(g)))
         if model.warm_start:

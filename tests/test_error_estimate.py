@@ -90,3 +90,7 @@ def test_window_tail_of_windows_that_swing_about_the_steady_state_is_under_one_c
     # the same changes without the turn of sign are a drift still growing: the monotone rule
     mono = np.array([0.328889, 0.328384, 0.328384 - (0.328696 - 0.328384)])[:, None] * np.ones(4)
     assert np.all(errors.window_tail(mono, 1.884, 0.5, ref, np.full(4, 2e-3), 4.0, 2.19) > 10 * abs(d1))
+    # a drift setting in after a small change of the other sign (noise) is still read as a drift
+    onset = np.array([0.3300, 0.3286, 0.32864])[:, None] * np.ones(4)
+    d1o = (onset[0, 0] - onset[1, 0]) / ref[0]
+    assert np.all(errors.window_tail(onset, 1.884, 0.5, ref, np.full(4, 2e-3), 4.0, 2.19) > 10 * abs(d1o))

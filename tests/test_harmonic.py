@@ -336,7 +336,8 @@ def test_gmres_cases_solves_each_system_to_its_own_residual(restart):
             assert np.all(res <= rtol * (1 + 1e-6)), res
             assert np.all(res > 0)
     assert any(len(i) < c for i in calls)  # the easy systems left the products early
-    # the default cycles bound the products (Newton's steps: harmonic.GMRES_CYCLES)
+    # the default cycles bound the products (Newton's steps: harmonic.GMRES_CYCLES); only restart 7
+    # needs a second cycle here, so this checks the default is wired, not its value
     calls.clear()
     x = harmonic.gmres_cases(apply, lambda idx, V: V, b, 1e-12, restart=restart)
     assert len(calls) <= (restart + 1) * harmonic.GMRES_CYCLES  # a true residual a cycle

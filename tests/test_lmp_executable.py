@@ -58,3 +58,22 @@ def test_rendered_orbit_start_with_lmp_equals_in_process(tmp_path):
     assert model.orbit_start == "opening"
     ev = evaluate(from_dict(data["material"]), model_for("accurate"), [20.0])
     assert np.max(np.abs(gains[20.0] / ev.gains[20.0] - 1)) <= 1e-9
+
+
+@pytest.mark.subprocess
+def test_from_dumps_refuses_a_render_of_other_orbit_harmonics(tmp_path, best_seed1):
+    # inputs rendered before the orbit start had 8 harmonics (no field: 4) start on other orbits
+    # than this version's correction would assume: refused in one line, before reading a dump
+    from granwork.errors import InputError
+    from granwork.linear import orbit
+    mfile = tmp_path / "m.json"
+    mfile.write_text(json.dumps(best_seed1))
+    out = tmp_path / "inputs"
+    subprocess.run([sys.executable, "-m", "granwork.cli", "render", str(mfile), "--out", str(out),
+                    "--omegas", "10"], check=True, capture_output=True)
+    record = json.loads((out / "granwork.json").read_text())
+    assert record["orbit_harmonics"] == orbit.START_HARMONICS
+    del record["orbit_harmonics"]
+    (out / "granwork.json").write_text(json.dumps(record))
+    with pytest.raises(InputError, match="4 harmonics in the orbit start"):
+        gains_from_dumps(out)

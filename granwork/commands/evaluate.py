@@ -9,6 +9,7 @@ from pathlib import Path
 
 from granwork.errors import InputError
 from granwork.evaluation import Evaluation, evaluate, evaluate_simultaneous, evaluation_record, make_engine
+from granwork.linear import orbit
 from granwork.linear.engine import PREFETCH_BATCH, LinearEngine, prefetch_pairs
 from granwork.measure import gains as gains_mod
 from granwork.system.drive import full_scene
@@ -70,6 +71,13 @@ def gains_from_dumps(folder: Path) -> tuple[dict, Model, list[float], dict, dict
         omegas = [float(w) for w in meta["omegas"]]
     except (KeyError, TypeError) as err:
         raise InputError(str(folder / "granwork.json"), f"is not a granwork render record ({err})") from None
+    # the inputs start their opening copies on orbits of this many harmonics, and the correction
+    # must be of the same orbits (records without the field were written with 4)
+    harmonics = meta.get("orbit_harmonics", 4)
+    if model.orbit_warm_start and harmonics != orbit.START_HARMONICS:
+        raise InputError(str(folder / "granwork.json"),
+                         f"was rendered with {harmonics} harmonics in the orbit start, this granwork uses "
+                         f"{orbit.START_HARMONICS}: render the material again")
     scene = full_scene(omegas)
     traces = []
     for c, w in scene:

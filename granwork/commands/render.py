@@ -8,6 +8,7 @@ import tempfile
 from pathlib import Path
 
 from granwork import __version__
+from granwork.linear import orbit
 from granwork.md import render
 from granwork.errors import InputError
 from granwork.system.material import load_materials
@@ -87,6 +88,7 @@ def run(args) -> int:
     files = material_inputs(m, model, omegas)
     files["granwork.json"] = json.dumps({"granwork": __version__, "material": m.to_dict() | {"rows": m.rows, "cols": m.cols},
                                          "model": model.to_dict(), "omegas": omegas,
+                                         "orbit_harmonics": orbit.START_HARMONICS,
                                          "inputs": sorted(k for k in files if k.endswith(".lmp"))}, indent=1)
     try:
         out.mkdir(parents=True, exist_ok=True)

@@ -30,7 +30,8 @@ from granwork.system.contact import law as contact_law
 
 
 PREFETCH_BATCH = 50  # a batch of materials is relaxed this many at a time (evaluate --batch, bench)
-POINT_CACHE = 128  # small-packing points kept (about 50 KB each at 5 x 6)
+POINT_CACHE = 128  # small-packing points kept (about 50 KB each at 5 x 6) ...
+POINT_CACHE_BYTES = 16 << 20  # ... within this (a point is about 56 n^2 bytes: 0.56 MB at 10 x 10)
 
 
 def prefetch_pairs(engine, pairs) -> None:
@@ -98,7 +99,8 @@ class LinearEngine:
         self._point = (key, point)
         self._points[key] = point
         self._points.move_to_end(key)
-        if len(self._points) > POINT_CACHE:
+        n = len(point.q) // 2
+        while len(self._points) > max(1, min(POINT_CACHE, POINT_CACHE_BYTES // (56 * n * n))):
             self._points.popitem(last=False)
 
     def _store(self, key: tuple, pos: np.ndarray) -> None:

@@ -72,6 +72,9 @@ class Orbit:
     # partner orbit is solved)
     forces: np.ndarray | None = field(default=None, repr=False)
     tangent: np.ndarray | None = field(default=None, repr=False)
+    # found by a scaled restart past a fold (JUMP_SCALES), not by following the drive up from rest:
+    # where several orbits coexist it may not be the one the packing reaches from rest
+    restarted: bool = False
 
     def harmonic(self, h: int) -> np.ndarray:
         """Complex amplitude ``[nf]`` of harmonic h with x = Im(z e^{i h omega t}) (the linear
@@ -206,8 +209,10 @@ def solve_cases(pos, k, diameter, lx, ly, ports, port_amplitudes, port_phases, o
         continuation: a case whose Newton from its start fails is solved again along the drive
             amplitude, in this many equal steps, each starting from the last orbit scaled (the
             kink at touching can trap Newton far from the orbit of a strongly opening drive).
+            Where that stalls part way up (a fold), Newton at the full drive from the linear
+            start scaled by each of ``JUMP_SCALES`` (:func:`_jump`; the orbit is ``restarted``).
     Returns one :class:`Orbit` per case (``converged`` False when Newton did not get below
-    ``tol`` in ``maxiter`` steps, continuation included), each with its forces and tangent. The
+    ``tol`` in ``maxiter`` steps, continuation and restarts included), each with its forces and tangent. The
     cases are independent Newton iterations whose force evaluations share calls (one stack of
     all their samples) and whose linear solves share one call of :func:`gmres_cases`.
     """
@@ -226,7 +231,7 @@ def solve_cases(pos, k, diameter, lx, ly, ports, port_amplitudes, port_phases, o
             if not o.converged:
                 break
             X = o.coefficients
-        if not o.converged:
+        if not o.converged and X is not None:  # the continuation stalled part way up: a fold
             o, its = _jump(sys_, amps[ci], omegas[ci], cs[ci], tol, maxiter, o, its)
         o.iterations = its
         out[ci] = o
@@ -251,6 +256,7 @@ def _jump(sys_, amps, omega, c, tol, maxiter, failed, its):
         o = sys_.newton(amps[None], np.array([omega]), c[None], tol, maxiter, [scale * x_lin])[0]
         its += o.iterations
         if o.converged:
+            o.restarted = True
             return o, its
     return failed, its
 

@@ -8,8 +8,9 @@ gains when the series is halved (H/2 harmonics on N/2 samples), measured to boun
 against converged MD (README, Accuracy), plus ``FLOOR``.
 
 One frequency per copy: a copy with extra frequencies or port noise (polycomputation drives, the
-robustness analysis) is refused, and so is a copy whose Newton does not converge (the drive past
-a fold of the orbit), each with its reason.
+robustness analysis) is refused, and so is a copy whose Newton does not converge (past a fold
+of the response, where also the scaled restarts of ``harmonic.JUMP_SCALES`` find no orbit), each
+with its reason.
 """
 from __future__ import annotations
 

@@ -164,9 +164,9 @@ def initial_states(m: Material, model: Model, positions: np.ndarray, scene: Scen
     the harmonic-balance orbit of the discrete recurrence instead of the linear steady state.
     v^0 is chosen, as there, so that the first velocity-Verlet step lands on the orbit's x^1, here
     with the nonlinear force at x^0. With ``where`` "opening" a scene in the linear regime gets
-    exactly ``discrete.initial_states``. Per copy: "orbit", "linear" (not asked for) or "linear
-    (harmonic balance did not converge)": a copy whose Newton fails keeps the linear start and
-    says so. ``orbit_positions``: the packing to solve the orbits on (default ``positions``; the
+    exactly ``discrete.initial_states``. Per copy: "orbit", "orbit (restarted past a fold)"
+    (``harmonic.Orbit.restarted``), "linear" (not asked for) or "linear (harmonic balance did not
+    converge)": a copy whose Newton fails keeps the linear start and says so. ``orbit_positions``: the packing to solve the orbits on (default ``positions``; the
     MD engine passes its unwrapped copy, so its orbits are those its gains' correction uses)."""
     harmonics = START_HARMONICS if harmonics is None else harmonics
     pos = np.asarray(positions, float)
@@ -199,7 +199,7 @@ def initial_states(m: Material, model: Model, positions: np.ndarray, scene: Scen
             v0 = _velocity(o, n)
         states[r, :, :2] = x0.reshape(n, 2)
         states[r, :, 2:] = v0.reshape(n, 2)
-        on.append("orbit")
+        on.append("orbit (restarted past a fold)" if o.restarted else "orbit")
     return states, on
 
 

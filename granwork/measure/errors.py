@@ -98,6 +98,9 @@ def timestep(dev: float, omega: float, dt: float, corrected: bool, linear_part: 
 Q_MAX = 0.95  # per window lag: a drift that does not decay is taken to decay this slowly
 SIGNIFICANT = 1e-3  # a window-to-window change below it (benchmark's measure) is leakage, not a drift
 OPENING = 1.0  # opening ratio above which the linear decay rate is not trusted against the windows
+# changes of opposite sign up to this ratio are a swing; a change far larger than the one before it
+# (whatever its sign) is a drift setting in, e.g. a run leaving a slowly unstable orbit
+SWING_MAX = 3.0
 
 
 def window_tail(g: np.ndarray, lag: float, rate: float, ref: np.ndarray, dev: np.ndarray, settle: float,
@@ -114,11 +117,12 @@ def window_tail(g: np.ndarray, lag: float, rate: float, ref: np.ndarray, dev: np
     that: their change d1 = g[0] - g[1] (d0 = g[1] - g[2]) shrinks at under half the decay
     model's rate, or does not shrink at all (|d1| >= |d0|). There the transient
     is |d1| q / (1 - q), q the measured d1 / d0 where it shrinks (never faster than the model's
-    exp(-DECAY_MARGIN rate lag)), else Q_MAX. Where the change turns sign (d1 d0 < 0) the windows
-    swing about the steady state instead of approaching it (held-out material seed 3012 #12 at
-    omega 10: +-1.5e-3 from window to window, the whole window 4e-6 from the truth): as a
-    geometric sequence of ratio -r, r = |d1 / d0|, the latest window is |d1| r / (1 + r) from its
-    limit, which is under |d1| for any r, where the monotone rule's Q_MAX would give 19 |d1|.
+    exp(-DECAY_MARGIN rate lag)), else Q_MAX. Where the change turns sign (d1 d0 < 0) and
+    r = |d1 / d0| < ``SWING_MAX`` the windows swing about the steady state instead of approaching
+    it (held-out material seed 3012 #12 at omega 10: +-1.5e-3 from window to window, r = 1.6, the
+    whole window 4e-6 from the truth): as a geometric sequence of ratio -r the latest window is
+    |d1| r / (1 + r) from its limit for r < 1, and from the middle of the swing for r >= 1; under
+    |d1| either way, where the monotone rule's Q_MAX gives 19 |d1|.
     Below the opening ratio ``OPENING``, or a change under ``SIGNIFICANT``, the windows'
     differences are leakage of the linear transient and the model is kept."""
     g = np.asarray(g, float)
@@ -130,7 +134,8 @@ def window_tail(g: np.ndarray, lag: float, rate: float, ref: np.ndarray, dev: np
     q = np.clip(np.where(grows, Q_MAX, r), qlin, Q_MAX)
     slow = np.abs(d1) > math.sqrt(qlin) * np.abs(d0)  # decays at under half the model's rate
     doubt = (opening_ratio > OPENING) & (np.abs(d1) > SIGNIFICANT) & (grows | slow)
-    left = np.where(d1 * d0 < 0, np.abs(d1) * r / (1 + r), np.abs(d1) * q / (1 - q))
+    swing = (d1 * d0 < 0) & (r < SWING_MAX)
+    left = np.where(swing, np.abs(d1) * r / (1 + r), np.abs(d1) * q / (1 - q))
     return np.where(doubt, left, 0.0)
 
 

@@ -1,6 +1,8 @@
 """Materials and converged-MD truths for the HB study, cached in /work/scratch/hb/truths.json.
-Sets: 'published' (the 5 of bench accuracy), 'tune' (rng seed 2012), 'held' (rng seed 3012), 'held2' (rng seed 4012, drawn after the error estimate's
-window rule was last changed, so that it is held out from it):
+Sets: 'published' (the 5 of bench accuracy), 'tune' (rng seed 2012), 'held' (rng seed 3012), and three
+drawn later to check the default on materials nobody had looked at: 'held2' (rng seed 4012), 'held3'
+(5012), 'held4' (6012); held2 and held3 were then used to choose the fold restarts and the 8-harmonic
+start (README, Accuracy), so only held4 is still held out:
 random 5x6 materials (bench.speed.random_materials) whose linear opening ratio >= 1.2 at omega 10
 or 20, kept when the linear engine is >1% off the checked truth."""
 import json, sys, time, os
