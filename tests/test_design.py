@@ -62,6 +62,50 @@ def test_descend_lowers_v_inside_the_box(material, robust):
     assert all(b <= a + 1e-15 for a, b in zip(trace, trace[1:]))  # the kept point never gets worse
 
 
+def test_descend_abandons_above_the_limit_after_j_iterations(material):
+    """``abandon = (j, limit)``: a descent still above ``limit`` after ``j`` iterations stops there,
+    at the point a descent of ``j`` steps reaches; below the limit it runs on unchanged."""
+    p = _problem(material)
+    z, off = np.zeros((1, 30)), np.zeros((2, 4))
+    box = np.ones(30), np.full(30, 10.0)
+    k0 = np.random.default_rng(5).uniform(1, 10, 30)
+    short, full, never = [], [], []
+    k3, v3 = MS.descend(p, k0, z, off, *box, 300, short, abandon=(3, 0.0))  # every V is above 0
+    assert len(short) == 3
+    k_ref, v_ref = MS.descend(p, k0, z, off, *box, 3)
+    np.testing.assert_array_equal(k3, k_ref)
+    assert v3 == v_ref
+    k_full, v_full = MS.descend(p, k0, z, off, *box, 300, full)
+    k_nev, v_nev = MS.descend(p, k0, z, off, *box, 300, never, abandon=(3, 10.0))  # never above 10
+    assert never == full and v_nev == v_full and len(full) > 3
+
+
+def test_multistart_abandons_hops_only_and_guard_reaches_the_descents(material, monkeypatch):
+    """``abandon``: the search gives up a restart still above ABANDON[1] x the best V after ABANDON[0]
+    iterations (default: every descent to its end); the starts always descend fully. ``guard``
+    hands every descent the opening penalty."""
+    objs = parse_objectives("nand@10,nand@20")
+    runs = {}
+    for ab in (False, True):
+        runs[ab] = MS.polish_multistart(material, model_for(), objs, starts=2, hops=12, seed=3,
+                                        md_engine=LinearEngine(), max_seconds=60, abandon=ab)
+    old, new = runs[False].trace, runs[True].trace
+    assert [r["iterations"] for r in old[:2]] == [r["iterations"] for r in new[:2]]  # the starts
+    assert new[-1]["iterations"] < old[-1]["iterations"]  # hops far above the best stopped early
+    assert runs[True].after["md"].key <= runs[True].before["md"].key
+    seen = []
+    real = MS.descend
+
+    def spy(*a, **kw):
+        seen.append((kw.get("penalty"), kw.get("abandon")))
+        return real(*a, **kw)
+    monkeypatch.setattr(MS, "descend", spy)
+    MS.polish_multistart(material, model_for(), objs, starts=1, hops=2, seed=3, md_engine=LinearEngine(),
+                         max_seconds=60, guard=True, abandon=True, rounds=0)
+    assert len(seen) == 3 and all(pen is not None for pen, _ in seen)
+    assert seen[0][1] is None and all(ab is not None for _, ab in seen[1:])  # the start is not abandoned
+
+
 def test_starts_and_hops_are_seeded_and_in_bounds(material):
     a = MS.make_starts(material.k, 5, np.random.default_rng(3))
     b = MS.make_starts(material.k, 5, np.random.default_rng(3))
@@ -176,6 +220,8 @@ def test_memetic_run_counts_the_polish_and_is_reproducible(tmp_path):
     (["polish", "tests/data/single_nand_seed1.json", "--local", "--starts", "2"], "--starts"),
     (["polish", "tests/data/single_nand_seed1.json", "--local", "--ports", "2"], "--ports"),
     (["polish", "tests/data/single_nand_seed1.json", "--iterations", "3"], "--iterations"),
+    (["polish", "tests/data/single_nand_seed1.json", "--local", "--guard"], "--guard"),
+    (["polish", "tests/data/single_nand_seed1.json", "--local", "--abandon"], "--abandon"),
 ])
 def test_bad_input_is_one_line_exit_2(argv, field, capsys, monkeypatch):
     from pathlib import Path

@@ -62,6 +62,12 @@ def add_parser(sub):
     ms.add_argument("--ports", type=positive_int("--ports"), metavar="N",
                     help="also move the input ports: the material's own pair and the N-1 best of a linear "
                          "screen of every other pair (granwork.design.ports), each polished; MD picks")
+    ms.add_argument("--guard", action="store_true",
+                    help="descend on the worst gain error plus the predicted contact opening beyond 0.02 "
+                         "(multistart.opening_penalty; measured worse here: it forbids designs MD confirms)")
+    ms.add_argument("--abandon", action="store_true",
+                    help="give up a restart still above twice the best value after 8 SLP iterations "
+                         "(the restarts in about 0.6 of the time; measured no better in F)")
     p.add_argument("--out", metavar="FILE", help="write the polished material JSON")
     p.add_argument("--json", action="store_true", help="one JSON object: before and after, MD first")
     p.add_argument("--plot", metavar="FILE",
@@ -140,7 +146,8 @@ def run(args) -> int:
             raise InputError("--plot", f"{plot}: must be a .png or .pdf file in an existing folder")
     labels = [o.label for o in objectives]
     extra = {"starts": args.starts, "hops": args.hops, "perturb": args.perturb, "seed": args.seed,
-             "robust": args.robust, "samples": args.samples, "max_seconds": args.max_seconds}
+             "robust": args.robust, "samples": args.samples, "max_seconds": args.max_seconds,
+             "guard": True if args.guard else None, "abandon": True if args.abandon else None}
     given = {key: v for key, v in extra.items() if v is not None}
     if args.local and (given or args.ports is not None):
         flag = "--ports" if args.ports is not None else "--" + next(iter(given)).replace("_", "-")

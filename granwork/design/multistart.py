@@ -9,7 +9,8 @@ solve and its adjoint, ~6 ms on 5 x 6), so a global search of local descents cos
    whole box [1, 10]) from the material itself (equal neighbours split, as in polish.py) and from
    ``starts - 1`` uniform random stiffness sets; the ports, omega and phase are the material's;
 2. perturbed restarts (monotonic basin hopping): from the best point so far, every stiffness
-   moved by N(0, s) (:func:`hop`), descended again with that point's MD offset;
+   moved by N(0, s) (:func:`hop`), descended again with that point's MD offset (``abandon``: a
+   restart still above ABANDON[1] times the best V after ABANDON[0] iterations is given up);
 3. MD decides: a descent whose linear value beats the best is scored by MD (the caller's engine),
    and kept only if its MD-corrected value V (the offset measured there) is lower. So the search
    never keeps a design the linear model alone likes (measured: linear 0.054 / MD 0.25 and linear
@@ -50,6 +51,8 @@ LINEAR_SHARE = 0.6  # share of max_seconds the linear search may use before refi
 HOP_SIGMA = 1.0  # scale of the perturbed restarts (polycomputation from published single-NAND
 # bests, linear search: 0.039 after 300 hops at 0.5, 0.063 at 1.0, 0.023 at 2.0; no scale best on all)
 STOP = 0.004  # a linear worst error below this rounds to F = 0.00 with room for the MD offset
+ABANDON = (8, 2.0)  # a restart still above 2x the best V after 8 SLP iterations is given up (one
+# recorded polycomputation search, 204 descents: 37 % of the iterations, no MD-confirmed improvement lost)
 
 
 @dataclass
@@ -87,9 +90,12 @@ def value(p: _Problem, k: np.ndarray, deltas: np.ndarray, offset: np.ndarray) ->
 
 
 def descend(p: _Problem, k0: np.ndarray, deltas: np.ndarray, offset: np.ndarray, lo, hi, steps: int,
-            trace: list | None = None, trust: float = TRUST0, penalty=None):
+            trace: list | None = None, trust: float = TRUST0, penalty=None, abandon: tuple | None = None):
     """Minimise V in the box [lo, hi] from ``k0`` by sequential linear programming in a trust region;
     returns (k, V(k)). ``trace`` gets V after each iteration (accepted or not: V of the current point).
+
+    ``abandon = (j, limit)``: stop after iteration ``j`` when the value is still above ``limit`` (a
+    restart that far above the best point after a few steps seldom ends below it, see ABANDON).
 
     ``penalty`` (k -> float >= 0, e.g. :func:`opening_penalty`): steps are accepted on V + penalty
     instead of V (a merit function; the LP still models V alone, so a step the penalty rejects
@@ -111,7 +117,7 @@ def descend(p: _Problem, k0: np.ndarray, deltas: np.ndarray, offset: np.ndarray,
     m = r.shape[1]
     c = np.concatenate([np.zeros(n), np.full(s_count, 1.0 / s_count)])
     tblock = -np.kron(np.eye(s_count), np.ones((m, 1)))  # -t_s on the rows of sample s
-    for _ in range(steps):
+    for it in range(steps):
         if trust < TRUST_MIN:
             break
         j2 = J.reshape(s_count * m, n)
@@ -140,6 +146,8 @@ def descend(p: _Problem, k0: np.ndarray, deltas: np.ndarray, offset: np.ndarray,
             k, r, J, v, pen = k_new, r_new, J_new, v_new, pen_new
         if trace is not None:
             trace.append(v + pen)
+        if abandon is not None and it + 1 >= abandon[0] and v + pen > abandon[1]:
+            break
     return k, v + pen
 
 
@@ -228,13 +236,20 @@ def polish_multistart(material: Material, model: Model, objectives, starts: int 
                       seed: int = 0, perturb: float = HOP_SIGMA, robust: float | None = None, samples: int = 8,
                       linear_steps: int = 300, rounds: int = 6, steps: int = 30,
                       stop: float = STOP, grid: float | None = None, max_seconds: float = 120.0,
-                      md_engine=None, linear_engine=None, log=None) -> MultistartResult:
+                      md_engine=None, linear_engine=None, log=None, guard: bool = False,
+                      abandon: bool = False) -> MultistartResult:
     """Multistart polish with perturbed restarts of ``material`` for ``objectives`` (module docstring).
 
     ``starts`` linear descents (the material, then random), then up to ``hops`` perturbed restarts
     (scale ``perturb``) of the best linear point, each kept when it lowers V; the linear search ends
     early when V < ``stop`` or after ``LINEAR_SHARE`` of ``max_seconds``. ``seed`` draws the starts,
     the hops and (first) the robust samples. ``max_seconds`` bounds the whole polish.
+
+    ``abandon``: a hop still above ``ABANDON[1]`` x the best V after ``ABANDON[0]`` SLP iterations
+    stops there (the 200 hops in about 0.6 of the time; measured no better in F, README). ``guard``: every
+    descent accepts steps on V plus :func:`opening_penalty` (as polish_linear's guard); measured
+    worse here (README, issue 10): the MD-checked search's best designs have predicted openings of
+    0.46-1.11 where MD agrees with the offset-corrected gains, and the guard keeps it out of them.
     """
     t_start = time.perf_counter()
     rng = np.random.default_rng(seed)
@@ -258,11 +273,13 @@ def polish_multistart(material: Material, model: Model, objectives, starts: int 
     # the search's state: the best MD-confirmed point, its MD score, its offset and its MD-corrected V
     best = (k_orig, before["md"], v_before)
     best_off = off0
+    pen = opening_penalty(p) if guard else None
 
     def run(kind, k0, idx, offset):
         nonlocal iterations, best, best_off
         it: list[float] = []
-        k, v_lin = descend(p, k0, deltas, offset, *box, linear_steps, it)
+        give_up = (ABANDON[0], ABANDON[1] * best[2]) if abandon and kind == "hop" else None
+        k, v_lin = descend(p, k0, deltas, offset, *box, linear_steps, it, penalty=pen, abandon=give_up)
         iterations += len(it)
         row = {"descent": idx, "kind": kind, "iterations": iterations, "candidate": v_lin, "md": None}
         if v_lin < best[2]:  # looks better with the offset it was optimised with: MD decides
