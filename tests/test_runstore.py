@@ -154,3 +154,17 @@ def test_probe_failing_as_on_a_full_disk(tmp_path):
             raise OSError(errno.ENOSPC, "No space left on device")
     assert "is full (No space left on device" in RunFolder(tmp_path / "run", on_event=full).writable_problem()
     assert list(tmp_path.iterdir()) == []  # the probe file is removed
+
+
+def test_population_mean_leaves_out_refused_members():
+    # [selection] max_error_estimate refuses a member that ran (status ok) by giving it a failure's
+    # objectives; the population mean is over the others (one refused member made it 2e7)
+    from granwork.evolution.runstore import generation_stats
+    from granwork.measure.score import WORST
+    pool = [{"selected": True, "status": "ok", "objectives": [0.1]},
+            {"selected": True, "status": "ok", "objectives": [WORST]},
+            {"selected": True, "status": "failed", "objectives": [WORST]},
+            {"selected": True, "status": "ok", "objectives": [0.3]},
+            {"selected": False, "status": "ok", "objectives": [0.0]}]
+    best, mean = generation_stats({"pool": pool}, 1)
+    assert best[0] == 0.1 and mean[0] == pytest.approx(0.2)

@@ -40,7 +40,7 @@ run.h5 layout (H5MD-like: a creator header, parameters, per-step observables wit
     /generations/               step [G] int32, offset [G] int64, count [G] int64: the rows of
                                 generation step[i] are individuals[offset[i]:offset[i]+count[i]]
     /observables/<name>/        step [G], value: best_objectives [G, k] and mean_objectives
-                                [G, k] over the selected population (mean over non-failed),
+                                [G, k] over the selected population (mean over non-failed, non-refused),
                                 evaluations, failures, cache_hits [G] (cumulative counts)
     /timing/                    generation_seconds [G], seconds [M] (wall clock, not reproducible)
 
@@ -57,6 +57,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from granwork.measure.score import WORST
 
 CHECKPOINT = "checkpoint.json"
 JOURNAL = "journal.jsonl"
@@ -560,7 +562,8 @@ def _append(group, name: str, values: np.ndarray) -> int:
 
 
 def generation_stats(gen: dict, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """Best and mean of every objective over the selected population (mean over non-failed)."""
+    """Best and mean of every objective over the selected population (mean over the members
+    neither failed nor refused)."""
     sel = [r for r in gen["pool"] if r["selected"]]
     objs = np.array([r["objectives"] for r in sel], dtype=float).reshape(len(sel), k)
     ok = np.array([r["status"] == "ok" for r in sel])
@@ -569,6 +572,9 @@ def generation_stats(gen: dict, k: int) -> tuple[np.ndarray, np.ndarray]:
 
 def _stats(objs: np.ndarray, ok: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     best = objs.min(axis=0)
+    # a member refused by [selection] max_error_estimate ran (status ok) but carries a failure's
+    # objectives: one of them made a population's mean 2e7
+    ok = ok & np.all(objs < WORST, axis=1)
     mean = objs[ok].mean(axis=0) if ok.any() else np.full(k, np.nan)
     return best, mean
 
