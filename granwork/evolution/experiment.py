@@ -34,9 +34,11 @@
                                   #   (dominance on the unrounded F = max |t - G| of the raw gains)
     fill = "fronts"               # fronts (default: whole (age, objectives) fronts in turn) |
                                   #   objectives (the (age, objectives) front, then the fittest)
-    max_error_estimate = 0.02     # optional: a candidate whose error_estimate (its own bound on its
-                                  #   gain error, granwork.measure.errors) is above this is refused:
-                                  #   worst objectives, so selection drops it (default: none)
+    max_error_estimate = 0.02     # optional: a candidate scored by the linear engine whose
+                                  #   error_estimate (the predicted contact opening,
+                                  #   granwork.measure.errors) is above this is refused: worst
+                                  #   objectives, so selection drops it; MD results are never
+                                  #   refused (default: none)
 
     [polish]                      # optional: memetic AFPO, members polished with the linear
     every = 10                    #   gradient (keys and meaning: granwork.evolution.memetic)
@@ -115,7 +117,7 @@ class Experiment:
         return self.selection.get("fill", DEFAULT_SELECTION["fill"])
 
     def max_error_estimate(self) -> float | None:
-        """Candidates whose error estimate is above this are refused (None: none are)."""
+        """Linear-engine candidates whose error estimate is above this are refused (None: none are)."""
         return self.selection.get("max_error_estimate")
 
     def run_name(self) -> str:

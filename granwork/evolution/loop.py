@@ -422,9 +422,12 @@ class Evolution:
             raw = objmod.score_many(self.objectives, gains, ws, self.model.omega, None)[0]
         limit = self.exp.max_error_estimate()
         if limit is not None:
-            # refused: its gains are kept in the record, its objectives are a failure's
-            bad = np.array([i.result["status"] == "ok" and (i.result.get("error_estimate") or 0.0) > limit
-                            for i in inds])
+            # refused: its gains are kept in the record, its objectives are a failure's. Only linear
+            # results: their estimate is the linear model's validity (the predicted contact
+            # opening); an MD result's is its numerical error (published fidelity: 5e-2 on every
+            # material), and MD is the model the linear engine stands in for
+            bad = np.array([i.result["status"] == "ok" and i.result.get("engine") == "linear"
+                            and (i.result.get("error_estimate") or 0.0) > limit for i in inds])
             obj[bad] = objmod.WORST
             if raw is not None:
                 raw[bad] = objmod.WORST
