@@ -35,3 +35,24 @@ def use(mod):
     gl.orbit = mod
     mde.orbit = mod
     mod._CACHE.clear()
+
+
+def whole_evaluations():
+    """What ab_main.py and ab_eval.py share: (the study's truths, omegas 10 and 20, an MD engine,
+    {"off", "previous", "current": (orbit module, model)}), every variant warmed up on the first
+    published material."""
+    import json
+    import granwork.linear.orbit as orbit_now
+    from granwork.evaluation import evaluate, make_engine
+    from granwork.system.material import from_dict
+    from granwork.system.model import model_for
+    db = json.load(open(os.path.join(os.path.dirname(os.path.abspath(__file__)), "truths.json")))
+    omegas = [10.0, 20.0]
+    eng = make_engine("lammps")
+    op, off = model_for("accurate", orbit_start="opening"), model_for("accurate", orbit_start="off")
+    variants = {"off": (orbit_now, off), "previous": (orbit_main, op), "current": (orbit_now, op)}
+    m0 = from_dict(db["published"][0]["material"])
+    for mod, model in variants.values():
+        use(mod)
+        evaluate(m0, model, omegas, eng)
+    return db, omegas, eng, variants

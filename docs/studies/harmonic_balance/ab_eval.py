@@ -1,23 +1,14 @@
 """Whole evaluations of the study's sets (omega 10 and 20 in one): orbit_start off, the PREVIOUS checkout's opening and the
 current opening, interleaved in one process, R repeats; mean and max over materials of each one's median and min wall ms,
 and the per-material medians. PREVIOUS=<checkout> python ab_eval.py R held,tune,published"""
-import os, sys, time, json
+import os, sys, time
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import numpy as np
-import granwork.linear.orbit as orbit_br
 from granwork.system.material import from_dict
-from granwork.system.model import model_for
-from granwork.evaluation import evaluate, make_engine
-from _previous import orbit_main, use
+from granwork.evaluation import evaluate
+from _previous import use, whole_evaluations
 R = int(sys.argv[1]); sets = sys.argv[2].split(",")
-db = json.load(open(os.path.join(os.path.dirname(os.path.abspath(__file__)), "truths.json")))
-OM = [10.0, 20.0]
-eng = make_engine("lammps")
-op, off = model_for("accurate", orbit_start="opening"), model_for("accurate", orbit_start="off")
-V = {"off": (orbit_br, off), "main": (orbit_main, op), "branch": (orbit_br, op)}
-m0 = from_dict(db["published"][0]["material"])
-for mod, model in V.values():
-    use(mod); evaluate(m0, model, OM, eng)
+db, OM, eng, V = whole_evaluations()
 for s in sets:
     med = {k: [] for k in V}; mn = {k: [] for k in V}
     for row in db[s]:

@@ -1,24 +1,16 @@
-"""Interleaved A/B in one process: main's orbit/harmonic modules against the branch's, accurate preset
+"""Interleaved A/B in one process: the PREVIOUS checkout's orbit/harmonic modules against the installed ones, accurate preset
 (orbit_start opening) and orbit_start off, omega 10 and 20 in one evaluation, R repeats, medians per material.
 python ab_main.py [R] [sets]"""
-import json, sys, time
+import os, sys, time
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import numpy as np
-import granwork.linear.orbit as orbit_br
 from granwork.system.material import from_dict
-from granwork.system.model import model_for
-from granwork.evaluation import evaluate, make_engine
+from granwork.evaluation import evaluate
 
-from _previous import orbit_main, use  # the PREVIOUS checkout's orbit modules
+from _previous import use, whole_evaluations  # the PREVIOUS checkout's orbit modules
 R = int(sys.argv[1]) if len(sys.argv) > 1 else 3
 sets = sys.argv[2].split(",") if len(sys.argv) > 2 else ["published", "tune", "held"]
-db = json.load(open("docs/studies/harmonic_balance/truths.json"))
-OM = [10.0, 20.0]
-eng = make_engine("lammps")
-op, off = model_for("accurate", orbit_start="opening"), model_for("accurate", orbit_start="off")
-V = {"off": (orbit_br, off), "previous": (orbit_main, op), "current": (orbit_br, op)}
-m0 = from_dict(db["published"][0]["material"])
-for mod, model in V.values():
-    use(mod); evaluate(m0, model, OM, eng)
+db, OM, eng, V = whole_evaluations()
 for s in sets:
     t = {k: [] for k in V}; dg = 0.0
     for row in db[s]:
