@@ -117,8 +117,7 @@ class LinearEngine:
             if key in self._prefetched:
                 self._keep_point(key, self._prefetched.pop(key))
             elif key in self._points:
-                self._points.move_to_end(key)
-                self._point = (key, self._points[key])
+                self._keep_point(key, self._points[key])
         else:
             lat = m.lattice
             tol = relaxation_tolerance(model, m.n)
