@@ -45,6 +45,25 @@ def test_series_mixing_and_lj(material):
     assert "pair_style      lj/cut" in lj and "lj126" in lj
 
 
+@pytest.mark.parametrize("contact,mixing", [("harmonic", "published"), ("harmonic", "series"),
+                                            ("lj", "published"), ("lj", "series")])
+def test_pair_table_is_the_scalar_law_pair_by_pair(material, contact, mixing):
+    # the table is computed over all pairs at once; each line must carry the scalar law's bits,
+    # since LAMMPS reads the text back exactly
+    from granwork.system.contact import pair_stiffness
+    model = model_for(contact=contact, mixing=mixing)
+    d = material.lattice.diameter
+    types = render.Layout.of(material).type_k
+    lines = [l.split() for l in render.system(material, model, (("00", 10.0),)).splitlines()
+             if l.startswith("pair_coeff")]
+    assert len(lines) == len(types) * (len(types) + 1) // 2
+    for a, b, eps, *rest in (l[1:] for l in lines):
+        kij = pair_stiffness(types[int(a) - 1], types[int(b) - 1], mixing)
+        want = kij / (2 * d * d) if contact == "harmonic" else render._wca_eps(kij, model, d)
+        assert eps == repr(float(want)) and int(a) <= int(b)
+        assert rest == ([repr(d)] if contact == "harmonic" else [repr(d / render.LJ_MIN), repr(d)])
+
+
 def test_stacked_scene_fits_the_group_limit(material):
     scene = full_scene([10.0, 20.0])
     assert render.group_count(material, model_for(), scene) <= render.MAX_GROUPS

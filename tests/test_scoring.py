@@ -29,6 +29,22 @@ def test_projection_is_exact_for_a_sinusoid_with_offset():
     assert np.angle(z) == pytest.approx(-1.1 - np.pi / 2, abs=1e-8)
 
 
+def test_cached_projection_is_the_least_squares_fit_of_each_window():
+    # the projector is reused across calls (one SVD a basis); every window, start time and batch
+    # shape must still get its own least-squares fit, as np.linalg.lstsq gives it
+    rng = np.random.default_rng(7)
+    dt, w = 0.0026, 10.0
+    for n, t0 in ((2274, 4.0), (2274, 4.0), (1137, 4.0), (2274, 9.5), (3000, 0.0)):
+        x = 0.3 + rng.normal(0, 1e-4, (3, 2, n))
+        z = spectral.projection_phasor(x, dt, w, t0=t0)
+        m = spectral.whole_periods(n, dt, w)
+        t = t0 + dt * np.arange(n - m, n)
+        basis = np.column_stack([np.ones(m), np.cos(w * t), np.sin(w * t)])
+        coef, *_ = np.linalg.lstsq(basis, x[..., n - m:].reshape(-1, m).T, rcond=None)
+        assert z.shape == (3, 2)
+        np.testing.assert_allclose(z.ravel(), coef[1] - 1j * coef[2], rtol=1e-10, atol=1e-17)
+
+
 def test_published_fitness_rounds_gains_first():
     g = np.array([1.0355, 1.1536, 0.8584, 0.1533])  # REFERENCE.md: F = 0.15
     assert gate_fitness(g, "nand") == 0.15

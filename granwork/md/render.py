@@ -263,6 +263,25 @@ def _per_atom_walls(m: Material, model: Model, scene: Scene, layout: Layout, min
     return "\n".join(lines)
 
 
+@lru_cache(maxsize=8)  # a material's relaxation and its drive render the same table
+def _pair_coeffs(type_k: tuple[float, ...], mixing: str, contact: str, law: str, d: float) -> str:
+    """The ``pair_coeff`` lines of every type pair a <= b (types numbered from 1 in ``type_k``).
+    Computed over all pairs at once: a 30-type material has 465, which one at a time cost more
+    than the rest of the render (numpy's float64 arithmetic gives the scalar's bits)."""
+    k = np.array(type_k, float)
+    a, b = np.triu_indices(len(k))
+    kij = pair_stiffness(k[a], k[b], mixing)
+    if contact == "harmonic":
+        eps, tail = kij / (2 * d * d), f" {_num(d)}"
+    else:
+        from granwork.linear import packing as linear
+        eps, tail = linear._wca_eps(kij, law, d), f" {_num(d / LJ_MIN)} {_num(d)}"
+    if not np.all(np.isfinite(eps)):
+        raise ValueError("non-finite pair coefficient reached the renderer")
+    return "\n".join(f"pair_coeff      {i} {j} {e!r}{tail}"
+                      for i, j, e in zip((a + 1).tolist(), (b + 1).tolist(), eps.tolist()))
+
+
 def system(m: Material, model: Model, scene: Scene, positions: np.ndarray | None = None,
            minimize: bool = True) -> str:
     """The packing in ``len(scene)`` copies; at ``positions`` [n, 2] (relaxed) or on the lattice.
@@ -275,18 +294,13 @@ def system(m: Material, model: Model, scene: Scene, positions: np.ndarray | None
     d = lat.diameter
     pos = lat.positions() if positions is None else np.asarray(positions, dtype=float)
     h = pitch(m)
-    atoms = "\n".join(f"create_atoms    {t} single {_num(x)} {_num(y + c * h)} 0.0 remap yes"
-                      for c in range(len(scene)) for t, (x, y) in zip(layout.atom_type, pos))
-    coeffs = []
-    for a, ka in enumerate(layout.type_k, start=1):
-        for b, kb in enumerate(layout.type_k, start=1):
-            if b < a:
-                continue
-            kij = pair_stiffness(ka, kb, model.mixing)
-            if model.contact == "harmonic":
-                coeffs.append(f"pair_coeff      {a} {b} {_num(kij / (2 * d * d))} {_num(d)}")
-            else:
-                coeffs.append(f"pair_coeff      {a} {b} {_num(_wca_eps(kij, model, d))} {_num(d / LJ_MIN)} {_num(d)}")
+    if not np.all(np.isfinite(pos)):
+        raise ValueError("non-finite position reached the renderer")
+    xs = pos[:, 0].tolist()
+    atoms = "\n".join(f"create_atoms    {t} single {x!r} {y!r} 0.0 remap yes"
+                       for c in range(len(scene))
+                       for t, x, y in zip(layout.atom_type, xs, (pos[:, 1] + c * h).tolist()))
+    coeffs = _pair_coeffs(layout.type_k, model.mixing, model.contact, contact_law(model), d)
     if model.contact == "harmonic":
         pair_style, pair_modify = "harmonic/cut", ""
         comment = "E = k_ij/(2 D^2) (D - r)^2 for r < D, i.e. 1/2 k_ij (1 - r/D)^2"
@@ -311,7 +325,7 @@ def system(m: Material, model: Model, scene: Scene, positions: np.ndarray | None
     return _fill("system.lmp", rows=lat.rows, cols=lat.cols, n=m.n, diameter=_num(d), lx=_num(lat.lx),
                  ly=_num(lat.ly), nrep=len(scene), pitch=_num(h), box_ly=_num((len(scene) - 1) * h + lat.ly),
                  ntypes=len(layout.type_k), create_atoms=atoms, mass=_num(effective_mass(model, m.lattice)), contact_comment=comment,
-                 pair_style=pair_style, pair_modify=pair_modify, pair_coeffs="\n".join(coeffs),
+                 pair_style=pair_style, pair_modify=pair_modify, pair_coeffs=coeffs,
                  skin=_num(0.1 * d), wall_comment=wall_comment, slabs=slabs, walls=walls,
                  port_groups="\n".join(ports))
 

@@ -9,6 +9,7 @@ Two estimators:
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 
@@ -42,13 +43,25 @@ def projection_amplitude(signals: np.ndarray, dt: float, omega: float, t0: float
     return np.abs(projection_phasor(signals, dt, omega, t0))
 
 
+@lru_cache(maxsize=32)  # a few bases a model (window, halves, omegas); each [3, m] floats
+def _projector(first: int, n: int, dt: float, omega: float, t0: float) -> np.ndarray:
+    """``[3, n - first]``: the least-squares solution operator of c + a cos(wt) + b sin(wt) on the
+    samples t0 + j*dt, j = first ... n - 1.
+    A run reads its window many times with one basis (every tracked signal, the ports, both halves
+    and the whole of the window, each case): one SVD serves them all, where lstsq made one a call."""
+    t = t0 + dt * np.arange(first, n)
+    basis = np.column_stack([np.ones(n - first), np.cos(omega * t), np.sin(omega * t)])
+    op = np.linalg.pinv(basis)
+    op.flags.writeable = False
+    return op
+
+
 def projection_phasor(signals: np.ndarray, dt: float, omega: float, t0: float = 0.0) -> np.ndarray:
     """Complex amplitude ``[...]`` with x(t) ~ c + Re(z * exp(i omega t)) (t0 + j*dt sampling)."""
     x = np.asarray(signals, dtype=float)
     n = x.shape[-1]
     m = whole_periods(n, dt, omega)
-    t = t0 + dt * np.arange(n - m, n)
-    basis = np.column_stack([np.ones(m), np.cos(omega * t), np.sin(omega * t)])
-    coef, *_ = np.linalg.lstsq(basis, x[..., n - m:].reshape(-1, m).T, rcond=None)
-    z = coef[1] - 1j * coef[2]
+    op = _projector(n - m, n, float(dt), float(omega), float(t0))
+    coef = x[..., n - m:].reshape(-1, m) @ op[1:].T  # [signals, 2]: the cos and sin coefficients
+    z = coef[:, 0] - 1j * coef[:, 1]
     return z.reshape(x.shape[:-1])
