@@ -26,7 +26,6 @@ from granwork.system.drive import CASES, Scene, full_scene, scene_omegas
 from granwork.system.material import Material
 from granwork.system.model import Model, stability_limit
 from granwork.system.state import Run, Trace
-from granwork.system.contact import law as contact_law
 
 MAX_PASSES = 3
 MAX_SETTLE = 40.0  # time units; beyond it the estimate is reported as it is (no silent cost blow-up)
@@ -51,11 +50,11 @@ def _free_dofs(m: Material) -> np.ndarray:
 def analyse(m: Material, model: Model, positions: np.ndarray, omegas) -> Linear:
     """Linear responses, opening ratios and the decay rate on ``positions`` [n, 2]."""
     lat = m.lattice
-    H = linear._hessian_auto(positions, m.k, lat.diameter, lat.lx, lat.ly, model.mixing, contact_law(model))
+    H = discrete.hessian(m, model, positions)
     ws = [float(w) for w in omegas]
-    cont = discrete.responses(m, model, positions, ws, False, H)  # [w, 4, n, 2]
+    cont = discrete.responses(m, model, positions, ws, False)  # [w, 4, n, 2]
     scheme = model.damping_scheme if model.damping_scheme in discrete.SCHEMES else "half-step"
-    disc = discrete.responses(m, replace(model, damping_scheme=scheme), positions, ws, True, H)
+    disc = discrete.responses(m, replace(model, damping_scheme=scheme), positions, ws, True)
     a = model.amplitude
     denom = np.array([a * (1 + int(c[0]) + int(c[1])) for c in CASES])
     out = m.output_index

@@ -19,6 +19,7 @@ which tends to -m omega^2 + i omega B as dt -> 0. Two uses:
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 
 import numpy as np
 
@@ -29,6 +30,42 @@ from granwork.system.model import Model, effective_mass
 from granwork.system.contact import law as contact_law
 
 SCHEMES = ("half-step", "second-order")
+
+# One MD evaluation asks for the same linear analysis of its packing several times (the adaptive
+# analysis, the warm start, the time-step correction of the whole window and of each half); the
+# Hessians and responses of the last few packings are kept, keyed by everything they depend on.
+_KEPT: OrderedDict = OrderedDict()
+_KEPT_SIZE = 24
+
+
+def _kept(key, make):
+    """``make()`` remembered under ``key`` (read-only arrays: callers share them)."""
+    hit = _KEPT.get(key)
+    if hit is None:
+        hit = make()
+        for a in (hit.values() if isinstance(hit, dict) else [hit]):
+            if isinstance(a, np.ndarray):
+                a.flags.writeable = False
+        _KEPT[key] = hit
+        if len(_KEPT) > _KEPT_SIZE:
+            _KEPT.popitem(last=False)
+    else:
+        _KEPT.move_to_end(key)
+    return hit
+
+
+def _packing_key(m: Material, model: Model, positions: np.ndarray) -> tuple:
+    lat = m.lattice
+    return (m.stiffness, m.source_index, m.input1, m.input2, m.phase, lat.diameter, lat.lx, lat.ly, model,
+            np.ascontiguousarray(positions, float).tobytes())
+
+
+def hessian(m: Material, model: Model, positions: np.ndarray):
+    """The packing's Hessian at ``positions`` [n, 2] (``linear.packing._hessian_auto``), kept."""
+    lat = m.lattice
+    return _kept(("H",) + _packing_key(m, model, positions),
+                 lambda: linear._hessian_auto(np.asarray(positions, float), m.k, lat.diameter, lat.lx, lat.ly,
+                                              model.mixing, contact_law(model)))
 
 
 def mass_and_damping(model: Model, m: Material, omega: float) -> tuple[float, float]:
@@ -45,25 +82,23 @@ def mass_and_damping(model: Model, m: Material, omega: float) -> tuple[float, fl
 def responses(m: Material, model: Model, positions: np.ndarray, omegas, discrete: bool,
               H: np.ndarray | None = None) -> np.ndarray:
     """Complex responses ``[n_omega, 4, n, 2]`` (x = Im(u e^{i w t})) of the continuous or discrete
-    linear model at ``positions`` [n, 2]."""
-    lat = m.lattice
-    if H is None:
-        H = linear._hessian_auto(positions, m.k, lat.diameter, lat.lx, lat.ly, model.mixing, contact_law(model))
-    phase = m.phase if m.phase is not None else model.phase
-    out = []
-    for w in omegas:
-        mass, damping = mass_and_damping(model, m, w) if discrete else (model.mass, model.damping)
-        out.append(linear.steady_state_cases(H, mass, damping, [w], m.source_index, m.input1, m.input2,
-                                             model.amplitude, phase)[0])
-    return np.array(out)
+    linear model at ``positions`` [n, 2] (``H``: its Hessian, if the caller has it). Read-only."""
+    def make():
+        hess = hessian(m, model, positions) if H is None else H
+        phase = m.phase if m.phase is not None else model.phase
+        out = []
+        for w in omegas:
+            mass, damping = mass_and_damping(model, m, w) if discrete else (model.mass, model.damping)
+            out.append(linear.steady_state_cases(hess, mass, damping, [w], m.source_index, m.input1, m.input2,
+                                                 model.amplitude, phase)[0])
+        return np.array(out)
+    return _kept(("u", bool(discrete), tuple(float(w) for w in omegas)) + _packing_key(m, model, positions), make)
 
 
 def correction(m: Material, model: Model, positions: np.ndarray, omegas, tracked: list[int]) -> dict:
     """{omega: [4, k]} to add to MD gains: linear continuous minus linear discrete gains."""
-    lat = m.lattice
-    H = linear._hessian_auto(positions, m.k, lat.diameter, lat.lx, lat.ly, model.mixing, contact_law(model))
-    cont = responses(m, model, positions, omegas, False, H)
-    disc = responses(m, model, positions, omegas, True, H)
+    cont = responses(m, model, positions, omegas, False)
+    disc = responses(m, model, positions, omegas, True)
     a = model.amplitude
     denom = np.array([a + a * int(c[0]) + a * int(c[1]) for c in CASES])[:, None]
     return {w: (np.abs(cont[j][:, tracked, 0]) - np.abs(disc[j][:, tracked, 0])) / denom
@@ -82,10 +117,10 @@ def initial_states(m: Material, model: Model, positions: np.ndarray, scene: Scen
     """
     lat = m.lattice
     pos = np.asarray(positions, dtype=float)
-    H = linear._hessian_auto(pos, m.k, lat.diameter, lat.lx, lat.ly, model.mixing, contact_law(model))
+    H = hessian(m, model, pos)
     omegas = scene_omegas(scene)
     exact = model.damping_scheme in SCHEMES
-    u = responses(m, model, pos, omegas, exact, H)  # [n_omega, 4, n, 2]
+    u = responses(m, model, pos, omegas, exact)  # [n_omega, 4, n, 2]
     out = np.zeros((len(scene), m.n, 4))
     dt = model.timestep(lat)
     mp = effective_mass(model, lat)
