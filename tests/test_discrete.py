@@ -41,3 +41,19 @@ def test_kept_responses_are_the_fresh_ones_for_every_key(best_seed1, exact):
             assert not u.flags.writeable  # shared between callers
     with pytest.raises(ValueError):
         u[0, 0, 0, 0] = 0.0
+
+
+def test_kept_analyses_stay_within_their_byte_bound(best_seed1, monkeypatch):
+    best = from_dict(best_seed1)
+    model = model_for().for_omegas(best.lattice, [10.0])
+    pos = LinearEngine().relax(best, model).relaxed
+    monkeypatch.setattr(discrete, "_KEPT", type(discrete._KEPT)())
+    monkeypatch.setattr(discrete, "_KEPT_BYTES", 1)  # below one entry: only the newest stays
+    for w in (10.0, 20.0, 30.0):
+        discrete.responses(best, model, pos, [w], False)
+        assert len(discrete._KEPT) == 1
+    monkeypatch.setattr(discrete, "_KEPT_BYTES", 2**30)
+    monkeypatch.setattr(discrete, "_KEPT_SIZE", 3)
+    for w in (10.0, 20.0, 30.0, 40.0, 50.0):
+        discrete.responses(best, model, pos, [w], True)
+    assert len(discrete._KEPT) == 3

@@ -34,24 +34,32 @@ SCHEMES = ("half-step", "second-order")
 # One MD evaluation asks for the same linear analysis of its packing several times (the adaptive
 # analysis, the warm start, the time-step correction of the whole window and of each half); the
 # Hessians and responses of the last few packings are kept, keyed by everything they depend on.
-_KEPT: OrderedDict = OrderedDict()
+_KEPT: OrderedDict = OrderedDict()  # key -> (value, bytes)
 _KEPT_SIZE = 24
+_KEPT_BYTES = 32 * 2**20  # a 100 x 100 packing's Hessian and responses are a few MB each
+
+
+def _nbytes(a) -> int:
+    if isinstance(a, np.ndarray):
+        return a.nbytes
+    return sum(getattr(a, f).nbytes for f in ("data", "indices", "indptr") if hasattr(a, f))
 
 
 def _kept(key, make):
     """``make()`` remembered under ``key`` (read-only arrays: callers share them)."""
     hit = _KEPT.get(key)
-    if hit is None:
-        hit = make()
-        for a in (hit.values() if isinstance(hit, dict) else [hit]):
-            if isinstance(a, np.ndarray):
-                a.flags.writeable = False
-        _KEPT[key] = hit
-        if len(_KEPT) > _KEPT_SIZE:
-            _KEPT.popitem(last=False)
-    else:
+    if hit is not None:
         _KEPT.move_to_end(key)
-    return hit
+        return hit[0]
+    value = make()
+    if isinstance(value, np.ndarray):
+        value.flags.writeable = False
+    size = _nbytes(value) + len(key[-1])
+    _KEPT[key] = (value, size)
+    total = sum(v[1] for v in _KEPT.values())
+    while len(_KEPT) > 1 and (len(_KEPT) > _KEPT_SIZE or total > _KEPT_BYTES):
+        total -= _KEPT.popitem(last=False)[1][1]
+    return value
 
 
 def _packing_key(m: Material, model: Model, positions: np.ndarray) -> tuple:
