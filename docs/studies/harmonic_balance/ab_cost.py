@@ -1,6 +1,7 @@
 """Interleaved A/B cost per material on the study's sets: accurate with orbit_start off against opening
 (and always), omega 10 and 20 in one evaluation, 3 repeats, medians. python ab_cost.py"""
 import json, os, time
+import granwork  # noqa: F401  first: one BLAS thread (granwork/__init__.py), as the command line has
 import numpy as np
 import granwork.linear.orbit as orbit
 from granwork.system.material import from_dict

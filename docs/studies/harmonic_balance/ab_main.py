@@ -3,6 +3,7 @@
 python ab_main.py [R] [sets]"""
 import os, sys, time
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import granwork  # noqa: F401  first: one BLAS thread (granwork/__init__.py), as the command line has
 import numpy as np
 from granwork.system.material import from_dict
 from granwork.evaluation import evaluate

@@ -1,6 +1,7 @@
 """Interleaved A/B of the orbit start's own work (no LAMMPS): orbit.initial_states(full scene, opening) +
 orbit.correction, main's modules against the branch's, per material of the truths sets; medians of R."""
 import json, sys, time
+import granwork  # noqa: F401  first: one BLAS thread (granwork/__init__.py), as the command line has
 import numpy as np
 import granwork.linear.orbit as orbit_br
 from granwork.linear.engine import LinearEngine

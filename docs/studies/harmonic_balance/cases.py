@@ -5,6 +5,7 @@ error and T where it is within 10x of it (or 1e-3), CPU ms per material; then pe
 the worst error and the CPU ms (mean / max), and over the held-out sets (all but tune) the share
 bounded, within 10x, and both. Sets default to published,tune,held,held2,held3,held4."""
 import json, os, sys, time
+import granwork  # noqa: F401  first: one BLAS thread (granwork/__init__.py), as the command line has
 import numpy as np
 import granwork.linear.harmonic as harmonic
 import granwork.linear.orbit as orbit

@@ -2,6 +2,7 @@
 KIND hb: harmonic-balance gains (continuous) vs truth, H in 4 8 12
 KIND md: MD accurate with today's start vs the orbit start (settles 2, 4, 8)"""
 import json, sys, time
+import granwork  # noqa: F401  first: one BLAS thread (granwork/__init__.py), as the command line has
 import numpy as np
 from granwork.system.material import from_dict
 from granwork.system.model import model_for

@@ -2,6 +2,7 @@
 the PREVIOUS checkout's orbit start (opening) and the current one, interleaved; mean ms per material.
 python population_ab.py OMEGAS (e.g. 10 or 10,20)"""
 import sys, time
+import granwork  # noqa: F401  first: one BLAS thread (granwork/__init__.py), as the command line has
 import numpy as np
 import granwork.linear.orbit as orbit_br
 from granwork.system.model import model_for

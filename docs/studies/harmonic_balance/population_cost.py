@@ -1,6 +1,7 @@
 """A/B interleaved: mean cost per material of a random population (bench.speed.random_materials seed 0, 50),
 accurate with orbit_start off / opening, omegas given; and how many copies start on the orbit."""
 import sys, time
+import granwork  # noqa: F401  first: one BLAS thread (granwork/__init__.py), as the command line has
 import numpy as np
 from granwork.bench import speed as bench
 from granwork.system.model import model_for

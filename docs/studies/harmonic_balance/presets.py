@@ -1,6 +1,7 @@
 """python eval2.py [variants]: each variant on the cached truths (published, tune, held), omega 10 and 20 in one
 evaluate call per material; worst error, estimate bounds / within 10x, ms per material."""
 import json, sys, time, os
+import granwork  # noqa: F401  first: one BLAS thread (granwork/__init__.py), as the command line has
 import numpy as np
 from granwork.system.material import from_dict
 from granwork.system.model import model_for

@@ -6,6 +6,7 @@ start (README, Accuracy), so only held4 is still held out:
 random 5x6 materials (bench.speed.random_materials) whose linear opening ratio >= 1.2 at omega 10
 or 20, kept when the linear engine is >1% off the checked truth."""
 import json, sys, time, os
+import granwork  # noqa: F401  first: one BLAS thread (granwork/__init__.py), as the command line has
 import numpy as np
 from granwork.bench import speed as bench, accuracy
 from granwork.md.engine import LammpsEngine

@@ -3,6 +3,7 @@ installed code: force/tangent configurations evaluated (with tangents, forces al
 Krylov iteration; main's shared GMRES: its matvecs times the cases), Newton steps (case-steps, step_cases' included).
 python work_count.py study (held + tune, omega 10 and 20) | pop (bench.speed.random_materials seed 0, 50, omega 10)"""
 import sys, os, json
+import granwork  # noqa: F401  first: one BLAS thread (granwork/__init__.py), as the command line has
 import numpy as np
 import granwork.linear.harmonic as hb
 cnt = {"tangent_configs": 0, "force_configs": 0, "products": 0, "case_steps": 0}
