@@ -1,0 +1,82 @@
+"""Floquet multipliers of the variational equation (granwork.linear.floquet) on systems whose
+multipliers are known."""
+import math
+
+import numpy as np
+import pytest
+import scipy.integrate
+import scipy.linalg
+
+from granwork.linear import floquet
+
+
+def _first_order(K, mass, damping):
+    n = len(K)
+    return np.block([[np.zeros((n, n)), np.eye(n)], [-K / mass, -damping / mass * np.eye(n)]])
+
+
+def _sorted(mu):
+    return mu[np.lexsort((np.round(mu.imag, 9), np.round(np.abs(mu), 9)))]
+
+
+def test_constant_stiffness_gives_the_exponential_of_the_first_order_system():
+    # K constant: M = expm(A T), A the first-order system; one overdamped mode (k/m < g^2) and
+    # underdamped ones, which the symplectic scheme keeps at |mu| = exp(-g T) to round-off
+    rng = np.random.default_rng(3)
+    n, mass, damping, omega = 6, 1.3, 0.9, 10.0
+    Q = np.linalg.qr(rng.standard_normal((n, n)))[0]
+    lam = np.array([0.05, 2.0, 9.0, 30.0, 55.0, 80.0])
+    K = Q @ np.diag(lam) @ Q.T
+    T = 2 * math.pi / omega
+    exact = np.linalg.eigvals(scipy.linalg.expm(_first_order(K, mass, damping) * T))
+    mu = floquet.multipliers(np.repeat(K[None], 64, axis=0), omega, mass, damping, substeps=4)
+    assert mu.shape == (2 * n,)
+    assert np.max(np.abs(_sorted(mu) - _sorted(exact))) < 1e-4
+    g = damping / (2 * mass)
+    under = lam / mass > g * g
+    assert np.sum(np.isclose(np.abs(mu), math.exp(-g * T), rtol=0, atol=1e-12)) == 2 * under.sum()
+    # Liouville: det M = exp(-n B T / m), exactly for any step
+    assert abs(np.prod(mu).real / math.exp(-n * damping * T / mass) - 1) < 1e-12
+
+
+def test_mathieu_equation_against_an_accurate_integration():
+    # y'' + b y' + (a - 2 q cos 2t) y = 0 (period pi, omega = 2), two uncoupled copies: in the
+    # first instability tongue (a = 1, q = 0.2: |mu| about exp(pi (q/2 - b/2)) > 1) and outside
+    # it (a = 2.5, q = 0.2: every |mu| = exp(-b pi / 2)); the reference by a tight RK45
+    omega, b, q = 2.0, 0.05, 0.2
+    a = np.array([1.0, 2.5])
+    N = 256
+    t = np.arange(N) * (2 * math.pi / omega) / N
+    K = np.array([np.diag(a - 2 * q * math.cos(2 * s)) for s in t])
+    mu = floquet.multipliers(K, omega, 1.0, b, substeps=4)
+
+    def rhs(s, z):
+        y, v = z[:2], z[2:]
+        return np.concatenate([v, -b * v - (a - 2 * q * math.cos(2 * s)) * y])
+    M = np.array([scipy.integrate.solve_ivp(rhs, (0, math.pi), e, rtol=1e-12, atol=1e-12).y[:, -1]
+                  for e in np.eye(4)]).T
+    exact = np.linalg.eigvals(M)
+    assert np.max(np.abs(_sorted(mu) - _sorted(exact))) < 1e-4
+    top = np.max(np.abs(exact))
+    assert top > 1.1  # unstable: the first copy resonates
+    assert abs(floquet.largest_multiplier(K, omega, 1.0, b, substeps=4) / top - 1) < 1e-2
+    assert floquet.largest_multiplier(K, omega, 1.0, b, substeps=4) >= np.max(np.abs(mu))
+    # the second copy alone is stable, at exp(-b T / 2)
+    mu2 = floquet.multipliers(K[:, 1:, 1:], omega, 1.0, b, substeps=4)
+    assert np.allclose(np.abs(mu2), math.exp(-b * math.pi / 2), atol=1e-12)
+
+
+def test_spectral_radius_bound_is_from_above():
+    rng = np.random.default_rng(8)
+    for _ in range(5):
+        A = rng.standard_normal((30, 30)) / 6
+        rho = np.max(np.abs(np.linalg.eigvals(A)))
+        r = floquet.spectral_radius_bound(A)
+        assert rho <= r < rho * 1.02
+    assert floquet.spectral_radius_bound(np.zeros((3, 3))) == 0.0
+
+
+@pytest.mark.parametrize("shape", [(4, 3, 2), (3, 3)])
+def test_bad_tangent_is_refused(shape):
+    with pytest.raises(ValueError, match="tangent must be"):
+        floquet.monodromy(np.zeros(shape), 10.0, 1.0, 1.0)
