@@ -128,6 +128,15 @@ def md_estimates(m: Material, run: Run, raw: dict, corr: dict | None, lin: Linea
     if model.orbit_warm_start and corr is not None and run.meta.get("orbit_start"):
         from granwork.linear import orbit
         orb = orbit.correction(m, model, run.relaxed, ws, [m.output_index])  # the orbits are cached
+    # the cases whose orbit start was refused as unstable (orbit.initial_states): they start on the
+    # linear state and settle on a steady state nothing here computed, at a rate nothing computed
+    # (held4 #3 at omega 20, case 11: a flip multiplier, -1.07; from the linear start the run is
+    # 0.29 off after 4 time units, where the decay model's transient said 0.18)
+    labels = run.meta.get("orbit_start") or []
+    refused = {}
+    for item, label in zip(run.scene, labels):
+        if label == "linear (orbit unstable)":
+            refused.setdefault(float(item[1]), []).append(CASES.index(item[0]))
     out = {}
     for w in ws:
         g = raw[w][:, 0] + (corr[w][:, 0] if corr else 0.0)
@@ -152,6 +161,10 @@ def md_estimates(m: Material, run: Run, raw: dict, corr: dict | None, lin: Linea
             dev_c = np.abs(raw[w][:, 0] - ref) / errors.scale(g)
             tail = float(np.max(errors.window_tail(wins[w][0], wins[w][1], lin.rate, g, dev_c, settle,
                                                    lin.opening_ratio[w])))
+        if w in refused and model.warm_start:  # their transient taken as undecayed (rate 0)
+            dev_u = float(np.max(np.abs(raw[w][refused[w], 0] - lin.discrete[w][refused[w]])
+                                 / errors.scale(g[refused[w]])))
+            tail = max(tail, errors.transient(dev_u, settle, 0.0))
         out[w] = errors.md_estimate(dev, drift, settle, lin.rate, w, dt, corrected=corr is not None,
                                     linear_part=linear_part, scheme=model.damping_scheme, spectral_gap=gap,
                                     tail=tail) + errors.ORBIT_CORRECTION_FACTOR * orbit_part

@@ -402,3 +402,47 @@ def test_orbit_past_a_fold_is_found_by_scaled_restarts(monkeypatch):
     assert o.converged
     g = harmonic.orbit_gains([o], m.output_index, o.free, model.amplitude, [data["case"]])[0]
     assert abs(g - t) / max(t, 0.1) < data["hb_tolerance"]
+
+
+def test_unstable_orbit_is_not_an_md_start():
+    # tests/data/hb_flip_truth.json (held4 #3): case 11 at omega 20 has a periodic orbit (gain
+    # 0.119) with a Floquet multiplier of -1.07 (measured 1.0746 from above); the MD started on it
+    # stayed about 16 time units, then left for the packing's steady state (0.1157). The start
+    # refuses it and says so; the other cases' orbits there are stable
+    data = reference("hb_flip_truth.json")
+    m = from_dict(data["material"])
+    model = model_for("accurate")
+    pos = _relaxed(m, model)
+    scene = full_scene([20.0])
+    orbit._CACHE.clear()
+    states, on = orbit.initial_states(m, model, pos, scene, "always")
+    exact = model.damping_scheme in discrete.SCHEMES
+    orbs = orbit.items_orbits(m, model, pos, scene, orbit.START_HARMONICS, exact)  # cached by the start
+    r = CASES.index(data["case"])
+    assert orbs[r].converged and orbit.unstable(orbs[r])
+    assert abs(orbs[r].multiplier - data["multiplier"]) < 1e-3
+    assert on[r] == "linear (orbit unstable)"
+    assert np.array_equal(states[r], discrete.initial_states(m, model, pos, scene)[r])
+    for i, o in enumerate(orbs):
+        if i != r:
+            assert o.converged and o.multiplier < 1.0 and on[i] == "orbit"
+    # the correction of that case is the linear one, the others' the orbit's
+    used = orbit.correction(m, model, pos, [20.0], [m.output_index])[1][20.0]
+    assert list(used) == [i != r for i in range(4)]
+    orbit._CACHE.clear()
+
+
+@pytest.mark.lammps
+def test_md_estimate_bounds_the_error_where_the_orbit_is_unstable():
+    # from the linear start the run is still far from the packing's steady state after the
+    # default settle (measured 0.29 off); its estimate takes that transient as undecayed (0.74)
+    from granwork.evaluation import evaluate, make_engine
+    data = reference("hb_flip_truth.json")
+    m = from_dict(data["material"])
+    orbit._CACHE.clear()
+    ev = evaluate(m, model_for("accurate"), [20.0], make_engine("lammps"))
+    assert ev.ok and ev.start[20.0][data["case"]] == "linear (orbit unstable)"
+    t = np.array(data["truth"]["20.0"])
+    e = np.max(np.abs(ev.gains[20.0] - t) / np.maximum(t, 0.1))
+    assert ev.error_estimate[20.0] >= e
+    orbit._CACHE.clear()

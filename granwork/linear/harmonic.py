@@ -75,6 +75,9 @@ class Orbit:
     # found by a scaled restart past a fold (JUMP_SCALES), not by following the drive up from rest:
     # where several orbits coexist it may not be the one the packing reaches from rest
     restarted: bool = False
+    # max |Floquet multiplier| of the orbit from above (``granwork.linear.floquet``), None where
+    # not checked (``orbit.items_orbits``' ``stability``)
+    multiplier: float | None = None
 
     def harmonic(self, h: int) -> np.ndarray:
         """Complex amplitude ``[nf]`` of harmonic h with x = Im(z e^{i h omega t}) (the linear

@@ -13,7 +13,7 @@ from collections import OrderedDict
 
 import numpy as np
 
-from granwork.linear import discrete, harmonic, packing as linear
+from granwork.linear import discrete, floquet, harmonic, packing as linear
 from granwork.system.contact import law as contact_law
 from granwork.system.drive import CASES, Scene, extras, port_amplitudes, port_phases
 from granwork.system.material import Material
@@ -74,18 +74,30 @@ def _keep(key: tuple, o: harmonic.Orbit) -> None:
 
 
 def items_orbits(m: Material, model: Model, positions: np.ndarray, items, harmonics: int = harmonic.HARMONICS,
-                 exact: bool = False, samples: int | None = None, starts: dict | None = None):
+                 exact: bool = False, samples: int | None = None, starts: dict | None = None,
+                 stability: bool = False):
     """The orbits of several ``(case, omega)`` items, those of one omega solved together, each
     kept for the next call with the same material, model, packing and drive. ``starts``: {item:
     X or Orbit} to start Newton from (the other operator's orbit: they differ by the time-step
     error only). A discrete orbit keeps its forces and tangent (for :func:`continuous_step`)
-    until that step has used them, a continuous one does not keep them."""
+    until that step has used them, a continuous one does not keep them. ``stability``: every
+    converged orbit gets its ``multiplier`` (:func:`multiplier`; one kept without it and without
+    its tangent is solved again from itself)."""
     lat = m.lattice
     phase = m.phase if m.phase is not None else model.phase
     pos = np.ascontiguousarray(positions, float)
     items = [(c, float(w)) for c, w in items]
     keys = {it: _key(m, model, pos, it[1], harmonics, exact, samples) + (it[0],) for it in items}
     out = {it: _CACHE[keys[it]] for it in items if keys[it] in _CACHE}
+    if stability:
+        for it, o in list(out.items()):
+            if o.converged and o.multiplier is None:
+                if o.tangent is not None:
+                    o.multiplier = multiplier(o, model)
+                else:
+                    starts = dict(starts or {})
+                    starts[it] = o.coefficients
+                    del out[it]
     todo = [it for it in dict.fromkeys(items) if it not in out]
     # one Newton per omega (measured: one for both was slower with one GMRES for all cases, and
     # no faster since each case has its own Krylov space, harmonic.gmres_cases)
@@ -99,11 +111,27 @@ def items_orbits(m: Material, model: Model, positions: np.ndarray, items, harmon
                                       amps, port_phases(phase), omegas, cs, model.mixing, contact_law(model), samples,
                                       starts=None if starts is None else [starts.get(it) for it in todo])
         for it, o in zip(todo, solved):
+            if stability and o.converged:
+                o.multiplier = multiplier(o, model)
             if not exact:
                 o.forces = o.tangent = None  # nothing starts from a continuous orbit's state
             out[it] = o
             _keep(keys[it], o)
     return [out[it] for it in items]
+
+
+def multiplier(o: harmonic.Orbit, model: Model) -> float:
+    """max |Floquet multiplier| of a converged orbit from its tangent samples (from above:
+    ``floquet.largest_multiplier`` of m y'' + B y' + K(t) y = 0, the continuous limit of the
+    recurrence the MD integrates). The tangent an orbit keeps may be of Newton's last iterate
+    but one (``harmonic.Orbit``): on the accuracy study's orbits the same to 5 digits."""
+    return floquet.largest_multiplier(o.tangent, o.omega, model.mass, model.damping)
+
+
+def unstable(o: harmonic.Orbit) -> bool:
+    """Whether the orbit is unstable beyond the multiplier's measured error
+    (``floquet.MULTIPLIER_ERROR``); False where not checked."""
+    return o.multiplier is not None and o.multiplier > 1.0 + floquet.MULTIPLIER_ERROR
 
 
 def continuous_step(m: Material, model: Model, positions: np.ndarray, items, discrete_orbits,
@@ -165,8 +193,11 @@ def initial_states(m: Material, model: Model, positions: np.ndarray, scene: Scen
     v^0 is chosen, as there, so that the first velocity-Verlet step lands on the orbit's x^1, here
     with the nonlinear force at x^0. With ``where`` "opening" a scene in the linear regime gets
     exactly ``discrete.initial_states``. Per copy: "orbit", "orbit (restarted past a fold)"
-    (``harmonic.Orbit.restarted``), "linear" (not asked for) or "linear (harmonic balance did not
-    converge)": a copy whose Newton fails keeps the linear start and says so. ``orbit_positions``: the packing to solve the orbits on (default ``positions``; the
+    (``harmonic.Orbit.restarted``), "linear" (not asked for), "linear (harmonic balance did not
+    converge)": a copy whose Newton fails keeps the linear start and says so, or "linear (orbit
+    unstable)": the orbit's largest Floquet multiplier is above 1 (:func:`unstable`), the MD would
+    leave it (held-out material held4 #3 at omega 20, case 11: after about 16 time units, README
+    Accuracy), and the copy keeps the linear start. ``orbit_positions``: the packing to solve the orbits on (default ``positions``; the
     MD engine passes its unwrapped copy, so its orbits are those its gains' correction uses)."""
     harmonics = START_HARMONICS if harmonics is None else harmonics
     pos = np.asarray(positions, float)
@@ -179,7 +210,7 @@ def initial_states(m: Material, model: Model, positions: np.ndarray, scene: Scen
     n = m.n
     want = [r for r, ok in enumerate(on_orbit(m, model, opos, scene, where)) if ok]
     orbits = dict(zip(want, items_orbits(m, model, opos, [(scene[r][0], float(scene[r][1])) for r in want],
-                                         harmonics, exact)))
+                                         harmonics, exact, stability=True)))
     on = []
     for r, item in enumerate(scene):
         if r not in orbits:
@@ -188,6 +219,9 @@ def initial_states(m: Material, model: Model, positions: np.ndarray, scene: Scen
         o = orbits[r]
         if not o.converged:
             on.append("linear (harmonic balance did not converge)")
+            continue
+        if unstable(o):
+            on.append("linear (orbit unstable)")
             continue
         x0, x1 = o.displacement([0.0, dt], n)
         if exact:
@@ -210,7 +244,9 @@ def correction(m: Material, model: Model, positions: np.ndarray, omegas, tracked
     the linear correction}): ``discrete.correction`` (G_linear - G_linear,discrete), with every case that
     starts on its orbit (the rule of :func:`initial_states`, both orbits converged) corrected by
     the nonlinear G_orbit - G_orbit,discrete instead: where contacts open the time-step error is
-    mostly nonlinear, and the MD run, started on the discrete orbit, shows that orbit's gain."""
+    mostly nonlinear, and the MD run, started on the discrete orbit, shows that orbit's gain. A
+    case whose discrete orbit is unstable (:func:`unstable`) started on the linear state and gets
+    the linear correction."""
     harmonics = START_HARMONICS if harmonics is None else harmonics
     lin = discrete.correction(m, model, positions, omegas, tracked)
     out = {w: v.copy() for w, v in lin.items()}
@@ -226,8 +262,8 @@ def correction(m: Material, model: Model, positions: np.ndarray, omegas, tracked
     items = [(c, w) for w, cs in want.items() for c in cs]
     if items:
         exact = model.damping_scheme in discrete.SCHEMES
-        disc = items_orbits(m, model, positions, items, harmonics, exact)
-        ok = [(it, od) for it, od in zip(items, disc) if od.converged]
+        disc = items_orbits(m, model, positions, items, harmonics, exact, stability=True)
+        ok = [(it, od) for it, od in zip(items, disc) if od.converged and not unstable(od)]
         if exact:
             cont = continuous_step(m, model, positions, [it for it, _ in ok], [od for _, od in ok], harmonics)
         else:  # the start's orbit is the continuous one: its time-step correction is nil
