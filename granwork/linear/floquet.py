@@ -45,28 +45,25 @@ def monodromy(tangent: np.ndarray, omega: float, mass: float, damping: float, su
     T = 2 * math.pi / omega
     g = damping / (2 * mass)
     h = T / (N * substeps)
+    Am = K / mass  # u'' = -(K(t)/m - g^2) u, the g^2 on the diagonal
+    idx = np.arange(nf)
+    Am[:, idx, idx] -= g * g
     # (u, u') at t = 0 from (y, y'): u = y, u' = y' + g y; every column one initial condition
     U = np.zeros((nf, 2 * nf))
     V = np.zeros((nf, 2 * nf))
-    U[:, :nf] = np.eye(nf)
-    V[:, :nf] = g * np.eye(nf)
-    V[:, nf:] = np.eye(nf)
-    eye_g2 = g * g * np.eye(nf)
-
-    def accel(s: int, f: float) -> np.ndarray:  # u'' = -A(t) u at t = (s + f) T / N
-        if f == 1.0:
-            Ks = K[(s + 1) % N]
-        else:
-            Ks = K[s % N] if f == 0.0 else (1 - f) * K[s % N] + f * K[(s + 1) % N]
-        return Ks / mass - eye_g2
-
-    a = accel(0, 0.0) @ U
-    for s in range(N):
-        for j in range(substeps):
-            V -= 0.5 * h * a
-            U += h * V
-            a = accel(s, (j + 1) / substeps) @ U
-            V -= 0.5 * h * a
+    U[idx, idx] = 1.0
+    V[idx, idx] = g
+    V[idx, nf + idx] = 1.0
+    # velocity Verlet, the half kicks of consecutive steps merged (leapfrog)
+    a = Am[0] @ U
+    V -= 0.5 * h * a
+    steps = N * substeps
+    for k in range(1, steps + 1):
+        U += h * V
+        s, j = divmod(k, substeps)
+        A = Am[s % N] if j == 0 else (1 - j / substeps) * Am[s % N] + (j / substeps) * Am[(s + 1) % N]
+        np.matmul(A, U, out=a)
+        V -= (0.5 if k == steps else 1.0) * h * a
     decay = math.exp(-g * T)
     # back to (y, y') at T: y = exp(-g T) u, y' = exp(-g T) (u' - g u)
     return decay * np.vstack([U, V - g * U])
@@ -77,6 +74,18 @@ def multipliers(tangent: np.ndarray, omega: float, mass: float, damping: float, 
     equation (:func:`monodromy`, same arguments)."""
     mu = np.linalg.eigvals(monodromy(tangent, omega, mass, damping, substeps))
     return mu[np.argsort(-np.abs(mu))]
+
+
+def leading_mode(tangent: np.ndarray, omega: float, mass: float, damping: float) -> tuple[complex, np.ndarray]:
+    """(the multiplier of largest modulus, its eigenvector ``[2nf]``, (y, y') at t = 0, real
+    where the multiplier is): :func:`monodromy`'s eigendecomposition (5 ms at nf = 54: only for
+    an orbit found unstable)."""
+    mu, vec = np.linalg.eig(monodromy(tangent, omega, mass, damping))
+    i = int(np.argmax(np.abs(mu)))
+    v = vec[:, i]
+    if abs(mu[i].imag) <= 1e-12 * abs(mu[i]):
+        v = v.real if np.abs(v.real).max() >= np.abs(v.imag).max() else v.imag
+    return complex(mu[i]), v
 
 
 def spectral_radius_bound(M: np.ndarray, squarings: int = SQUARINGS) -> float:

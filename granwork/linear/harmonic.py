@@ -78,6 +78,10 @@ class Orbit:
     # max |Floquet multiplier| of the orbit from above (``granwork.linear.floquet``), None where
     # not checked (``orbit.items_orbits``' ``stability``)
     multiplier: float | None = None
+    # the orbit's period in drive periods: 2 for one found past a period doubling
+    # (:func:`period_doubled`), whose omega is then half the drive's and whose harmonic 2 is the
+    # drive's frequency
+    period: int = 1
 
     def harmonic(self, h: int) -> np.ndarray:
         """Complex amplitude ``[nf]`` of harmonic h with x = Im(z e^{i h omega t}) (the linear
@@ -86,6 +90,10 @@ class Orbit:
         if h == 0:
             return X[0].astype(complex)
         return X[2 * h] + 1j * X[2 * h - 1]
+
+    def at_drive(self) -> np.ndarray:
+        """:meth:`harmonic` ``[nf]`` at the drive frequency (harmonic ``period``)."""
+        return self.harmonic(self.period)
 
     def displacement(self, t, n: int) -> np.ndarray:
         """Displacement ``[len(t), 2n]`` of every DOF at times t (ports included, y held)."""
@@ -262,6 +270,52 @@ def _jump(sys_, amps, omega, c, tol, maxiter, failed, its):
             o.restarted = True
             return o, its
     return failed, its
+
+
+# the flip mode's size in a period-doubling start, against the orbit's fundamental: the first
+# converged to the period-2 orbit on held4 #3 (0.3 and more did not converge, 0 stays on the
+# period-1 orbit, which also solves the period-2 equations)
+DOUBLING_SCALES = (0.1, 0.03, 0.3)
+
+
+def period_doubled(pos, k, diameter, lx, ly, ports, port_phases, o: Orbit, c2, mode, mixing="published",
+                   contact="harmonic", tol: float = 1e-10, maxiter: int = MAXITER) -> Orbit | None:
+    """The orbit of period 2T near orbit ``o`` (period T = 2 pi / omega, unstable through a
+    multiplier near -1, a period doubling), or None where no start converges to one: harmonic
+    balance at omega / 2 with twice o's harmonics (``c2`` ``[2H+1]``, the operator at the
+    harmonics of omega / 2), the ports driven in its harmonic 2, Newton from o's coefficients
+    in the even harmonics plus the flip mode ``mode`` ``[2 nf]`` ((y, y') at t = 0, a Floquet
+    vector of o) in the first, at each of ``DOUBLING_SCALES`` of o's fundamental. A solution
+    without odd harmonics is o itself, not taken. The result has ``period`` 2, ``omega`` half
+    o's, its forces and tangent."""
+    X1 = np.asarray(o.coefficients, float)
+    H1 = (X1.shape[0] - 1) // 2
+    H2 = 2 * H1
+    c2 = np.asarray(c2, complex)
+    if c2.shape != (H2 + 1,):
+        raise ValueError(f"c2 must be [{H2 + 1}] (the operator at omega/2, twice the harmonics), got {c2.shape}")
+    nf = X1.shape[1]
+    vy, vv = np.asarray(mode, float)[:nf], np.asarray(mode, float)[nf:]
+    W = o.omega / 2
+    sys_ = _System(pos, k, diameter, lx, ly, ports, port_phases, H2, mixing, contact, None)
+    P2 = np.zeros((2 * H2 + 1, o.port_coefficients.shape[1]))
+    X0 = np.zeros((2 * H2 + 1, nf))
+    X0[0], P2[0] = X1[0], o.port_coefficients[0]
+    for h in range(1, H1 + 1):  # harmonic h of omega is harmonic 2h of omega / 2
+        X0[4 * h - 1], X0[4 * h] = X1[2 * h - 1], X1[2 * h]
+        P2[4 * h - 1], P2[4 * h] = o.port_coefficients[2 * h - 1], o.port_coefficients[2 * h]
+    size = float(np.abs(X1[1:3]).max()) / max(float(np.abs(vy).max()), 1e-300)
+    for eps in DOUBLING_SCALES:
+        X = X0.copy()
+        X[1] += eps * size * vy  # y(t) = vy cos(W t) + vv / W sin(W t): (vy, vv) at t = 0
+        X[2] += eps * size * vv / W
+        r = sys_.newton(None, np.array([W]), c2[None], tol, maxiter, [X], P=[P2])[0]
+        odd = np.abs(r.coefficients[1::4]).max() + np.abs(r.coefficients[2::4]).max()
+        if r.converged and odd > 1e-6 * np.abs(r.coefficients).max():
+            r.period = 2
+            r.iterations += o.iterations
+            return r
+    return None
 
 
 def step_cases(pos, k, diameter, lx, ly, ports, port_phases, omega, c, starts, mixing="published",
@@ -630,5 +684,5 @@ def orbit_gains(orbits, output: int, free: np.ndarray, amplitude: float, cases) 
     out = []
     for o, case in zip(orbits, cases):
         denom = amplitude * (1 + int(case[0]) + int(case[1]))
-        out.append(abs(o.harmonic(1)[col]) / denom)
+        out.append(abs(o.at_drive()[col]) / denom)
     return np.array(out)

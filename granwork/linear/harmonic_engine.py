@@ -63,9 +63,9 @@ class HarmonicEngine(LinearEngine):
                 for j, p in enumerate(tracked):
                     if p not in ports:
                         col = int(np.flatnonzero(o.free == 2 * p)[0])
-                        z[j] = o.harmonic(1)[col]
+                        z[j] = o.at_drive()[col]
                         denom = port_amplitudes(c, model.amplitude).sum()
-                        g, gh = abs(z[j]) / denom, abs(oh.harmonic(1)[col]) / denom
+                        g, gh = abs(z[j]) / denom, abs(oh.at_drive()[col]) / denom
                         worst = max(worst, abs(g - gh) / max(g, 0.1))
                 traces.append((r, Trace(phasors={w: z})))
             est[w] = worst + FLOOR

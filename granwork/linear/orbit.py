@@ -113,6 +113,8 @@ def items_orbits(m: Material, model: Model, positions: np.ndarray, items, harmon
         for it, o in zip(todo, solved):
             if stability and o.converged:
                 o.multiplier = multiplier(o, model)
+                if unstable(o):
+                    o = _doubled(m, model, pos, o, exact) or o
             if not exact:
                 o.forces = o.tangent = None  # nothing starts from a continuous orbit's state
             out[it] = o
@@ -126,6 +128,28 @@ def multiplier(o: harmonic.Orbit, model: Model) -> float:
     recurrence the MD integrates). The tangent an orbit keeps may be of Newton's last iterate
     but one (``harmonic.Orbit``): on the accuracy study's orbits the same to 5 digits."""
     return floquet.largest_multiplier(o.tangent, o.omega, model.mass, model.damping)
+
+
+def _doubled(m: Material, model: Model, pos: np.ndarray, o: harmonic.Orbit, exact: bool):
+    """The stable orbit of period 2T past the period doubling of the unstable orbit ``o``
+    (``harmonic.period_doubled``, its ``multiplier`` over 2T), or None: where o's leading
+    multiplier is not near -1 (another instability), or no stable period-2 orbit is found. On
+    held4 #3 at omega 20, case 11 (o's multiplier -1.07) the period-2 orbit's gain is 1.2e-3
+    from the truth, o's 2.7e-2 (README, Accuracy)."""
+    mu, mode = floquet.leading_mode(o.tangent, o.omega, model.mass, model.damping)
+    if not (mu.real < 0 and abs(mu.imag) <= 1e-9 * abs(mu)):
+        return None
+    lat = m.lattice
+    phase = m.phase if m.phase is not None else model.phase
+    H = (o.coefficients.shape[0] - 1) // 2
+    d = harmonic.period_doubled(pos, m.k, lat.diameter, lat.lx, lat.ly, [m.source_index, m.input1, m.input2],
+                                port_phases(phase), o, _c(m, model, o.omega / 2, 2 * H, exact), mode,
+                                model.mixing, contact_law(model))
+    if d is None:
+        return None
+    d.restarted = o.restarted
+    d.multiplier = multiplier(d, model)
+    return None if unstable(d) else d
 
 
 def unstable(o: harmonic.Orbit) -> bool:
@@ -146,19 +170,21 @@ def continuous_step(m: Material, model: Model, positions: np.ndarray, items, dis
     phase = m.phase if m.phase is not None else model.phase
     pos = np.ascontiguousarray(positions, float)
     items = [(c, float(w)) for c, w in items]
-    keys = {it: _key(m, model, pos, it[1], harmonics, False, None, "step") + (it[0],) for it in items}
+    keys = {it: _key(m, model, pos, it[1], harmonics, False, None, "step" if od.period == 1 else "step2") + (it[0],)
+            for it, od in zip(items, discrete_orbits)}
     out = {it: _CACHE[keys[it]] for it in items if keys[it] in _CACHE}
     todo_all = [(it, o) for it, o in zip(items, discrete_orbits) if it not in out]
-    for todo in [[x for x in todo_all if x[0][1] == w] for w in dict.fromkeys(x[0][1] for x in todo_all)]:
-        if not todo:
-            continue
-        omegas = np.array([it[1] for it, _ in todo])
-        cs = np.array([_c(m, model, w, harmonics, False) for w in omegas])
+    # one step per omega and number of harmonics (a period-doubled orbit: half the omega, twice the harmonics)
+    for g in dict.fromkeys((o.omega, o.coefficients.shape[0]) for _, o in todo_all):
+        todo = [(it, o) for it, o in todo_all if (o.omega, o.coefficients.shape[0]) == g]
+        omegas = np.array([o.omega for _, o in todo])
+        cs = np.array([_c(m, model, o.omega, (o.coefficients.shape[0] - 1) // 2, False) for _, o in todo])
         stepped = harmonic.step_cases(pos, m.k, lat.diameter, lat.lx, lat.ly, [m.source_index, m.input1, m.input2],
                                       port_phases(phase), omegas, cs, [o for _, o in todo], model.mixing,
                                       contact_law(model))
         for (it, od), o in zip(todo, stepped):
             od.forces = od.tangent = None
+            o.period = od.period
             out[it] = o
             _keep(keys[it], o)
     return [out[it] for it in items]
@@ -233,7 +259,8 @@ def initial_states(m: Material, model: Model, positions: np.ndarray, scene: Scen
             v0 = _velocity(o, n)
         states[r, :, :2] = x0.reshape(n, 2)
         states[r, :, 2:] = v0.reshape(n, 2)
-        on.append("orbit (restarted past a fold)" if o.restarted else "orbit")
+        on.append("orbit (period doubled)" if o.period == 2 else
+                  "orbit (restarted past a fold)" if o.restarted else "orbit")
     return states, on
 
 
@@ -277,8 +304,8 @@ def correction(m: Material, model: Model, positions: np.ndarray, omegas, tracked
                 if p in ports:
                     continue
                 col = int(np.flatnonzero(oc.free == 2 * p)[0])
-                out[w][i, j] = (abs(oc.harmonic(1)[col]) - abs(od.harmonic(1)[col])) / denom
-                gd[w][i, j] = abs(od.harmonic(1)[col]) / denom
+                out[w][i, j] = (abs(oc.at_drive()[col]) - abs(od.at_drive()[col])) / denom
+                gd[w][i, j] = abs(od.at_drive()[col]) / denom
             used[w][i] = True
     return out, used, gd, lin
 
