@@ -289,11 +289,11 @@ def period_doubled(pos, k, diameter, lx, ly, ports, port_phases, o: Orbit, c2, m
     without odd harmonics is o itself, not taken. The result has ``period`` 2, ``omega`` half
     o's, its forces and tangent."""
     X1 = np.asarray(o.coefficients, float)
-    H1 = (X1.shape[0] - 1) // 2
-    H2 = 2 * H1
     c2 = np.asarray(c2, complex)
-    if c2.shape != (H2 + 1,):
-        raise ValueError(f"c2 must be [{H2 + 1}] (the operator at omega/2, twice the harmonics), got {c2.shape}")
+    if c2.ndim != 1 or len(c2) < 3:
+        raise ValueError(f"c2 must be [H2+1] with H2 >= 2 (the operator at omega/2), got {c2.shape}")
+    H2 = len(c2) - 1
+    H1 = min((X1.shape[0] - 1) // 2, H2 // 2)  # o's harmonics that fit
     nf = X1.shape[1]
     vy, vv = np.asarray(mode, float)[:nf], np.asarray(mode, float)[nf:]
     W = o.omega / 2

@@ -130,6 +130,9 @@ def multiplier(o: harmonic.Orbit, model: Model) -> float:
     return floquet.largest_multiplier(o.tangent, o.omega, model.mass, model.damping)
 
 
+DOUBLING_HARMONICS = 2  # the period-2 orbit's harmonics of omega / 2 per harmonic of the start's orbit
+
+
 def _doubled(m: Material, model: Model, pos: np.ndarray, o: harmonic.Orbit, exact: bool):
     """The stable orbit of period 2T past the period doubling of the unstable orbit ``o``
     (``harmonic.period_doubled``, its ``multiplier`` over 2T), or None: where o's leading
@@ -143,7 +146,7 @@ def _doubled(m: Material, model: Model, pos: np.ndarray, o: harmonic.Orbit, exac
     phase = m.phase if m.phase is not None else model.phase
     H = (o.coefficients.shape[0] - 1) // 2
     d = harmonic.period_doubled(pos, m.k, lat.diameter, lat.lx, lat.ly, [m.source_index, m.input1, m.input2],
-                                port_phases(phase), o, _c(m, model, o.omega / 2, 2 * H, exact), mode,
+                                port_phases(phase), o, _c(m, model, o.omega / 2, DOUBLING_HARMONICS * H, exact), mode,
                                 model.mixing, contact_law(model))
     if d is None:
         return None
@@ -220,10 +223,12 @@ def initial_states(m: Material, model: Model, positions: np.ndarray, scene: Scen
     with the nonlinear force at x^0. With ``where`` "opening" a scene in the linear regime gets
     exactly ``discrete.initial_states``. Per copy: "orbit", "orbit (restarted past a fold)"
     (``harmonic.Orbit.restarted``), "linear" (not asked for), "linear (harmonic balance did not
-    converge)": a copy whose Newton fails keeps the linear start and says so, or "linear (orbit
-    unstable)": the orbit's largest Floquet multiplier is above 1 (:func:`unstable`), the MD would
-    leave it (held-out material held4 #3 at omega 20, case 11: after about 16 time units, README
-    Accuracy), and the copy keeps the linear start. ``orbit_positions``: the packing to solve the orbits on (default ``positions``; the
+    converge)": a copy whose Newton fails keeps the linear start and says so, "orbit (period
+    doubled)": the orbit was unstable through a multiplier near -1 and the copy starts on the
+    stable orbit of period 2T past that doubling (:func:`_doubled`), or "linear (orbit unstable)":
+    the orbit's largest Floquet multiplier is above 1 (:func:`unstable`) and no such orbit was
+    found, the MD would leave it (held-out material held4 #3 at omega 20, case 11: after about 16
+    time units, README Accuracy), and the copy keeps the linear start. ``orbit_positions``: the packing to solve the orbits on (default ``positions``; the
     MD engine passes its unwrapped copy, so its orbits are those its gains' correction uses)."""
     harmonics = START_HARMONICS if harmonics is None else harmonics
     pos = np.asarray(positions, float)
