@@ -495,3 +495,18 @@ def test_md_estimate_bounds_the_error_where_the_orbit_is_unstable(monkeypatch):
     e = np.max(np.abs(ev.gains[20.0] - t) / np.maximum(t, 0.1))
     assert ev.error_estimate[20.0] >= e
     orbit._CACHE.clear()
+
+
+def test_stability_of_an_orbit_kept_without_its_tangent(best_seed1):
+    # a continuous orbit is kept without its tangent (the harmonic engine's gains); a later call
+    # asking for its stability solves it again from itself and checks it
+    m = from_dict(best_seed1)
+    model = model_for("accurate", amplitude=3e-3)
+    pos = _relaxed(m, model)
+    orbit._CACHE.clear()
+    a = orbit.items_orbits(m, model, pos, [("11", 20.0)], 4)[0]
+    assert a.converged and a.tangent is None and a.multiplier is None
+    b = orbit.items_orbits(m, model, pos, [("11", 20.0)], 4, stability=True)[0]
+    assert b.converged and b.multiplier is not None and 0 < b.multiplier < 1.0
+    assert np.max(np.abs(b.coefficients - a.coefficients)) < 1e-8 * np.max(np.abs(a.coefficients))
+    orbit._CACHE.clear()
