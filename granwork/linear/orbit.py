@@ -13,7 +13,7 @@ from collections import OrderedDict
 
 import numpy as np
 
-from granwork.linear import discrete, harmonic, packing as linear
+from granwork.linear import discrete, floquet, harmonic, packing as linear
 from granwork.system.contact import law as contact_law
 from granwork.system.drive import CASES, Scene, extras, port_amplitudes, port_phases
 from granwork.system.material import Material
@@ -74,18 +74,30 @@ def _keep(key: tuple, o: harmonic.Orbit) -> None:
 
 
 def items_orbits(m: Material, model: Model, positions: np.ndarray, items, harmonics: int = harmonic.HARMONICS,
-                 exact: bool = False, samples: int | None = None, starts: dict | None = None):
+                 exact: bool = False, samples: int | None = None, starts: dict | None = None,
+                 stability: bool = False):
     """The orbits of several ``(case, omega)`` items, those of one omega solved together, each
     kept for the next call with the same material, model, packing and drive. ``starts``: {item:
     X or Orbit} to start Newton from (the other operator's orbit: they differ by the time-step
     error only). A discrete orbit keeps its forces and tangent (for :func:`continuous_step`)
-    until that step has used them, a continuous one does not keep them."""
+    until that step has used them, a continuous one does not keep them. ``stability``: every
+    converged orbit gets its ``multiplier`` (:func:`multiplier`; one kept without it and without
+    its tangent is solved again from itself)."""
     lat = m.lattice
     phase = m.phase if m.phase is not None else model.phase
     pos = np.ascontiguousarray(positions, float)
     items = [(c, float(w)) for c, w in items]
     keys = {it: _key(m, model, pos, it[1], harmonics, exact, samples) + (it[0],) for it in items}
     out = {it: _CACHE[keys[it]] for it in items if keys[it] in _CACHE}
+    if stability:
+        for it, o in list(out.items()):
+            if o.converged and o.multiplier is None:
+                if o.tangent is not None:
+                    o.multiplier = multiplier(o, model)
+                else:
+                    starts = dict(starts or {})
+                    starts[it] = o.coefficients
+                    del out[it]
     todo = [it for it in dict.fromkeys(items) if it not in out]
     # one Newton per omega (measured: one for both was slower with one GMRES for all cases, and
     # no faster since each case has its own Krylov space, harmonic.gmres_cases)
@@ -99,11 +111,54 @@ def items_orbits(m: Material, model: Model, positions: np.ndarray, items, harmon
                                       amps, port_phases(phase), omegas, cs, model.mixing, contact_law(model), samples,
                                       starts=None if starts is None else [starts.get(it) for it in todo])
         for it, o in zip(todo, solved):
+            if stability and o.converged:
+                o.multiplier = multiplier(o, model)
+                if unstable(o):
+                    o = _doubled(m, model, pos, o, exact) or o
             if not exact:
                 o.forces = o.tangent = None  # nothing starts from a continuous orbit's state
             out[it] = o
             _keep(keys[it], o)
     return [out[it] for it in items]
+
+
+def multiplier(o: harmonic.Orbit, model: Model) -> float:
+    """max |Floquet multiplier| of a converged orbit from its tangent samples (from above:
+    ``floquet.largest_multiplier`` of m y'' + B y' + K(t) y = 0, the continuous limit of the
+    recurrence the MD integrates). The tangent an orbit keeps may be of Newton's last iterate
+    but one (``harmonic.Orbit``): on the accuracy study's orbits the same to 5 digits."""
+    return floquet.largest_multiplier(o.tangent, o.omega, model.mass, model.damping)
+
+
+DOUBLING_HARMONICS = 2  # the period-2 orbit's harmonics of omega / 2 per harmonic of the start's orbit
+
+
+def _doubled(m: Material, model: Model, pos: np.ndarray, o: harmonic.Orbit, exact: bool):
+    """The stable orbit of period 2T past the period doubling of the unstable orbit ``o``
+    (``harmonic.period_doubled``, its ``multiplier`` over 2T), or None: where o's leading
+    multiplier is not near -1 (another instability), or no stable period-2 orbit is found. On
+    held4 #3 at omega 20, case 11 (o's multiplier -1.07) the period-2 orbit's gain is 1.2e-3
+    from the truth, o's 2.7e-2 (README, Accuracy)."""
+    mu, mode = floquet.leading_mode(o.tangent, o.omega, model.mass, model.damping)
+    if not (mu.real < 0 and abs(mu.imag) <= 1e-9 * abs(mu)):
+        return None
+    lat = m.lattice
+    phase = m.phase if m.phase is not None else model.phase
+    H = (o.coefficients.shape[0] - 1) // 2
+    d = harmonic.period_doubled(pos, m.k, lat.diameter, lat.lx, lat.ly, [m.source_index, m.input1, m.input2],
+                                port_phases(phase), o, _c(m, model, o.omega / 2, DOUBLING_HARMONICS * H, exact), mode,
+                                model.mixing, contact_law(model))
+    if d is None:
+        return None
+    d.restarted = o.restarted
+    d.multiplier = multiplier(d, model)
+    return None if unstable(d) else d
+
+
+def unstable(o: harmonic.Orbit) -> bool:
+    """Whether the orbit is unstable beyond the multiplier's measured error
+    (``floquet.MULTIPLIER_ERROR``); False where not checked."""
+    return o.multiplier is not None and o.multiplier > 1.0 + floquet.MULTIPLIER_ERROR
 
 
 def continuous_step(m: Material, model: Model, positions: np.ndarray, items, discrete_orbits,
@@ -118,19 +173,21 @@ def continuous_step(m: Material, model: Model, positions: np.ndarray, items, dis
     phase = m.phase if m.phase is not None else model.phase
     pos = np.ascontiguousarray(positions, float)
     items = [(c, float(w)) for c, w in items]
-    keys = {it: _key(m, model, pos, it[1], harmonics, False, None, "step") + (it[0],) for it in items}
+    keys = {it: _key(m, model, pos, it[1], harmonics, False, None, "step" if od.period == 1 else "step2") + (it[0],)
+            for it, od in zip(items, discrete_orbits)}
     out = {it: _CACHE[keys[it]] for it in items if keys[it] in _CACHE}
     todo_all = [(it, o) for it, o in zip(items, discrete_orbits) if it not in out]
-    for todo in [[x for x in todo_all if x[0][1] == w] for w in dict.fromkeys(x[0][1] for x in todo_all)]:
-        if not todo:
-            continue
-        omegas = np.array([it[1] for it, _ in todo])
-        cs = np.array([_c(m, model, w, harmonics, False) for w in omegas])
+    # one step per omega and number of harmonics (a period-doubled orbit: half the omega, twice the harmonics)
+    for g in dict.fromkeys((o.omega, o.coefficients.shape[0]) for _, o in todo_all):
+        todo = [(it, o) for it, o in todo_all if (o.omega, o.coefficients.shape[0]) == g]
+        omegas = np.array([o.omega for _, o in todo])
+        cs = np.array([_c(m, model, o.omega, (o.coefficients.shape[0] - 1) // 2, False) for _, o in todo])
         stepped = harmonic.step_cases(pos, m.k, lat.diameter, lat.lx, lat.ly, [m.source_index, m.input1, m.input2],
                                       port_phases(phase), omegas, cs, [o for _, o in todo], model.mixing,
                                       contact_law(model))
         for (it, od), o in zip(todo, stepped):
             od.forces = od.tangent = None
+            o.period = od.period
             out[it] = o
             _keep(keys[it], o)
     return [out[it] for it in items]
@@ -165,8 +222,13 @@ def initial_states(m: Material, model: Model, positions: np.ndarray, scene: Scen
     v^0 is chosen, as there, so that the first velocity-Verlet step lands on the orbit's x^1, here
     with the nonlinear force at x^0. With ``where`` "opening" a scene in the linear regime gets
     exactly ``discrete.initial_states``. Per copy: "orbit", "orbit (restarted past a fold)"
-    (``harmonic.Orbit.restarted``), "linear" (not asked for) or "linear (harmonic balance did not
-    converge)": a copy whose Newton fails keeps the linear start and says so. ``orbit_positions``: the packing to solve the orbits on (default ``positions``; the
+    (``harmonic.Orbit.restarted``), "linear" (not asked for), "linear (harmonic balance did not
+    converge)": a copy whose Newton fails keeps the linear start and says so, "orbit (period
+    doubled)": the orbit was unstable through a multiplier near -1 and the copy starts on the
+    stable orbit of period 2T past that doubling (:func:`_doubled`), or "linear (orbit unstable)":
+    the orbit's largest Floquet multiplier is above 1 (:func:`unstable`) and no such orbit was
+    found, the MD would leave it (held-out material held4 #3 at omega 20, case 11: after about 16
+    time units, README Accuracy), and the copy keeps the linear start. ``orbit_positions``: the packing to solve the orbits on (default ``positions``; the
     MD engine passes its unwrapped copy, so its orbits are those its gains' correction uses)."""
     harmonics = START_HARMONICS if harmonics is None else harmonics
     pos = np.asarray(positions, float)
@@ -179,7 +241,7 @@ def initial_states(m: Material, model: Model, positions: np.ndarray, scene: Scen
     n = m.n
     want = [r for r, ok in enumerate(on_orbit(m, model, opos, scene, where)) if ok]
     orbits = dict(zip(want, items_orbits(m, model, opos, [(scene[r][0], float(scene[r][1])) for r in want],
-                                         harmonics, exact)))
+                                         harmonics, exact, stability=True)))
     on = []
     for r, item in enumerate(scene):
         if r not in orbits:
@@ -188,6 +250,9 @@ def initial_states(m: Material, model: Model, positions: np.ndarray, scene: Scen
         o = orbits[r]
         if not o.converged:
             on.append("linear (harmonic balance did not converge)")
+            continue
+        if unstable(o):
+            on.append("linear (orbit unstable)")
             continue
         x0, x1 = o.displacement([0.0, dt], n)
         if exact:
@@ -199,7 +264,8 @@ def initial_states(m: Material, model: Model, positions: np.ndarray, scene: Scen
             v0 = _velocity(o, n)
         states[r, :, :2] = x0.reshape(n, 2)
         states[r, :, 2:] = v0.reshape(n, 2)
-        on.append("orbit (restarted past a fold)" if o.restarted else "orbit")
+        on.append("orbit (period doubled)" if o.period == 2 else
+                  "orbit (restarted past a fold)" if o.restarted else "orbit")
     return states, on
 
 
@@ -210,7 +276,9 @@ def correction(m: Material, model: Model, positions: np.ndarray, omegas, tracked
     the linear correction}): ``discrete.correction`` (G_linear - G_linear,discrete), with every case that
     starts on its orbit (the rule of :func:`initial_states`, both orbits converged) corrected by
     the nonlinear G_orbit - G_orbit,discrete instead: where contacts open the time-step error is
-    mostly nonlinear, and the MD run, started on the discrete orbit, shows that orbit's gain."""
+    mostly nonlinear, and the MD run, started on the discrete orbit, shows that orbit's gain. A
+    case whose discrete orbit is unstable (:func:`unstable`) started on the linear state and gets
+    the linear correction."""
     harmonics = START_HARMONICS if harmonics is None else harmonics
     lin = discrete.correction(m, model, positions, omegas, tracked)
     out = {w: v.copy() for w, v in lin.items()}
@@ -226,8 +294,8 @@ def correction(m: Material, model: Model, positions: np.ndarray, omegas, tracked
     items = [(c, w) for w, cs in want.items() for c in cs]
     if items:
         exact = model.damping_scheme in discrete.SCHEMES
-        disc = items_orbits(m, model, positions, items, harmonics, exact)
-        ok = [(it, od) for it, od in zip(items, disc) if od.converged]
+        disc = items_orbits(m, model, positions, items, harmonics, exact, stability=True)
+        ok = [(it, od) for it, od in zip(items, disc) if od.converged and not unstable(od)]
         if exact:
             cont = continuous_step(m, model, positions, [it for it, _ in ok], [od for _, od in ok], harmonics)
         else:  # the start's orbit is the continuous one: its time-step correction is nil
@@ -241,8 +309,8 @@ def correction(m: Material, model: Model, positions: np.ndarray, omegas, tracked
                 if p in ports:
                     continue
                 col = int(np.flatnonzero(oc.free == 2 * p)[0])
-                out[w][i, j] = (abs(oc.harmonic(1)[col]) - abs(od.harmonic(1)[col])) / denom
-                gd[w][i, j] = abs(od.harmonic(1)[col]) / denom
+                out[w][i, j] = (abs(oc.at_drive()[col]) - abs(od.at_drive()[col])) / denom
+                gd[w][i, j] = abs(od.at_drive()[col]) / denom
             used[w][i] = True
     return out, used, gd, lin
 
