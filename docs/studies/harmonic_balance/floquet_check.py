@@ -6,8 +6,9 @@ multiplier| from the orbit's own tangent samples (exact eigenvalues), from above
 (floquet.largest_multiplier, what the start uses), and from the tangent evaluated again at 128, 256
 and 512 samples a period (the reference), the check's CPU ms; then the worst difference to the
 reference, and the orbits above 1 + floquet.MULTIPLIER_ERROR (unstable) and within it of 1.
-Run with OPENBLAS_NUM_THREADS=1 (numpy is imported before granwork here)."""
+"""
 import json, math, os, sys, time
+import granwork  # noqa: F401  first: one BLAS thread (granwork/__init__.py), as the command line has
 import numpy as np
 import granwork.linear.harmonic as harmonic
 import granwork.linear.orbit as orbit
