@@ -67,17 +67,37 @@ def analyse(m: Material, model: Model, positions: np.ndarray, omegas) -> Linear:
 
 
 def _halves(m: Material, run: Run, omegas) -> dict:
-    """The run's own gains ``{omega: ([4], [4])}`` over the first and second half of its window."""
+    """The run's own gains ``{omega: ([4], [4])}`` over the first and second half of its window.
+
+    At a frequency where a copy started on a period-2 orbit (``"orbit (period doubled)"``) each
+    half is cut to an even number of periods, ending where the half ends: the response carries
+    omega/2, which a fit over an odd number of periods of omega mixes into the gain of the half
+    (held4 #3 at omega 20: halves of 3 periods each, an estimate 36x the error)."""
     model = run.model
+    dt = model.timestep(m.lattice)
     start, stop = model.record_start(), model.steps
     mid = (start + stop) // 2
+    doubled = {float(item[1]) for item, label in zip(run.scene, run.meta.get("orbit_start") or [])
+               if label == "orbit (period doubled)"}
+    plain = [w for w in omegas if w not in doubled]
     out = {w: [] for w in omegas}
-    for a, b in ((start, mid), (mid, stop)):
+
+    def read(a: int, b: int, ws) -> None:
         part = Run(run.packing, run.scene, run.tracked,
                    [Trace(x=t.x[:, :b], discrete=False) for t in run.traces], replace(model, steps=b, discard=a / b))
-        raw, _ = gains_mod.gain_parts(m, part, omegas)
-        for w in omegas:
+        raw, _ = gains_mod.gain_parts(m, part, ws)
+        for w in ws:
             out[w].append(raw[w][:, 0])
+
+    for a, b in ((start, mid), (mid, stop)):
+        if plain:
+            read(a, b, plain)
+        for w in omegas:
+            if w in doubled:
+                per = 2 * math.pi / (w * dt)
+                even = 2 * int((b - a) / per / 2)
+                # one sample over the even periods, so the estimator's floor keeps all of them
+                read(b - min(b - a, int(math.ceil(even * per)) + 1) if even else a, b, [w])
     return out
 
 

@@ -466,7 +466,8 @@ def test_period_doubled_orbit_past_the_flip():
 @pytest.mark.lammps
 def test_md_started_past_the_flip_against_the_truth():
     # measured 3.5e-4 from the truth (on the unstable orbit 2.7e-2, from the linear start 0.29);
-    # the estimate 1.3e-2: the subharmonic leaks into the window's halves
+    # the estimate 1.2e-3 (1.3e-2 while the window's halves held 3 periods each, odd, and the
+    # subharmonic leaked into them: adaptive._halves)
     from granwork.evaluation import evaluate, make_engine
     data = reference("hb_flip_truth.json")
     m = from_dict(data["material"])
@@ -475,7 +476,7 @@ def test_md_started_past_the_flip_against_the_truth():
     assert ev.ok and ev.start[20.0][data["case"]] == "orbit (period doubled)"
     t = np.array(data["truth"]["20.0"])
     e = np.max(np.abs(ev.gains[20.0] - t) / np.maximum(t, 0.1))
-    assert e < 1e-3 and ev.error_estimate[20.0] >= e
+    assert e < 1e-3 and e <= ev.error_estimate[20.0] <= 10 * max(e, 1e-3)
     orbit._CACHE.clear()
 
 
