@@ -80,3 +80,29 @@ def test_spectral_radius_bound_is_from_above():
 def test_bad_tangent_is_refused(shape):
     with pytest.raises(ValueError, match="tangent must be"):
         floquet.monodromy(np.zeros(shape), 10.0, 1.0, 1.0)
+
+
+def test_low_frequency_takes_the_steps_the_stiffest_mode_needs():
+    # at omega 1 one step a sample is far past velocity Verlet's limit for k/m = 4000 (h sqrt(k/m)
+    # = 6.2; the orbit starts' own tangents reach 4000): the steps are cut until it is stable,
+    # and the multipliers are the exponential's
+    rng = np.random.default_rng(5)
+    n, mass, damping = 5, 1.0, 1.0
+    Q = np.linalg.qr(rng.standard_normal((n, n)))[0]
+    K = Q @ np.diag([1.0, 40.0, 400.0, 1500.0, 4000.0]) @ Q.T
+    for omega in (1.0, 2.0, 3.0):
+        T = 2 * math.pi / omega
+        exact = np.max(np.abs(np.linalg.eigvals(scipy.linalg.expm(_first_order(K, mass, damping) * T))))
+        top = floquet.largest_multiplier(np.repeat(K[None], 64, axis=0), omega, mass, damping)
+        assert exact <= top < exact * 1.02
+
+
+def test_non_finite_or_unphysical_input_is_refused():
+    K = np.repeat(np.eye(2)[None], 8, axis=0)
+    bad = K.copy()
+    bad[3, 0, 0] = np.nan
+    with pytest.raises(ValueError, match="non-finite"):
+        floquet.largest_multiplier(bad, 10.0, 1.0, 1.0)
+    for omega, mass in ((0.0, 1.0), (-10.0, 1.0), (10.0, 0.0)):
+        with pytest.raises(ValueError, match="must be > 0"):
+            floquet.monodromy(K, omega, mass, 1.0)

@@ -1,4 +1,7 @@
 """Harmonic balance (granwork.linear.harmonic, granwork.linear.orbit): the nonlinear periodic orbit."""
+from collections import OrderedDict
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -404,23 +407,32 @@ def test_orbit_past_a_fold_is_found_by_scaled_restarts(monkeypatch):
     assert abs(g - t) / max(t, 0.1) < data["hb_tolerance"]
 
 
-def test_unstable_orbit_is_not_an_md_start(monkeypatch):
-    # tests/data/hb_flip_truth.json (held4 #3): case 11 at omega 20 has a periodic orbit (gain
-    # 0.119) with a Floquet multiplier of -1.07 (measured 1.0746 from above); the MD started on it
-    # stayed about 16 time units, then left for the packing's steady state (0.1157). Where no
-    # period-2 orbit is found (the doubling's starts taken away here) the start refuses it and
-    # says so; the other cases' orbits there are stable
+@pytest.fixture
+def fresh_orbits(monkeypatch):
+    """An empty orbit cache for the test alone (restored even when an assertion fails)."""
+    monkeypatch.setattr(orbit, "_CACHE", OrderedDict())
+
+
+@pytest.fixture
+def flip(fresh_orbits):
+    """tests/data/hb_flip_truth.json (held4 #3): (data, material, accurate model, relaxed packing,
+    the omega-20 scene, the index of its case 11). Case 11 at omega 20 has a periodic orbit (gain
+    0.119) with a Floquet multiplier of -1.07 (measured 1.0746 from above); the MD started on it
+    stayed about 16 time units, then left for the packing's steady state (0.1157)."""
     data = reference("hb_flip_truth.json")
     m = from_dict(data["material"])
     model = model_for("accurate")
-    pos = _relaxed(m, model)
-    scene = full_scene([20.0])
-    orbit._CACHE.clear()
+    return data, m, model, _relaxed(m, model), full_scene([20.0]), CASES.index(data["case"])
+
+
+def test_unstable_orbit_is_not_an_md_start(flip, monkeypatch):
+    # where no period-2 orbit is found (the doubling's starts taken away here) the start refuses
+    # the unstable orbit and says so; the other cases' orbits there are stable
+    data, m, model, pos, scene, r = flip
     monkeypatch.setattr(harmonic, "DOUBLING_SCALES", ())
     states, on = orbit.initial_states(m, model, pos, scene, "always")
     exact = model.damping_scheme in discrete.SCHEMES
-    orbs = orbit.items_orbits(m, model, pos, scene, orbit.START_HARMONICS, exact)  # cached by the start
-    r = CASES.index(data["case"])
+    orbs = orbit.items_orbits(m, model, pos, scene, orbit.START_HARMONICS, exact, stability=True)  # kept
     assert orbs[r].converged and orbit.unstable(orbs[r]) and orbs[r].period == 1
     assert abs(orbs[r].multiplier - data["multiplier"]) < 1e-3
     assert on[r] == "linear (orbit unstable)"
@@ -431,24 +443,17 @@ def test_unstable_orbit_is_not_an_md_start(monkeypatch):
     # the correction of that case is the linear one, the others' the orbit's
     used = orbit.correction(m, model, pos, [20.0], [m.output_index])[1][20.0]
     assert list(used) == [i != r for i in range(4)]
-    orbit._CACHE.clear()
 
 
-def test_period_doubled_orbit_past_the_flip():
-    # the same case: the unstable orbit's multiplier is -1.07, and the orbit the packing settles
-    # on has period 2T; harmonic balance at omega / 2 from the unstable orbit plus its flip mode
-    # finds it (stable: 0.88 over 2T), and its gain at the drive's frequency is the truth's
-    # (discrete orbit measured 1.2e-3 off, the continuous one 7.6e-4; the unstable orbit 2.7e-2)
-    data = reference("hb_flip_truth.json")
-    m = from_dict(data["material"])
-    model = model_for("accurate")
-    pos = _relaxed(m, model)
-    scene = full_scene([20.0])
-    orbit._CACHE.clear()
+def test_period_doubled_orbit_past_the_flip(flip):
+    # the orbit the packing settles on has period 2T; harmonic balance at omega / 2 from the
+    # unstable orbit plus its flip mode finds it (stable: 0.88 over 2T), and its gain at the
+    # drive's frequency is the truth's (discrete orbit measured 1.2e-3 off, the continuous one
+    # 7.6e-4; the unstable orbit 2.7e-2)
+    data, m, model, pos, scene, r = flip
     states, on = orbit.initial_states(m, model, pos, scene, "opening")
-    r = CASES.index(data["case"])
     assert on[r] == "orbit (period doubled)"
-    o = orbit.items_orbits(m, model, pos, [scene[r]], orbit.START_HARMONICS, True)[0]
+    o = orbit.items_orbits(m, model, pos, [scene[r]], orbit.START_HARMONICS, True, stability=True)[0]
     assert o.period == 2 and o.omega == 10.0 and o.converged and not orbit.unstable(o) and o.multiplier < 0.95
     assert o.coefficients.shape[0] == 4 * orbit.START_HARMONICS + 1
     # a true subharmonic, not the period-1 orbit again (measured: harmonic 1 of omega / 2 at 5.7%
@@ -460,42 +465,50 @@ def test_period_doubled_orbit_past_the_flip():
     t = data["truth"]["20.0"][r]
     assert abs(gd[20.0][r, 0] - t) / max(t, 0.1) < 2e-3
     assert abs(gd[20.0][r, 0] + corr[20.0][r, 0] - t) / max(t, 0.1) < 1e-3
+
+
+def test_orbits_do_not_depend_on_the_calls_before(flip):
+    # the orbit Newton finds and the one an MD start uses are kept apart: an earlier plain call
+    # does not keep the start from its period-2 orbit, and the start does not change what a
+    # later plain call (the continuous gains, the harmonic engine) returns
+    data, m, model, pos, scene, r = flip
+    plain = orbit.items_orbits(m, model, pos, [scene[r]], orbit.START_HARMONICS, True)[0]
+    assert plain.period == 1 and plain.multiplier is None
+    assert orbit.initial_states(m, model, pos, scene, "opening")[1][r] == "orbit (period doubled)"
+    assert orbit.items_orbits(m, model, pos, [scene[r]], orbit.START_HARMONICS, True)[0].period == 1
+    first = orbit.gains(m, model, pos, [20.0])[0][20.0][r]
     orbit._CACHE.clear()
+    orbit.initial_states(m, replace(model, damping_scheme="published"), pos, scene, "opening")
+    assert orbit.gains(m, model, pos, [20.0])[0][20.0][r] == first
 
 
 @pytest.mark.lammps
-def test_md_started_past_the_flip_against_the_truth():
+def test_md_started_past_the_flip_against_the_truth(flip):
     # measured 3.5e-4 from the truth (on the unstable orbit 2.7e-2, from the linear start 0.29);
     # the estimate 1.2e-3 (1.3e-2 while the window's halves held 3 periods each, odd, and the
     # subharmonic leaked into them: adaptive._halves)
     from granwork.evaluation import evaluate, make_engine
-    data = reference("hb_flip_truth.json")
-    m = from_dict(data["material"])
-    orbit._CACHE.clear()
-    ev = evaluate(m, model_for("accurate"), [20.0], make_engine("lammps"))
+    data, m, model, *_ = flip
+    ev = evaluate(m, model, [20.0], make_engine("lammps"))
     assert ev.ok and ev.start[20.0][data["case"]] == "orbit (period doubled)"
     t = np.array(data["truth"]["20.0"])
     e = np.max(np.abs(ev.gains[20.0] - t) / np.maximum(t, 0.1))
     assert e < 1e-3 and e <= ev.error_estimate[20.0] <= 10 * max(e, 1e-3)
-    orbit._CACHE.clear()
 
 
 @pytest.mark.lammps
-def test_md_estimate_bounds_the_error_where_the_orbit_is_unstable(monkeypatch):
+def test_md_estimate_bounds_the_error_where_the_orbit_is_unstable(flip, monkeypatch):
     # without the period-2 orbit the copy starts on the linear state, and after the default
     # settle the run is still far from the packing's steady state (measured 0.29 off); its
     # estimate takes that transient as undecayed (0.74)
     from granwork.evaluation import evaluate, make_engine
-    data = reference("hb_flip_truth.json")
-    m = from_dict(data["material"])
-    orbit._CACHE.clear()
+    data, m, model, *_ = flip
     monkeypatch.setattr(harmonic, "DOUBLING_SCALES", ())
-    ev = evaluate(m, model_for("accurate"), [20.0], make_engine("lammps"))
+    ev = evaluate(m, model, [20.0], make_engine("lammps"))
     assert ev.ok and ev.start[20.0][data["case"]] == "linear (orbit unstable)"
     t = np.array(data["truth"]["20.0"])
     e = np.max(np.abs(ev.gains[20.0] - t) / np.maximum(t, 0.1))
     assert ev.error_estimate[20.0] >= e
-    orbit._CACHE.clear()
 
 
 def test_stability_of_an_orbit_kept_without_its_tangent(best_seed1):

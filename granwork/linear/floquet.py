@@ -9,10 +9,14 @@ and after one period (y, y') -> M (y, y'), M the monodromy matrix ``[2nf, 2nf]``
 stable where every multiplier (eigenvalue of M) is inside the unit circle. With y = exp(-g t) u,
 g = B / 2m, the damping drops out: u'' + (K(t)/m - g^2) u = 0 is Hamiltonian (K symmetric), its
 multipliers come in pairs (lambda, 1/lambda), and those of the damped equation are exp(-g T)
-lambda. A symplectic scheme keeps that structure exactly, so a stable (elliptic) multiplier
-has |lambda| = 1 to round-off whatever the step, and every multiplier of a stable orbit is
-exp(-g T) in modulus; only a parametric resonance (|lambda| > 1) moves the largest one up. Here:
-velocity Verlet (Stormer) on u, the tangent at the samples, linear between them.
+lambda. A symplectic scheme keeps that structure exactly, so an elliptic multiplier has
+|lambda| = 1 to round-off whatever the step: an underdamped mode's multiplier stays at exp(-g T)
+in modulus, and the largest one rises above it through a parametric resonance, or where a mode
+is soft or overdamped (k/m <= g^2: |lambda| > 1 without any resonance; at k = 0 a multiplier of
+1). Here: velocity Verlet (Stormer) on u, the tangent at the samples, linear between them, each
+sample interval cut into steps short enough for the stiffest mode (``STEP_OMEGA``; the scheme is
+unstable beyond h sqrt(lambda_max) = 2). The bound of :func:`largest_multiplier` is from above
+for the discretised monodromy, not for the equation.
 
 Pure numpy; no packing, no orbit object.
 """
@@ -28,27 +32,33 @@ import numpy as np
 # 0.742; the others within 0.016; README, Accuracy); an orbit is called unstable above 1 + this
 MULTIPLIER_ERROR = 0.05
 SQUARINGS = 10  # spectral_radius_bound's k = 1024: sqrt(108) kappa = 1e3 overstates it by 0.7%
+# h sqrt(lambda_max) at most this (lambda_max bounded by Gershgorin over the samples): one step a
+# sample at omega 10 and 20 on the 5 x 6 packings (0.31-0.62 there), more below (omega 1: 21)
+STEP_OMEGA = 0.7
+REAL_TOL = 1e-9  # a multiplier with |Im| below this share of its modulus is real (a flip where negative)
 
 
-def monodromy(tangent: np.ndarray, omega: float, mass: float, damping: float, substeps: int = 1) -> np.ndarray:
-    """The monodromy matrix ``[2nf, 2nf]`` of m y'' + B y' + K(t) y = 0 over T = 2 pi / omega,
-    acting on (y, y') stacked ``[y_0..y_nf-1, y'_0..y'_nf-1]``.
-
-    ``tangent`` ``[N, nf, nf]``: K at t_s = s T / N (s = 0..N-1, periodic; symmetric); K is
-    taken linear between samples, and each sample interval is ``substeps`` velocity-Verlet
-    steps of the undamped u = exp(g t) y (g = B / 2m), exp(-g T) applied at the end."""
+def _undamped(tangent: np.ndarray, omega: float, mass: float, damping: float, substeps: int = 1):
+    """(the monodromy of u = exp(g t) y over T ``[2nf, 2nf]``, g T): :func:`monodromy` before
+    its factor exp(-g T), which can underflow where the damping is large against the period."""
     K = np.asarray(tangent, float)
     if K.ndim != 3 or K.shape[1] != K.shape[2]:
         raise ValueError(f"tangent must be [N, nf, nf], got shape {K.shape}")
     if substeps < 1:
         raise ValueError(f"substeps must be >= 1, got {substeps}")
+    if not (omega > 0 and mass > 0 and damping >= 0):
+        raise ValueError(f"omega and mass must be > 0 and damping >= 0, got {omega}, {mass}, {damping}")
+    if not np.all(np.isfinite(K)):
+        raise ValueError("tangent has non-finite entries")
     N, nf, _ = K.shape
     T = 2 * math.pi / omega
     g = damping / (2 * mass)
-    h = T / (N * substeps)
     Am = K / mass  # u'' = -(K(t)/m - g^2) u, the g^2 on the diagonal
     idx = np.arange(nf)
     Am[:, idx, idx] -= g * g
+    lam = float(np.abs(Am).sum(axis=2).max())  # >= every |eigenvalue| of every sample (Gershgorin)
+    substeps = max(substeps, math.ceil(T / N * math.sqrt(lam) / STEP_OMEGA))
+    h = T / (N * substeps)
     # (u, u') at t = 0 from (y, y'): u = y, u' = y' + g y; every column one initial condition
     U = np.zeros((nf, 2 * nf))
     V = np.zeros((nf, 2 * nf))
@@ -65,9 +75,20 @@ def monodromy(tangent: np.ndarray, omega: float, mass: float, damping: float, su
         A = Am[s % N] if j == 0 else (1 - j / substeps) * Am[s % N] + (j / substeps) * Am[(s + 1) % N]
         np.matmul(A, U, out=a)
         V -= (0.5 if k == steps else 1.0) * h * a
-    decay = math.exp(-g * T)
     # back to (y, y') at T: y = exp(-g T) u, y' = exp(-g T) (u' - g u)
-    return decay * np.vstack([U, V - g * U])
+    return np.vstack([U, V - g * U]), g * T
+
+
+def monodromy(tangent: np.ndarray, omega: float, mass: float, damping: float, substeps: int = 1) -> np.ndarray:
+    """The monodromy matrix ``[2nf, 2nf]`` of m y'' + B y' + K(t) y = 0 over T = 2 pi / omega,
+    acting on (y, y') stacked ``[y_0..y_nf-1, y'_0..y'_nf-1]``.
+
+    ``tangent`` ``[N, nf, nf]``: K at t_s = s T / N (s = 0..N-1, periodic; symmetric; finite); K
+    is taken linear between samples, and each sample interval is at least ``substeps``
+    velocity-Verlet steps of the undamped u = exp(g t) y (g = B / 2m), more where the stiffest
+    mode needs them (``STEP_OMEGA``), exp(-g T) applied at the end. omega, mass > 0."""
+    Mu, gT = _undamped(tangent, omega, mass, damping, substeps)
+    return math.exp(-gT) * Mu
 
 
 def multipliers(tangent: np.ndarray, omega: float, mass: float, damping: float, substeps: int = 1) -> np.ndarray:
@@ -84,9 +105,14 @@ def leading_mode(tangent: np.ndarray, omega: float, mass: float, damping: float)
     mu, vec = np.linalg.eig(monodromy(tangent, omega, mass, damping))
     i = int(np.argmax(np.abs(mu)))
     v = vec[:, i]
-    if abs(mu[i].imag) <= 1e-12 * abs(mu[i]):
+    if is_real(mu[i]):
         v = v.real if np.abs(v.real).max() >= np.abs(v.imag).max() else v.imag
     return complex(mu[i]), v
+
+
+def is_real(mu: complex) -> bool:
+    """Whether a multiplier is real to the eigensolver's round-off (``REAL_TOL`` of its modulus)."""
+    return abs(mu.imag) <= REAL_TOL * abs(mu)
 
 
 def spectral_radius_bound(M: np.ndarray, squarings: int = SQUARINGS) -> float:
@@ -115,4 +141,6 @@ def largest_multiplier(tangent: np.ndarray, omega: float, mass: float, damping: 
                        squarings: int = SQUARINGS) -> float:
     """max |multiplier| of the variational equation (:func:`monodromy`, same arguments), from
     above (:func:`spectral_radius_bound`): above 1 the orbit is unstable."""
-    return spectral_radius_bound(monodromy(tangent, omega, mass, damping, substeps), squarings)
+    Mu, gT = _undamped(tangent, omega, mass, damping, substeps)
+    r = spectral_radius_bound(Mu, squarings)  # exp(-g T) applied after: it underflows at large g T
+    return math.exp(math.log(r) - gT) if 0 < r < math.inf else (0.0 if r == 0 else math.inf)

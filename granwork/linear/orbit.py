@@ -9,6 +9,7 @@ leaves only the truncation of the harmonic series and the orbit's round-off to d
 """
 from __future__ import annotations
 
+import math
 from collections import OrderedDict
 
 import numpy as np
@@ -80,24 +81,29 @@ def items_orbits(m: Material, model: Model, positions: np.ndarray, items, harmon
     kept for the next call with the same material, model, packing and drive. ``starts``: {item:
     X or Orbit} to start Newton from (the other operator's orbit: they differ by the time-step
     error only). A discrete orbit keeps its forces and tangent (for :func:`continuous_step`)
-    until that step has used them, a continuous one does not keep them. ``stability``: every
-    converged orbit gets its ``multiplier`` (:func:`multiplier`; one kept without it and without
-    its tangent is solved again from itself)."""
+    until that step has used them, a continuous one does not keep them.
+
+    ``stability``: the orbit an MD start would use (:func:`_checked`: its ``multiplier``, and
+    past a period doubling the period-2 orbit), kept apart from the orbit Newton found, so what a
+    call returns never depends on which calls came before it. A kept orbit without its tangent
+    is solved again from itself to be checked."""
     lat = m.lattice
     phase = m.phase if m.phase is not None else model.phase
     pos = np.ascontiguousarray(positions, float)
     items = [(c, float(w)) for c, w in items]
     keys = {it: _key(m, model, pos, it[1], harmonics, exact, samples) + (it[0],) for it in items}
-    out = {it: _CACHE[keys[it]] for it in items if keys[it] in _CACHE}
-    if stability:
-        for it, o in list(out.items()):
-            if o.converged and o.multiplier is None:
-                if o.tangent is not None:
-                    o.multiplier = multiplier(o, model)
-                else:
-                    starts = dict(starts or {})
-                    starts[it] = o.coefficients
-                    del out[it]
+    checked = {it: k + ("checked",) for it, k in keys.items()}
+    out = {it: _CACHE[(checked if stability else keys)[it]] for it in items
+           if (checked if stability else keys)[it] in _CACHE}
+    starts = dict(starts or {})
+    for it in items:
+        o = _CACHE.get(keys[it]) if it not in out else None
+        if stability and o is not None:
+            if not o.converged or o.tangent is not None:
+                out[it] = _checked(m, model, pos, o, exact)
+                _keep(checked[it], out[it])
+            else:
+                starts[it] = o.coefficients
     todo = [it for it in dict.fromkeys(items) if it not in out]
     # one Newton per omega (measured: one for both was slower with one GMRES for all cases, and
     # no faster since each case has its own Krylov space, harmonic.gmres_cases)
@@ -109,25 +115,47 @@ def items_orbits(m: Material, model: Model, positions: np.ndarray, items, harmon
         cs = np.array([_c(m, model, w, harmonics, exact) for w in omegas])
         solved = harmonic.solve_cases(pos, m.k, lat.diameter, lat.lx, lat.ly, [m.source_index, m.input1, m.input2],
                                       amps, port_phases(phase), omegas, cs, model.mixing, contact_law(model), samples,
-                                      starts=None if starts is None else [starts.get(it) for it in todo])
+                                      starts=[starts.get(it) for it in todo] if starts else None)
         for it, o in zip(todo, solved):
-            if stability and o.converged:
-                o.multiplier = multiplier(o, model)
-                if unstable(o):
-                    o = _doubled(m, model, pos, o, exact) or o
+            use = o
+            if stability:
+                use = _checked(m, model, pos, o, exact)
+                _keep(checked[it], use)
             if not exact:
-                o.forces = o.tangent = None  # nothing starts from a continuous orbit's state
-            out[it] = o
+                for x in (o, use):
+                    x.forces = x.tangent = None  # nothing starts from a continuous orbit's state
+            out[it] = use
             _keep(keys[it], o)
     return [out[it] for it in items]
 
 
-def multiplier(o: harmonic.Orbit, model: Model) -> float:
+def _checked(m: Material, model: Model, pos: np.ndarray, o: harmonic.Orbit, exact: bool) -> harmonic.Orbit:
+    """The orbit an MD copy would start on in place of ``o`` (converged, with its tangent): ``o``
+    with its ``multiplier`` set, or where o is unstable (:func:`unstable`) the stable period-2
+    orbit past its doubling (:func:`_doubled`) if there is one. Not converged: ``o``."""
+    if not o.converged:
+        return o
+    try:
+        o.multiplier = multiplier(o, model, _mass(m, model, exact))
+    except ValueError:  # a non-finite tangent: nothing to start an MD run on
+        o.multiplier = math.inf
+        return o
+    return (_doubled(m, model, pos, o, exact) or o) if unstable(o) else o
+
+
+def _mass(m: Material, model: Model, exact: bool) -> float:
+    """The mass of the equation an orbit solves: the discrete recurrence's effective mass
+    (m + B dt / 2 under ``second-order``) for a discrete orbit."""
+    return effective_mass(model, m.lattice) if exact else model.mass
+
+
+def multiplier(o: harmonic.Orbit, model: Model, mass: float | None = None) -> float:
     """max |Floquet multiplier| of a converged orbit from its tangent samples (from above:
-    ``floquet.largest_multiplier`` of m y'' + B y' + K(t) y = 0, the continuous limit of the
-    recurrence the MD integrates). The tangent an orbit keeps may be of Newton's last iterate
-    but one (``harmonic.Orbit``): on the accuracy study's orbits the same to 5 digits."""
-    return floquet.largest_multiplier(o.tangent, o.omega, model.mass, model.damping)
+    ``floquet.largest_multiplier`` of mass y'' + B y' + K(t) y = 0, ``mass`` the model's unless
+    given: the continuous limit of the recurrence the MD integrates). The tangent an orbit keeps
+    may be of Newton's last iterate but one (``harmonic.Orbit``): on the accuracy study's orbits
+    the same to 5 digits."""
+    return floquet.largest_multiplier(o.tangent, o.omega, model.mass if mass is None else mass, model.damping)
 
 
 DOUBLING_HARMONICS = 2  # the period-2 orbit's harmonics of omega / 2 per harmonic of the start's orbit
@@ -136,11 +164,11 @@ DOUBLING_HARMONICS = 2  # the period-2 orbit's harmonics of omega / 2 per harmon
 def _doubled(m: Material, model: Model, pos: np.ndarray, o: harmonic.Orbit, exact: bool):
     """The stable orbit of period 2T past the period doubling of the unstable orbit ``o``
     (``harmonic.period_doubled``, its ``multiplier`` over 2T), or None: where o's leading
-    multiplier is not near -1 (another instability), or no stable period-2 orbit is found. On
-    held4 #3 at omega 20, case 11 (o's multiplier -1.07) the period-2 orbit's gain is 1.2e-3
-    from the truth, o's 2.7e-2 (README, Accuracy)."""
-    mu, mode = floquet.leading_mode(o.tangent, o.omega, model.mass, model.damping)
-    if not (mu.real < 0 and abs(mu.imag) <= 1e-9 * abs(mu)):
+    multiplier is not real and negative (an instability other than a flip), or no stable
+    period-2 orbit is found. On held4 #3 at omega 20, case 11 (o's multiplier -1.07) the period-2
+    orbit's gain is 1.2e-3 from the truth, o's 2.7e-2 (README, Accuracy)."""
+    mu, mode = floquet.leading_mode(o.tangent, o.omega, _mass(m, model, exact), model.damping)
+    if not (mu.real < 0 and floquet.is_real(mu)):
         return None
     lat = m.lattice
     phase = m.phase if m.phase is not None else model.phase
@@ -151,14 +179,14 @@ def _doubled(m: Material, model: Model, pos: np.ndarray, o: harmonic.Orbit, exac
     if d is None:
         return None
     d.restarted = o.restarted
-    d.multiplier = multiplier(d, model)
+    d.multiplier = multiplier(d, model, _mass(m, model, exact))
     return None if unstable(d) else d
 
 
 def unstable(o: harmonic.Orbit) -> bool:
     """Whether the orbit is unstable beyond the multiplier's measured error
     (``floquet.MULTIPLIER_ERROR``); False where not checked."""
-    return o.multiplier is not None and o.multiplier > 1.0 + floquet.MULTIPLIER_ERROR
+    return o.multiplier is not None and not o.multiplier <= 1.0 + floquet.MULTIPLIER_ERROR  # nan: unstable
 
 
 def continuous_step(m: Material, model: Model, positions: np.ndarray, items, discrete_orbits,
