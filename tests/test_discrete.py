@@ -19,7 +19,7 @@ def _fresh(m, model, pos, omegas, exact):
     for w in omegas:
         mass, damping = discrete.mass_and_damping(model, m, w) if exact else (model.mass, model.damping)
         out.append(linear.steady_state_cases(H, mass, damping, [w], m.source_index, m.input1, m.input2,
-                                             model.amplitude, model.phase)[0])
+                                             model.amplitude, m.phase if m.phase is not None else model.phase)[0])
     return np.array(out)
 
 
@@ -57,3 +57,32 @@ def test_kept_analyses_stay_within_their_byte_bound(best_seed1, monkeypatch):
     for w in (10.0, 20.0, 30.0, 40.0, 50.0):
         discrete.responses(best, model, pos, [w], True)
     assert len(discrete._KEPT) == 3
+
+
+def test_a_runs_windows_read_what_its_analysis_solved(best_seed1, monkeypatch):
+    # granwork.adaptive reads the halves and windows of a run through models that differ only in
+    # steps and discard: they reuse the packing's Hessian and responses; a damping does not
+    best = from_dict(best_seed1)
+    model = model_for().for_omegas(best.lattice, [10.0])
+    pos = LinearEngine().relax(best, model).relaxed
+    monkeypatch.setattr(discrete, "_KEPT", type(discrete._KEPT)())
+    built = []
+    real = linear._hessian_auto
+    monkeypatch.setattr(linear, "_hessian_auto", lambda *a, **k: built.append(1) or real(*a, **k))
+    first = discrete.correction(best, model, pos, [10.0], [best.output_index])
+    again = discrete.correction(best, replace(model, steps=model.steps // 2, discard=0.1), pos, [10.0],
+                                [best.output_index])
+    assert len(built) == 1 and len(discrete._KEPT) == 3  # one Hessian, the two responses
+    assert np.array_equal(first[10.0], again[10.0])
+    discrete.responses(best, replace(model, damping=0.5), pos, [10.0], True)
+    assert len(built) == 1 and len(discrete._KEPT) == 4  # the same Hessian, a new response
+
+
+def test_a_kept_sparse_hessian_is_read_only(best_seed1):
+    import scipy.sparse
+    best = from_dict(best_seed1)
+    model = model_for()
+    pos = LinearEngine().relax(best, model).relaxed
+    H = discrete._kept(("test-sparse", pos.tobytes()), lambda: scipy.sparse.csr_matrix(np.eye(4)))
+    with pytest.raises(ValueError):
+        H.data[0] = 2.0

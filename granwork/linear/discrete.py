@@ -52,8 +52,9 @@ def _kept(key, make):
         _KEPT.move_to_end(key)
         return hit[0]
     value = make()
-    if isinstance(value, np.ndarray):
-        value.flags.writeable = False
+    for a in ([value] if isinstance(value, np.ndarray) else
+              [getattr(value, f) for f in ("data", "indices", "indptr") if hasattr(value, f)]):
+        a.flags.writeable = False
     size = _nbytes(value) + len(key[-1])
     _KEPT[key] = (value, size)
     total = sum(v[1] for v in _KEPT.values())
@@ -62,16 +63,17 @@ def _kept(key, make):
     return value
 
 
-def _packing_key(m: Material, model: Model, positions: np.ndarray) -> tuple:
+def _hessian_key(m: Material, model: Model, positions: np.ndarray) -> tuple:
+    """What a packing's Hessian depends on (not the drive, the damping or the run's length)."""
     lat = m.lattice
-    return (m.stiffness, m.source_index, m.input1, m.input2, m.phase, lat.diameter, lat.lx, lat.ly, model,
+    return ("H", m.stiffness, lat.diameter, lat.lx, lat.ly, model.mixing, contact_law(model),
             np.ascontiguousarray(positions, float).tobytes())
 
 
 def hessian(m: Material, model: Model, positions: np.ndarray):
     """The packing's Hessian at ``positions`` [n, 2] (``linear.packing._hessian_auto``), kept."""
     lat = m.lattice
-    return _kept(("H",) + _packing_key(m, model, positions),
+    return _kept(_hessian_key(m, model, positions),
                  lambda: linear._hessian_auto(np.asarray(positions, float), m.k, lat.diameter, lat.lx, lat.ly,
                                               model.mixing, contact_law(model)))
 
@@ -87,20 +89,25 @@ def mass_and_damping(model: Model, m: Material, omega: float) -> tuple[float, fl
     return -c.real / omega**2, c.imag / omega
 
 
-def responses(m: Material, model: Model, positions: np.ndarray, omegas, discrete: bool,
-              H: np.ndarray | None = None) -> np.ndarray:
+def responses(m: Material, model: Model, positions: np.ndarray, omegas, discrete: bool) -> np.ndarray:
     """Complex responses ``[n_omega, 4, n, 2]`` (x = Im(u e^{i w t})) of the continuous or discrete
-    linear model at ``positions`` [n, 2] (``H``: its Hessian, if the caller has it). Read-only."""
+    linear model at ``positions`` [n, 2], on the packing's :func:`hessian`. Read-only (kept)."""
+    phase = m.phase if m.phase is not None else model.phase
+    # the operator's inputs: a run's length (steps, discard) is not one, so the windows and
+    # halves of a run (granwork.adaptive) read what its analysis solved
+    scheme = (model.damping_scheme, model.timestep(m.lattice), effective_mass(model, m.lattice)) if discrete else None
+    key = (("u", tuple(float(w) for w in omegas), scheme, model.mass, model.damping, model.amplitude, phase,
+            m.source_index, m.input1, m.input2) + _hessian_key(m, model, positions))
+
     def make():
-        hess = hessian(m, model, positions) if H is None else H
-        phase = m.phase if m.phase is not None else model.phase
+        hess = hessian(m, model, positions)
         out = []
         for w in omegas:
             mass, damping = mass_and_damping(model, m, w) if discrete else (model.mass, model.damping)
             out.append(linear.steady_state_cases(hess, mass, damping, [w], m.source_index, m.input1, m.input2,
                                                  model.amplitude, phase)[0])
         return np.array(out)
-    return _kept(("u", bool(discrete), tuple(float(w) for w in omegas)) + _packing_key(m, model, positions), make)
+    return _kept(key, make)
 
 
 def correction(m: Material, model: Model, positions: np.ndarray, omegas, tracked: list[int]) -> dict:
