@@ -77,8 +77,7 @@ def _halves(m: Material, run: Run, omegas) -> dict:
     dt = model.timestep(m.lattice)
     start, stop = model.record_start(), model.steps
     mid = (start + stop) // 2
-    doubled = {float(item[1]) for item, label in zip(run.scene, run.meta.get("orbit_start") or [])
-               if label == "orbit (period doubled)"}
+    doubled = _doubled_omegas(run)
     plain = [w for w in omegas if w not in doubled]
     out = {w: [] for w in omegas}
 
@@ -94,11 +93,21 @@ def _halves(m: Material, run: Run, omegas) -> dict:
             read(a, b, plain)
         for w in omegas:
             if w in doubled:
-                per = 2 * math.pi / (w * dt)
-                even = 2 * int((b - a) / per / 2)
-                # one sample over the even periods, so the estimator's floor keeps all of them
-                read(b - min(b - a, int(math.ceil(even * per)) + 1) if even else a, b, [w])
+                read(b - _even_samples(b - a, 2 * math.pi / (w * dt)), b, [w])
     return out
+
+
+def _doubled_omegas(run: Run) -> set[float]:
+    """The frequencies at which a copy of ``run`` started on a period-2 orbit."""
+    return {float(item[1]) for item, label in zip(run.scene, run.meta.get("orbit_start") or [])
+            if label == "orbit (period doubled)"}
+
+
+def _even_samples(n: int, per: float) -> int:
+    """The samples, at most ``n``, of the longest even number of periods of ``per`` samples (one
+    sample over them, so the estimator's whole periods keep them all); ``n`` if under two."""
+    even = 2 * int(n / per / 2)
+    return min(n, int(math.ceil(even * per)) + 1) if even else n
 
 
 def _windows(m: Material, run: Run, omegas) -> dict:
@@ -106,10 +115,12 @@ def _windows(m: Material, run: Run, omegas) -> dict:
     whole periods ending with the run (g[0] the latest), each as long as the whole periods of the
     recorded window or of a third of the run, whichever is shorter, and the lag between them in
     time units. The traces hold every step from 0, so the earlier windows reach into the settle.
-    Raises ValueError where a window would hold no whole period."""
+    At a frequency with a period-2 start the windows hold an even number of periods (as
+    :func:`_halves`). Raises ValueError where a window would hold no whole period."""
     model = run.model
     dt = model.timestep(m.lattice)
     start, stop = model.record_start(), model.steps
+    doubled = _doubled_omegas(run)
     out = {}
     for w in omegas:
         period = 2 * math.pi / w
@@ -117,6 +128,8 @@ def _windows(m: Material, run: Run, omegas) -> dict:
         if periods < 1:
             raise ValueError(f"the run is shorter than three periods at omega {w:g}")
         n = int(round(periods * period / dt))
+        if w in doubled:
+            n = _even_samples(min(stop - start, stop // 3), period / dt)
         rows = []
         for k in range(3):
             b = stop - k * n
@@ -180,14 +193,28 @@ def md_estimates(m: Material, run: Run, raw: dict, corr: dict | None, lin: Linea
             dev_c = np.abs(raw[w][:, 0] - ref) / errors.scale(g)
             tail = float(np.max(errors.window_tail(wins[w][0], wins[w][1], lin.rate, g, dev_c, settle,
                                                    lin.opening_ratio[w])))
-        if w in refused and model.warm_start:  # their transient taken as undecayed (rate 0)
-            dev_u = float(np.max(np.abs(raw[w][refused[w], 0] - lin.discrete[w][refused[w]])
-                                 / errors.scale(g[refused[w]])))
-            tail = max(tail, errors.transient(dev_u, settle, 0.0))
+        if w in refused:  # their transient taken as undecayed (rate 0), at least as far as the
+            # unstable orbit is from the linear state: the run may not have left the latter yet
+            cs = refused[w]
+            dev_u = np.fmax(np.abs(raw[w][cs, 0] - lin.discrete[w][cs]),  # fmax: a nan orbit gain is no bound
+                               np.abs(_unstable_gains(m, run, w, cs) - lin.discrete[w][cs]))
+            tail = max(tail, errors.transient(float(np.max(dev_u / errors.scale(g[cs]))), settle, 0.0))
         out[w] = errors.md_estimate(dev, drift, settle, lin.rate, w, dt, corrected=corr is not None,
                                     linear_part=linear_part, scheme=model.damping_scheme, spectral_gap=gap,
                                     tail=tail) + errors.ORBIT_CORRECTION_FACTOR * orbit_part
     return out
+
+
+def _unstable_gains(m: Material, run: Run, omega: float, cases: list[int]) -> np.ndarray:
+    """Output gains ``[len(cases)]`` of the discrete orbits the start refused as unstable (kept by
+    the start: ``granwork.linear.orbit``), nan for one that did not converge."""
+    from granwork.linear import harmonic, orbit
+    model = run.model
+    items = [(CASES[c], omega) for c in cases]
+    orbs = orbit.items_orbits(m, model, run.relaxed, items, orbit.START_HARMONICS,
+                              model.damping_scheme in discrete.SCHEMES)
+    return np.array([harmonic.orbit_gains([o], m.output_index, o.free, model.amplitude, [CASES[c]])[0]
+                     if o.converged else np.nan for o, c in zip(orbs, cases)])
 
 
 def _next_model(m: Material, model: Model, lin: Linear, dev: float, estimate: float, omega: float) -> Model | None:

@@ -484,9 +484,9 @@ def test_orbits_do_not_depend_on_the_calls_before(flip):
 
 @pytest.mark.lammps
 def test_md_started_past_the_flip_against_the_truth(flip):
-    # measured 3.5e-4 from the truth (on the unstable orbit 2.7e-2, from the linear start 0.29);
-    # the estimate 1.2e-3 (1.3e-2 while the window's halves held 3 periods each, odd, and the
-    # subharmonic leaked into them: adaptive._halves)
+    # measured 2.7e-4 from the truth (on the unstable orbit 2.7e-2, from the linear start 0.29);
+    # the estimate 4.2e-4 (1.3e-2 while the window's halves and windows held odd numbers of
+    # periods and the subharmonic leaked into them: adaptive._halves, _windows)
     from granwork.evaluation import evaluate, make_engine
     data, m, model, *_ = flip
     ev = evaluate(m, model, [20.0], make_engine("lammps"))
