@@ -33,8 +33,9 @@ def test_cached_projection_is_the_least_squares_fit_of_each_window():
     # the projector is reused across calls (one SVD a basis); every window, start time and batch
     # shape must still get its own least-squares fit, as np.linalg.lstsq gives it
     rng = np.random.default_rng(7)
-    dt, w = 0.0026, 10.0
-    for n, t0 in ((2274, 4.0), (2274, 4.0), (1137, 4.0), (2274, 9.5), (3000, 0.0)):
+    for n, t0, dt, w in ((2274, 4.0, 0.0026, 10.0), (2274, 4.0, 0.0026, 10.0), (1137, 4.0, 0.0026, 10.0),
+                         (2274, 9.5, 0.0026, 10.0), (3000, 0.0, 0.0026, 10.0), (2274, 4.0, 0.0013, 10.0),
+                         (2274, 4.0, 0.0026, 20.0)):
         x = 0.3 + rng.normal(0, 1e-4, (3, 2, n))
         z = spectral.projection_phasor(x, dt, w, t0=t0)
         m = spectral.whole_periods(n, dt, w)

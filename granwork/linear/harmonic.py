@@ -83,6 +83,11 @@ class Orbit:
     # drive's frequency
     period: int = 1
 
+    @property
+    def harmonics(self) -> int:
+        """H: the orbit's coefficients are ``[2H+1, nf]``."""
+        return (self.coefficients.shape[0] - 1) // 2
+
     def harmonic(self, h: int) -> np.ndarray:
         """Complex amplitude ``[nf]`` of harmonic h with x = Im(z e^{i h omega t}) (the linear
         engine's convention): z = b_h + i a_h."""
@@ -98,7 +103,7 @@ class Orbit:
     def displacement(self, t, n: int) -> np.ndarray:
         """Displacement ``[len(t), 2n]`` of every DOF at times t (ports included, y held)."""
         t = np.atleast_1d(np.asarray(t, float))
-        E = basis(t, self.omega, (self.coefficients.shape[0] - 1) // 2)
+        E = basis(t, self.omega, self.harmonics)
         out = np.zeros((len(t), 2 * n))
         out[:, self.free] = E @ self.coefficients
         return out
@@ -332,7 +337,7 @@ def step_cases(pos, k, diameter, lx, ly, ports, port_phases, omega, c, starts, m
     as in :func:`solve_cases` (where no start has its tangent). No forces or tangent are kept
     on the orbits returned."""
     starts = list(starts)
-    H = (starts[0].coefficients.shape[0] - 1) // 2
+    H = starts[0].harmonics
     N = samples
     for o in starts:
         if o.tangent is not None:

@@ -172,7 +172,7 @@ def _doubled(m: Material, model: Model, pos: np.ndarray, o: harmonic.Orbit, exac
         return None
     lat = m.lattice
     phase = m.phase if m.phase is not None else model.phase
-    H = (o.coefficients.shape[0] - 1) // 2
+    H = o.harmonics
     d = harmonic.period_doubled(pos, m.k, lat.diameter, lat.lx, lat.ly, [m.source_index, m.input1, m.input2],
                                 port_phases(phase), o, _c(m, model, o.omega / 2, DOUBLING_HARMONICS * H, exact), mode,
                                 model.mixing, contact_law(model))
@@ -209,7 +209,7 @@ def continuous_step(m: Material, model: Model, positions: np.ndarray, items, dis
     for g in dict.fromkeys((o.omega, o.coefficients.shape[0]) for _, o in todo_all):
         todo = [(it, o) for it, o in todo_all if (o.omega, o.coefficients.shape[0]) == g]
         omegas = np.array([o.omega for _, o in todo])
-        cs = np.array([_c(m, model, o.omega, (o.coefficients.shape[0] - 1) // 2, False) for _, o in todo])
+        cs = np.array([_c(m, model, o.omega, o.harmonics, False) for _, o in todo])
         stepped = harmonic.step_cases(pos, m.k, lat.diameter, lat.lx, lat.ly, [m.source_index, m.input1, m.input2],
                                       port_phases(phase), omegas, cs, [o for _, o in todo], model.mixing,
                                       contact_law(model))
@@ -372,7 +372,7 @@ def opening_ratios(m: Material, model: Model, positions: np.ndarray, scene: Scen
 
 def _velocity(o: harmonic.Orbit, n: int) -> np.ndarray:
     """dx/dt ``[2n]`` of the orbit at t = 0 (free DOFs; the ports are left to the drive)."""
-    H = (o.coefficients.shape[0] - 1) // 2
+    H = o.harmonics
     v = np.zeros(2 * n)
     for h in range(1, H + 1):
         v[o.free] += h * o.omega * o.coefficients[2 * h]  # d/dt b sin(h w t) at 0

@@ -188,10 +188,15 @@ def group_count(m: Material, model: Model, scene: Scene) -> int:
     return _other_groups(m, model, scene) + walls
 
 
-def _wca_eps(k: float, model: Model, diameter: float) -> float:
-    """The WCA epsilon of a contact of stiffness k: the numpy law's (linear.packing._wca_eps)."""
+def _wca_eps_law(k, law: str, diameter: float):
+    """The WCA epsilon of contacts of stiffness ``k`` (a float or an array) under contact law
+    ``law``: the numpy law's (linear.packing._wca_eps), so LAMMPS gets the linear engine's bits."""
     from granwork.linear import packing as linear
-    return float(linear._wca_eps(k, contact_law(model), diameter))
+    return linear._wca_eps(k, law, diameter)
+
+
+def _wca_eps(k: float, model: Model, diameter: float) -> float:
+    return float(_wca_eps_law(k, contact_law(model), diameter))
 
 
 def _walls(m: Material, model: Model, scene: Scene, layout: Layout, minimize: bool = True) -> tuple[str, str]:
@@ -274,8 +279,7 @@ def _pair_coeffs(type_k: tuple[float, ...], mixing: str, contact: str, law: str,
     if contact == "harmonic":
         eps, tail = kij / (2 * d * d), f" {_num(d)}"
     else:
-        from granwork.linear import packing as linear
-        eps, tail = linear._wca_eps(kij, law, d), f" {_num(d / LJ_MIN)} {_num(d)}"
+        eps, tail = _wca_eps_law(kij, law, d), f" {_num(d / LJ_MIN)} {_num(d)}"
     if not np.all(np.isfinite(eps)):
         raise ValueError("non-finite pair coefficient reached the renderer")
     return "\n".join(f"pair_coeff      {i} {j} {e!r}{tail}"

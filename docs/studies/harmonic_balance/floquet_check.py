@@ -35,7 +35,7 @@ def tangent_at(m, pos, o, N):
     """The free-free tangent [N, nf, nf] along orbit o at N samples a period."""
     lat = m.lattice
     phase = m.phase if m.phase is not None else model.phase
-    H = (o.coefficients.shape[0] - 1) // 2
+    H = o.harmonics
     s = harmonic._System(pos, m.k, lat.diameter, lat.lx, lat.ly, [m.source_index, m.input1, m.input2],
                          port_phases(phase), H, model.mixing, contact_law(model), N)
     return s.evaluate((s.E @ o.port_coefficients)[None], np.zeros((1, s.A, s.A)), [o.coefficients])[0][3]

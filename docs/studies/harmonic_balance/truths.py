@@ -26,7 +26,6 @@ def truth_of(m):
     t0 = time.perf_counter()
     tr, chk = accuracy.checked_truth(m, OM, eng)
     gl, _ = engine_gains(lin, m, model_for("published"), OM)
-    run = lin.drive(m, model_for("published"), lin.relax(m, model_for("published")), tuple(("00", w) for w in OM), [m.output_index])
     lerr = max(accuracy.error(gl[w][:, 0], tr[w]) for w in OM)
     return {"material": mdict(m), "truth": {str(w): tr[w].tolist() for w in OM},
             "check": {str(w): chk[w] for w in OM}, "linear_error": lerr, "seconds": time.perf_counter() - t0}
