@@ -277,9 +277,10 @@ def _jump(sys_, amps, omega, c, tol, maxiter, failed, its):
     return failed, its
 
 
-# the flip mode's size in a period-doubling start, against the orbit's fundamental: the first
-# converged to the period-2 orbit on held4 #3 (0.3 and more did not converge, 0 stays on the
-# period-1 orbit, which also solves the period-2 equations)
+# the flip mode's size in a period-doubling start, its largest displacement at t = 0 against the
+# orbit's fundamental: 0.1 converged to the period-2 orbit on held4 #3 (0 stays on the period-1
+# orbit, which also solves the period-2 equations; 0.3 did not converge there); the others are
+# tried only where 0.1 fails
 DOUBLING_SCALES = (0.1, 0.03, 0.3)
 
 
@@ -309,7 +310,14 @@ def period_doubled(pos, k, diameter, lx, ly, ports, port_phases, o: Orbit, c2, m
     for h in range(1, H1 + 1):  # harmonic h of omega is harmonic 2h of omega / 2
         X0[4 * h - 1], X0[4 * h] = X1[2 * h - 1], X1[2 * h]
         P2[4 * h - 1], P2[4 * h] = o.port_coefficients[2 * h - 1], o.port_coefficients[2 * h]
-    size = float(np.abs(X1[1:3]).max()) / max(float(np.abs(vy).max()), 1e-300)
+    # the mode's displacement at t = 0 sets its size; where that is nil (a mode all velocity at
+    # t = 0) its amplitude over the cycle, max sqrt(vy^2 + (vv / W)^2), does
+    ref = float(np.abs(vy).max())
+    if ref <= 1e-3 * float(np.abs(vv).max()) / W:
+        ref = float(np.sqrt(vy ** 2 + (vv / W) ** 2).max())
+    if not ref > 0:
+        return None
+    size = float(np.abs(X1[1:3]).max()) / ref
     for eps in DOUBLING_SCALES:
         X = X0.copy()
         X[1] += eps * size * vy  # y(t) = vy cos(W t) + vv / W sin(W t): (vy, vv) at t = 0
