@@ -94,6 +94,16 @@ class Point:
         i, j = self.pairs[:2]
         return (i[on], j[on], self.dx[0, on], self.dx[1, on], self.r[on]), (w, self.dw[w], sign)
 
+    def opening_terms(self, diameter: float) -> tuple:
+        """``packing.opening_terms(diameter, *self.contacts())``, the same arrays without the wall
+        signs (half the calls: the drive of a small packing pays it once per material)."""
+        on = self.on
+        i, j = self.pairs[:2]
+        r = self.r[on]
+        w = np.concatenate([np.flatnonzero(self.bot), np.flatnonzero(self.top)])
+        return (i[on], j[on], self.dx[0, on] / r, self.dx[1, on] / r,
+                np.concatenate([diameter - r, diameter / 2 - self.dw[w]]), w)
+
 
 class Packing:
     """One material's energy landscape: ``at(q)`` evaluates a configuration q ``[2n]``."""

@@ -152,24 +152,26 @@ class LinearEngine:
         phase = m.phase if m.phase is not None else model.phase
         point = self._point_at(m, model, pos)
         if point is not None:  # the same Hessian and contacts, bit for bit, without recomputing
-            H, contacts_at = point.hessian(), point.contacts()
+            H, terms = point.hessian(), point.opening_terms(lat.diameter)
         else:
             H = linear._hessian_auto(pos, m.k, lat.diameter, lat.lx, lat.ly, model.mixing, contact_law(model))
-            contacts_at = None
+            terms = linear.opening_terms(lat.diameter, linear.contacts(pos, lat.diameter, lat.lx, lat.ly),
+                                         linear._wall_contacts(pos, lat.diameter, lat.ly))
         omegas = scene_omegas(scene)
         u = linear.steady_state_cases(H, model.mass, model.damping, omegas, m.source_index, m.input1,
                                       m.input2, model.amplitude, phase)  # [n_omega, 4, n, 2]
         # the drive amplitude over the one at which a contact first opens: the linear model's
         # validity, read off the responses already solved (the error estimate of a linear run)
         a = model.amplitude
-        opening = {w: float(a / np.min(linear.opening_amplitude(pos, lat.diameter, lat.lx, lat.ly, u[j], a,
-                                                                contacts_at)))
-                   for j, w in enumerate(omegas)}
+        first = linear.opening_amplitude_of(u, a, terms)  # [n_omega, 4], every case at once
+        opening = {w: float(a / np.min(first[j])) for j, w in enumerate(omegas)}
+        at = {w: j for j, w in enumerate(omegas)}
+        ut = u[:, :, tracked, 0]  # [n_omega, 4, k]: each trace's phasors are (disjoint) views of it
         transfer = None
         traces = []
         for item in scene:
             c = CASES.index(item[0])
-            phasors = {w: u[omegas.index(w), c, tracked, 0] for w in drive_omegas(item)}
+            phasors = {w: ut[at[w], c] for w in drive_omegas(item)}
             noise = extras(item)[1]
             if not noise:
                 traces.append(Trace(phasors=phasors))

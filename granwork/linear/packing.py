@@ -523,15 +523,14 @@ def steady_state_cases(H, mass, damping, omegas, source, input1, input2, amplitu
             out[w] = _Solver(H, mass, damping, omega, ports).solve(up).T.reshape(4, n, 2)
         return out
     # dense: _Solver's arithmetic (bit for bit) with the blocks taken once for every frequency
-    key = (2 * n, (int(source), int(input1), int(input2)))
-    # cached where it pays (a few ms per material) and stays small (64 x 25 kB at 5 x 6)
-    ports, free, ff, fp = _dense_blocks(*key) if 2 * n <= _DENSE_NEWTON_MAX_DOF else _dense_blocks.__wrapped__(*key)
-    h = np.ascontiguousarray(H, float).ravel()
+    ports, free = _free_dofs(2 * n, (int(source), int(input1), int(input2)))
+    hf = np.asarray(H, float).take(free, axis=0)  # the free rows [nf, 2n], C order
     nf = len(free)
-    hff = h.take(ff).reshape(nf, nf)
-    rhs = -(h.take(fp).reshape(nf, len(ports)) @ up)
-    m = _dof_vector(mass, n)[free]
-    b = _dof_vector(damping, n)[free]
+    hff = hf.take(free, axis=1)
+    rhs = -(hf.take(2 * ports, axis=1) @ up)  # [nf, 3] @ [3, 4]: only x of a port moves
+    # a scalar mass or damping is the same number on every free DOF (what _dof_vector repeats)
+    m = np.full(nf, float(mass)) if np.ndim(mass) == 0 else _dof_vector(mass, n)[free]
+    b = np.full(nf, float(damping)) if np.ndim(damping) == 0 else _dof_vector(damping, n)[free]
     out = np.zeros((len(omegas), 4, 2 * n), complex)  # [w, case, DOF]; a port's y stays 0
     out[:, :, 2 * ports] = up.T
     for w, omega in enumerate(omegas):
@@ -541,16 +540,14 @@ def steady_state_cases(H, mass, damping, omegas, source, input1, input2, amplitu
     return out.reshape(len(omegas), 4, n, 2)
 
 
-@functools.lru_cache(maxsize=64)
-def _dense_blocks(n2: int, ports: tuple):
-    """(ports, free DOFs, flat indices of the free-free and free-port-x blocks of a ``[n2, n2]``
-    matrix), read-only; the ports as given, the free DOFs ascending."""
+@functools.lru_cache(maxsize=4096)
+def _free_dofs(n2: int, ports: tuple):
+    """(ports ``[3]`` as given, the free DOFs ascending), read-only. Small (a few hundred bytes at
+    5 x 6), so every port triple of an evolution stays cached (756 on 5 x 6)."""
     ports, free = _port_dofs(ports, n2)
-    ff = (free[:, None] * n2 + free[None, :]).ravel()
-    fp = (free[:, None] * n2 + 2 * ports[None, :]).ravel()
-    for arr in (ports, free, ff, fp):
-        arr.setflags(write=False)
-    return ports, free, ff, fp
+    ports.setflags(write=False)
+    free.setflags(write=False)
+    return ports, free
 
 
 def _hessian_auto(pos, k, diameter, lx, ly, mixing, contact):
@@ -598,13 +595,25 @@ def opening_amplitude(pos, diameter, lx, ly, u, amplitude, contacts_at=None) -> 
     ``contacts_at``: ``(contacts(...), _wall_contacts(...))`` at ``pos`` when the caller has them.
     """
     pos = np.asarray(pos, float)
-    u = np.asarray(u) / amplitude
     if contacts_at is None:
         contacts_at = contacts(pos, diameter, lx, ly), _wall_contacts(pos, diameter, ly)
-    (i, j, dx, dy, r), (w, d, _) = contacts_at
+    return opening_amplitude_of(u, amplitude, opening_terms(diameter, *contacts_at))
+
+
+def opening_terms(diameter, pairs, walls) -> tuple:
+    """What :func:`opening_amplitude` needs of the contacts (``contacts`` and ``_wall_contacts``
+    at the packing): ``(i, j, nx, ny, gaps, w)``, the pairs ``[m]`` with their unit normals, the
+    gaps ``[m + w]`` of the pairs then the walls, and the wall-contact disks ``[w]``."""
+    (i, j, dx, dy, r), (w, d, _) = pairs, walls
+    return i, j, dx / r, dy / r, np.concatenate([diameter - r, diameter / 2 - d]), w
+
+
+def opening_amplitude_of(u, amplitude, terms) -> np.ndarray:
+    """:func:`opening_amplitude` from its ``opening_terms``: ``[...]`` for u ``[..., n, 2]``."""
+    i, j, nx, ny, gap, w = terms
+    u = np.asarray(u) / amplitude
     du = u[..., j, :] - u[..., i, :]
-    dr = np.abs(du[..., 0] * (dx / r) + du[..., 1] * (dy / r))  # overlap change per unit drive
-    gap = np.concatenate([diameter - r, diameter / 2 - d])
+    dr = np.abs(du[..., 0] * nx + du[..., 1] * ny)  # overlap change per unit drive
     change = np.concatenate([dr, np.abs(u[..., w, 1])], axis=-1)
     with np.errstate(divide="ignore"):
         return np.min(gap / change, axis=-1)

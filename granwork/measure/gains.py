@@ -10,6 +10,8 @@ equations (MD) gets G_linear - G_linear,discrete added (``granwork.linear.discre
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from granwork.linear import discrete
@@ -33,11 +35,21 @@ def gains_from_signals(out: np.ndarray, ports: np.ndarray, model: Model, dt: flo
     return amplitude(out, model, dt, omega, start) / amplitude(ports, model, dt, omega, start).sum()
 
 
-def _item_for(scene, case: str, omega: float) -> int:
+def _first_items(scene) -> dict:
+    """{(case, omega): the first copy of ``scene`` driving that case at that omega (alone or with
+    other frequencies)}."""
+    first: dict = {}
     for r, item in enumerate(scene):
-        if item[0] == case and omega in drive_omegas(item):
-            return r
-    raise ValueError(f"the run has no copy driving case {case} at omega {omega:g}")
+        for w in drive_omegas(item):
+            first.setdefault((item[0], w), r)
+    return first
+
+
+@functools.lru_cache(maxsize=64)
+def _drive_sum(case: str, amplitude: float) -> float:
+    """The gain's denominator: the drive amplitudes of (source, input1, input2) in ``case``,
+    summed as numpy sums them (a numpy float, the same number every time)."""
+    return port_amplitudes(case, amplitude).sum()
 
 
 def gains(m: Material, run: Run, omegas=None) -> dict[float, np.ndarray]:
@@ -53,20 +65,25 @@ def gain_parts(m: Material, run: Run, omegas=None) -> tuple[dict[float, np.ndarr
     ``{omega: [4, k]}`` or None where the model applies none). Case ab at omega is read from the
     first copy of the scene that drives case ab at omega (alone or with other frequencies)."""
     model = run.model
-    lat = m.lattice
-    dt, start, stop = model.timestep(lat), model.record_start(), model.steps
-    phase = m.phase if m.phase is not None else model.phase
-    idx = [m.source_index, m.input1, m.input2]
     ws = scene_omegas(run.scene) if omegas is None else [float(w) for w in omegas]
+    first = _first_items(run.scene)
+    series = None  # (dt, start, stop, phase, ports) for a time series, made once when one comes
     out, corrected = {}, False
     for w in ws:
         rows = []
         for c in CASES:
-            r = _item_for(run.scene, c, w)
+            r = first.get((c, w))
+            if r is None:
+                raise ValueError(f"the run has no copy driving case {c} at omega {w:g}")
             item, trace = run.scene[r], run.traces[r]
             if trace.phasors is not None and not extras(item)[1]:
-                rows.append(np.abs(trace.phasors[w]) / port_amplitudes(c, model.amplitude).sum())
+                rows.append(np.abs(trace.phasors[w]) / _drive_sum(c, model.amplitude))
                 continue
+            if series is None:
+                phase = m.phase if m.phase is not None else model.phase
+                series = (model.timestep(m.lattice), model.record_start(), model.steps, phase,
+                          [m.source_index, m.input1, m.input2])
+            dt, start, stop, phase, idx = series
             ports = port_signals(idx, run.relaxed[idx, 0], item, model.amplitude, phase, dt, start, stop)
             rows.append(gains_from_signals(trace.x[:, start:stop], ports, model, dt, w, start))
             corrected |= trace.discrete
