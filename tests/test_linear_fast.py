@@ -206,3 +206,69 @@ def test_stack_hessian_of_kept_dofs_is_the_full_hessians_rows_and_columns():
     # hessian=False: the same gradients, no Hessian (the residual where no Newton step follows)
     _, g3, h3, _ = st.at(np.arange(64), q, lift=False, keep=keep, hessian=False)
     assert h3 is None and np.array_equal(g, g3)
+
+
+def test_prefetch_with_omegas_drives_each_material_bit_for_bit_as_alone(monkeypatch):
+    """prefetch(..., omegas) solves the batch's four cases together (granwork.linear.drive_batch):
+    every evaluation is bit for bit a plain engine's, gains, error estimate and opening ratios;
+    a child of a kept parent (port mutation), a material with its own phase, a lattice the batch
+    does not take and a material then driven at other frequencies included."""
+    model = Model()
+    mats = _materials(10, 8)
+    parent = mats[0]
+    free = [i for i in range(LAT.n) if i not in (LAT.default_source, LAT.default_output, parent.input1, parent.input2)]
+    child = from_dict(parent.to_dict() | {"input1": free[0], "input2": free[-1]})
+    phased = from_dict(mats[1].to_dict() | {"phase": 0.7})
+    big = _materials(1, 9, Lattice(10, 10))[0]
+    engine = LinearEngine()
+    evaluate(parent, model, [10.0, 20.0], engine)  # kept: the child's relaxation is a cache hit
+    batch_mats = mats[1:] + [child, phased, big]
+    engine.prefetch(batch_mats, model, [20.0, 10.0])
+    singles = []
+    real = L.steady_state_cases
+    monkeypatch.setattr(L, "steady_state_cases", lambda *a, **k: singles.append(1) or real(*a, **k))
+    for m, ws in [(m, [10.0, 20.0]) for m in batch_mats] + [(mats[2], [30.0])]:  # mats[2] again, elsewhere
+        before = len(singles)
+        a = evaluate(m, model, ws, engine)
+        alone = len(singles) > before
+        b = evaluate(m, model, ws, LinearEngine())
+        assert a.ok and b.ok
+        assert alone == (m is big or ws == [30.0])  # solved by the prefetch, but for those two
+        assert _same(a.relaxed, b.relaxed)
+        assert all(_same(a.gains[w], b.gains[w]) for w in ws) and a.error_estimate == b.error_estimate
+    # the drives themselves: every phasor and opening amplitude of the batch as packing's
+    from granwork.linear import drive_batch
+    points = [engine._points.get(engine._key(m, model)) for m in mats[1:6]]
+    hs = [p.hessian() for p in points]
+    ports = [(m.source_index, m.input1, m.input2) for m in mats[1:6]]
+    phases = [0.0, 0.3, 1.0, 2.5, 0.0]
+    u = drive_batch.steady_state_cases_many(hs, 1.0, 1.0, [10.0, 20.0], ports, 1e-3, phases)
+    terms = [p.opening_terms(LAT.diameter) for p in points]
+    first = drive_batch.opening_amplitude_many(u, 1e-3, terms)
+    for k, (p, m) in enumerate(zip(points, mats[1:6])):
+        alone = real(hs[k], 1.0, 1.0, [10.0, 20.0], *ports[k], 1e-3, phases[k])
+        assert _same(u[k], alone)
+        assert _same(first[k], L.opening_amplitude(p.q.reshape(-1, 2), LAT.diameter, LAT.lx, LAT.ly, alone, 1e-3))
+
+
+def test_lift_and_batch_energies_are_the_plain_sums():
+    # packing._lift adds the lift on the x-x entries only, batch._energies sums runs of one
+    # compress: the numbers of the expressions they replace, bit for bit
+    rng = np.random.default_rng(10)
+    n = LAT.n
+    tt = L._translation_projector(n)
+    for h in (rng.standard_normal((2 * n, 2 * n)), rng.standard_normal((4, 2 * n, 2 * n))):
+        h = h + np.swapaxes(h, -1, -2)
+        scale, lifted = L._lift(h, n)
+        want = np.abs(np.diagonal(h, axis1=-2, axis2=-1)).max(axis=-1)
+        assert _same(scale, want)
+        assert _same(lifted, h + (want if h.ndim == 2 else want[:, None, None]) * tt)
+    bad = np.eye(2 * n)
+    bad[3, 3] = np.inf  # non-finite: the full sum, nan where inf meets 0
+    with np.errstate(invalid="ignore"):
+        assert _same(L._lift(bad, n)[1], bad + np.inf * tt)
+    b, p = 6, 90
+    e, on = rng.uniform(0, 1, (b, p)), rng.uniform(size=(b, p)) < 0.7
+    ew, bot, top = rng.uniform(0, 1, (b, n)), rng.uniform(size=(b, n)) < 0.2, rng.uniform(size=(b, n)) < 0.2
+    want = [float(e[a][on[a]].sum() + np.concatenate([ew[a][bot[a]], ew[a][top[a]]]).sum()) for a in range(b)]
+    assert _same(batch._energies(e, on, ew, bot, top), np.array(want))

@@ -101,7 +101,7 @@ def speed(model: Model, engine_name: str, count: int, omegas: list[float], seed:
         if generation and (i - skip) % generation == 0 and i >= skip:
             t0, c0 = time.perf_counter(), time.process_time()
             chunk = mats[i:i + generation]
-            engine.prefetch(chunk, model.for_omegas(m.lattice, omegas))
+            engine.prefetch(chunk, model.for_omegas(m.lattice, omegas), omegas)
             share = ((time.perf_counter() - t0) / len(chunk), (time.process_time() - c0) / len(chunk))
         t0, c0 = time.perf_counter(), time.process_time()
         ev = evaluate(m, model, omegas, engine)
@@ -404,7 +404,7 @@ def run_vs_batch(generations: int = 200, population: int = 50, seed: int = 1, ex
     from granwork.evolution.loop import Evolution
     from granwork.evolution.parallel import SerialRunner
     from granwork.evolution.runstore import RunFolder
-    from granwork.linear.engine import PREFETCH_BATCH, LinearEngine
+    from granwork.linear.engine import PREFETCH_BATCH, LinearEngine, prefetch_pairs
 
     exp = experiments.with_overrides(experiments.load(experiments.builtin(experiment)),
                                      top={"engine": "linear", "generations": generations,
@@ -439,7 +439,8 @@ def run_vs_batch(generations: int = 200, population: int = 50, seed: int = 1, ex
     t0, c0 = time.perf_counter(), time.process_time()
     for i, (m, ws) in enumerate(zip(mats, omegas)):
         if i % PREFETCH_BATCH == 0:  # as granwork evaluate --batch does
-            engine.prefetch(mats[i:i + PREFETCH_BATCH], model)
+            prefetch_pairs(engine, [(mi, model, wi) for mi, wi in zip(mats[i:i + PREFETCH_BATCH],
+                                                                         omegas[i:i + PREFETCH_BATCH])])
         evaluate(m, model, ws, engine)
     batch_wall, batch_cpu = time.perf_counter() - t0, time.process_time() - c0
     return {"experiment": experiment, "generations": generations, "population": population, "seed": seed,

@@ -140,7 +140,8 @@ def run(args) -> int:
     for i, (m, model, ws, engine_name) in enumerate(plan):
         engine = engines.setdefault(engine_name, make_engine(engine_name))
         if i % PREFETCH_BATCH == 0 and len(plan) > 1 and hasattr(engine, "prefetch"):
-            prefetch_pairs(engine, [(mi, mod) for mi, mod, _, name in plan[i:i + PREFETCH_BATCH] if name == engine_name])
+            prefetch_pairs(engine, [(mi, mod, ws_) for mi, mod, ws_, name in plan[i:i + PREFETCH_BATCH]
+                                    if name == engine_name])
         recs, ok = _records(args, m, model, ws, engine)
         _print(args, i, m, recs)
         if not ok:

@@ -101,7 +101,7 @@ def evaluate_tasks(tasks, engine=None) -> list[dict]:
         models = [made.setdefault(id(t.model), Model(**t.model)) for t in tasks]
     except Exception:  # noqa: BLE001 - a bad task: evaluate_task reports it as failed, one by one
         return [evaluate_task(t, engine) for t in tasks]
-    linear = [(m, model) for t, m, model in zip(tasks, mats, models) if t.engine == "linear"]
+    linear = [(m, model, t.omegas) for t, m, model in zip(tasks, mats, models) if t.engine == "linear"]
     if len(linear) > 1:
         eng = engine if engine is not None else _engine("linear")
         if hasattr(eng, "prefetch"):

@@ -103,8 +103,7 @@ class _Stack:
         f = (np.bincount((self.gi.reshape(1, -1) + off).ravel(), g.ravel(), b * n2)
              - np.bincount((self.gj.reshape(1, -1) + off).ravel(), g.ravel(), b * n2)).reshape(b, n2)
         f[:, 1::2] -= np.where(bot, dew, -dew)
-        energy = None if not lift else np.array(
-            [float(e[a][on[a]].sum() + np.concatenate([ew[a][bot[a]], ew[a][top[a]]]).sum()) for a in range(b)])
+        energy = None if not lift else _energies(e, on, ew, bot, top)
         if not hessian:  # forces only (harmonic balance's residual where no step follows)
             return energy, -f, None, None
         # the Hessian, as dense.Packing.hessian
@@ -142,6 +141,23 @@ class _Stack:
             return p
 
         return energy, -f, list(zip(scale, lifted)), point
+
+
+def _energies(e, on, ew, bot, top) -> np.ndarray:
+    """Per row a, ``float(e[a][on[a]].sum() + np.concatenate([ew[a][bot[a]], ew[a][top[a]]]).sum())``
+    as dense.Packing.at sums it: the same runs of contacts (pairs in order; bottom wall, then top)
+    summed as contiguous arrays, cut out of one compress of every row (numpy's pairwise sum of a
+    run does not depend on where the run starts in memory)."""
+    pairs = e[on]  # row-major: row 0's contacts, then row 1's, ...
+    walls = np.stack([ew, ew], axis=1)[np.stack([bot, top], axis=1)]  # per row: bottom, then top
+    ends = np.cumsum(on.sum(axis=1)).tolist()
+    wends = np.cumsum(bot.sum(axis=1) + top.sum(axis=1)).tolist()
+    out = np.empty(len(ends))
+    s = ws = 0
+    for a, (t, wt) in enumerate(zip(ends, wends)):
+        out[a] = float(pairs[s:t].sum() + walls[ws:wt].sum())
+        s, ws = t, wt
+    return out
 
 
 def relax_many(starts, ks, diameter, lx, ly, mixing="published", tol=None, maxiter=60) -> list:

@@ -15,13 +15,15 @@ batched relaxation (granwork.linear.batch), bit for bit the single ones.
 """
 from __future__ import annotations
 
+import functools
 import time
 from collections import OrderedDict
 
 import numpy as np
 
 from granwork.errors import SimulationFailed
-from granwork.linear import batch, dense, packing as linear, start
+from granwork.linear import batch, dense, drive_batch, packing as linear, start
+from granwork.system.geometry import Lattice
 from granwork.system.drive import CASES, Scene, drive_omegas, extras, port_amplitudes, scene_omegas
 from granwork.system.material import Material
 from granwork.system.model import Model, relaxation_tolerance
@@ -35,13 +37,16 @@ POINT_CACHE_BYTES = 16 << 20  # ... within this (a point is about 56 n^2 bytes: 
 
 
 def prefetch_pairs(engine, pairs) -> None:
-    """``engine.prefetch`` of ``(material, model)`` pairs, one call per model (a batch may mix
-    models: each material file can carry its own). Bit for bit what each relaxation gives alone."""
-    by_model: dict = {}
-    for m, model in pairs:
-        by_model.setdefault(model, []).append(m)
-    for model, mats in by_model.items():
-        engine.prefetch(mats, model)
+    """``engine.prefetch`` of ``(material, model)`` pairs, or ``(material, model, omegas)``
+    triples (their drives at those frequencies done together too), one call per model and omegas
+    (a batch may mix models: each material file can carry its own). Bit for bit what each
+    evaluation gives alone."""
+    groups: dict = {}
+    for m, model, *omegas in pairs:
+        ws = tuple(omegas[0]) if omegas and omegas[0] else None
+        groups.setdefault((model, ws), []).append(m)
+    for (model, ws), mats in groups.items():
+        engine.prefetch(mats, model, ws)
 
 
 class LinearEngine:
@@ -60,18 +65,25 @@ class LinearEngine:
         # moved a port (or a genome met again) reuses its relaxation and, with this, its Hessian
         # and contacts (rebuilding them was a quarter of the evaluations of a mutation chain)
         self._points: OrderedDict[tuple, object] = OrderedDict()
+        # drive key -> (the point it was solved at, u [n_omega, 4, n, 2], opening amplitudes
+        # [n_omega, 4]) for the materials of the last prefetch given omegas (granwork.linear.drive_batch)
+        self._driven: dict = {}
 
     @staticmethod
     def _key(m: Material, model: Model) -> tuple:
         return (m.stiffness, m.rows, m.cols, model.mixing, contact_law(model), model.fire_ftol)
 
-    def prefetch(self, materials, model: Model) -> int:
+    def prefetch(self, materials, model: Model, omegas=None) -> int:
         """Relax ``materials`` together (granwork.linear.batch) into this engine's cache, so that
         their ``relax`` calls are cache hits; returns how many were relaxed. The packings are bit
         for bit those ``relax`` computes alone (same start, same Newton), so a caller may batch
         any way it likes (a generation, a worker's share) without changing a result. Only what
         the batch can do is taken (harmonic contacts, small lattices, Newton converging from the
-        predicted start); ``relax`` does the rest as before."""
+        predicted start); ``relax`` does the rest as before. With ``omegas`` (the frequencies the
+        materials will be driven at) their four cases are solved together too
+        (granwork.linear.drive_batch), which a ``drive`` of those frequencies then reads, bit for
+        bit what it would solve alone."""
+        self._driven.clear()  # the last batch's only
         if model.contact != "harmonic":
             return 0
         self._prefetched.clear()  # the points of the last batch only: a generation's worth of memory
@@ -93,7 +105,45 @@ class LinearEngine:
                     self._store(key, pos)
                     self._prefetched[key] = point
                     done += 1
+        if omegas:
+            self._drive_many(materials, model, omegas)
         return done
+
+    def _drive_key(self, m: Material, model: Model, omegas) -> tuple:
+        """What a drive's phasors and opening amplitudes depend on, besides the packing's point."""
+        phase = m.phase if m.phase is not None else model.phase
+        return (self._key(m, model), m.source_index, m.input1, m.input2, float(phase), tuple(omegas),
+                float(model.mass), float(model.damping), float(model.amplitude))
+
+    def _drive_many(self, materials, model: Model, omegas) -> None:
+        """The drives of ``materials`` at ``omegas`` solved together into ``self._driven``, for
+        those whose point ``drive`` will take is known now (relaxed by this prefetch or kept)."""
+        ws = sorted({float(w) for w in omegas})
+        todo: dict = {}
+        for m in materials:
+            key = self._key(m, model)
+            if not _predicted_start(m) or key not in self._relaxed:
+                continue
+            point = self._prefetched.get(key) or self._points.get(key)
+            if point is not None:
+                todo.setdefault(self._drive_key(m, model, ws), (m, point))
+        by_size: dict = {}
+        for dkey, (m, point) in todo.items():
+            by_size.setdefault(m.n, []).append((dkey, m, point))
+        for group in by_size.values():
+            if len(group) < 2:
+                continue  # drive() alone does the same, without the stacking
+            diameter = group[0][1].lattice.diameter
+            terms = [point.opening_terms(diameter) for _, _, point in group]
+            if not all(len(t[0]) and len(t[5]) for t in terms):
+                continue  # a packing without pair or wall contacts: drive() as before
+            u = drive_batch.steady_state_cases_many(
+                [point.hessian() for _, _, point in group], model.mass, model.damping, ws,
+                [(m.source_index, m.input1, m.input2) for _, m, _ in group], model.amplitude,
+                [dkey[4] for dkey, _, _ in group])
+            first = drive_batch.opening_amplitude_many(u, model.amplitude, terms)
+            for k, (dkey, _, point) in enumerate(group):
+                self._driven[dkey] = (point, u[k], first[k])
 
     def _keep_point(self, key: tuple, point) -> None:
         self._point = (key, point)
@@ -151,19 +201,23 @@ class LinearEngine:
         tracked = list(tracked)
         phase = m.phase if m.phase is not None else model.phase
         point = self._point_at(m, model, pos)
-        if point is not None:  # the same Hessian and contacts, bit for bit, without recomputing
-            H, terms = point.hessian(), point.opening_terms(lat.diameter)
-        else:
-            H = linear._hessian_auto(pos, m.k, lat.diameter, lat.lx, lat.ly, model.mixing, contact_law(model))
-            terms = linear.opening_terms(lat.diameter, linear.contacts(pos, lat.diameter, lat.lx, lat.ly),
-                                         linear._wall_contacts(pos, lat.diameter, lat.ly))
         omegas = scene_omegas(scene)
-        u = linear.steady_state_cases(H, model.mass, model.damping, omegas, m.source_index, m.input1,
-                                      m.input2, model.amplitude, phase)  # [n_omega, 4, n, 2]
-        # the drive amplitude over the one at which a contact first opens: the linear model's
-        # validity, read off the responses already solved (the error estimate of a linear run)
         a = model.amplitude
-        first = linear.opening_amplitude_of(u, a, terms)  # [n_omega, 4], every case at once
+        done = self._driven.get(self._drive_key(m, model, omegas)) if self._driven and point is not None else None
+        if done is not None and done[0] is point:  # solved by prefetch at this very point
+            H, u, first = point.hessian(), done[1], done[2]
+        else:
+            if point is not None:  # the same Hessian and contacts, bit for bit, without recomputing
+                H, terms = point.hessian(), point.opening_terms(lat.diameter)
+            else:
+                H = linear._hessian_auto(pos, m.k, lat.diameter, lat.lx, lat.ly, model.mixing, contact_law(model))
+                terms = linear.opening_terms(lat.diameter, linear.contacts(pos, lat.diameter, lat.lx, lat.ly),
+                                             linear._wall_contacts(pos, lat.diameter, lat.ly))
+            u = linear.steady_state_cases(H, model.mass, model.damping, omegas, m.source_index, m.input1,
+                                          m.input2, a, phase)  # [n_omega, 4, n, 2]
+            # the drive amplitude over the one at which a contact first opens: the linear model's
+            # validity, read off the responses already solved (the error estimate of a linear run)
+            first = linear.opening_amplitude_of(u, a, terms)  # [n_omega, 4], every case at once
         opening = {w: float(a / np.min(first[j])) for j, w in enumerate(omegas)}
         at = {w: j for j, w in enumerate(omegas)}
         ut = u[:, :, tracked, 0]  # [n_omega, 4, k]: each trace's phasors are (disjoint) views of it
@@ -204,9 +258,15 @@ class LinearEngine:
 def _predicted_start(m: Material) -> bool:
     """Relax from ``granwork.linear.start.predicted``: where the small-packing kernel runs (its
     table costs one relaxation and 2n gradients per lattice, once per process)."""
-    lat = m.lattice
-    return (2 * m.n <= linear._DENSE_NEWTON_MAX_DOF and m.n <= linear._ALL_PAIRS_MAX_N
-            and lat.ly >= lat.diameter and bool(np.all(m.k > 0)))
+    return _small_lattice(m.rows, m.cols) and all(k > 0 for k in m.stiffness)
+
+
+@functools.lru_cache(maxsize=64)
+def _small_lattice(rows: int, cols: int) -> bool:
+    """The lattice part of ``_predicted_start`` (asked a few times per evaluation)."""
+    lat = Lattice(rows, cols)
+    return (2 * lat.n <= linear._DENSE_NEWTON_MAX_DOF and lat.n <= linear._ALL_PAIRS_MAX_N
+            and lat.ly >= lat.diameter)
 
 
 def _noise_transfer(H, model: Model, m: Material, tracked: list[int]):
