@@ -47,37 +47,37 @@ def steady_state_cases_many(hessians, mass: float, damping: float, omegas, ports
     return np.ascontiguousarray(out.transpose(0, 1, 3, 2)).reshape(b, len(omegas), 4, n2 // 2, 2)
 
 
-def opening_amplitude_many(u: np.ndarray, amplitude: float, terms: list) -> np.ndarray:
-    """``packing.opening_amplitude_of(u[k], amplitude, terms[k])`` for every k: u ``[b, ..., n, 2]``,
-    terms b tuples of ``packing.opening_terms``; returns ``[b, ...]``. The contacts are padded to
-    the longest list, the padding left out of the minimum (inf)."""
-    b = len(terms)
+def opening_amplitude_many(u: np.ndarray, amplitude: float, diameter: float, points) -> np.ndarray:
+    """``packing.opening_amplitude_of(u[k], amplitude, points[k].opening_terms(diameter))`` for
+    every k: u ``[b, ..., n, 2]``, points b ``granwork.linear.dense.Point`` of the packings;
+    returns ``[b, ...]``. Every pair a point evaluated and every disk is taken, those not in
+    contact (and the padding to the longest pair list) left out of the minimum as inf: the
+    contacts' ratios are the same numbers, and a minimum does not depend on what else is there."""
+    b = len(points)
     lead = u.shape[1:-2]
-    n2 = 2 * u.shape[-2]
-    mp = max(len(t[0]) for t in terms)
-    mw = max(len(t[5]) for t in terms)
+    n = u.shape[-2]
+    mp = max(len(p.r) for p in points)
     i = np.zeros((b, mp), int)
     j = np.zeros((b, mp), int)
-    nx = np.zeros((b, mp))
-    ny = np.zeros((b, mp))
-    w = np.zeros((b, mw), int)
-    gap = np.full((b, mp + mw), np.inf)
-    valid = np.zeros((b, mp + mw), bool)
-    for k, (ik, jk, nxk, nyk, gk, wk) in enumerate(terms):
-        c, cw = len(ik), len(wk)
-        i[k, :c], j[k, :c], nx[k, :c], ny[k, :c] = ik, jk, nxk, nyk
-        w[k, :cw] = wk
-        gap[k, :c], gap[k, mp:mp + cw] = gk[:c], gk[c:]
-        valid[k, :c], valid[k, mp:mp + cw] = True, True
-    uf = (np.asarray(u) / amplitude).reshape(b, -1, n2)  # [b, rest, 2n]
+    dxy = np.zeros((b, 2, mp))
+    r = np.ones((b, mp))
+    on = np.zeros((b, mp), bool)
+    for k, p in enumerate(points):
+        c = len(p.r)
+        i[k, :c], j[k, :c] = p.pairs[:2]
+        dxy[k, :, :c], r[k, :c], on[k, :c] = p.dx, p.r, p.on
+    dw = np.array([p.dw for p in points])  # [b, n]: distance to the nearer wall
+    wall = np.array([p.bot | p.top for p in points])
+    uf = (np.asarray(u) / amplitude).reshape(b, -1, 2 * n)  # [b, rest, 2n]
 
     def dof(idx):
-        return np.take_along_axis(uf, idx[:, None, :], axis=2)  # [b, rest, len]
+        return np.take_along_axis(uf, idx[:, None, :], axis=2)  # [b, rest, mp]
 
     dx = dof(2 * j) - dof(2 * i)
     dy = dof(2 * j + 1) - dof(2 * i + 1)
-    dr = np.abs(dx * nx[:, None, :] + dy * ny[:, None, :])  # overlap change per unit drive
-    change = np.concatenate([dr, np.abs(dof(2 * w + 1))], axis=-1)
-    with np.errstate(divide="ignore"):
-        ratio = np.where(valid[:, None, :], gap[:, None, :] / change, np.inf)
-    return np.min(ratio, axis=-1).reshape((b,) + lead)
+    dr = np.abs(dx * (dxy[:, 0] / r)[:, None, :] + dy * (dxy[:, 1] / r)[:, None, :])  # overlap change per unit drive
+    # 0/0 only where a pair out of contact sits at r = D exactly: masked, so not worth a warning
+    with np.errstate(divide="ignore", invalid="ignore"):
+        pairs = np.where(on[:, None, :], (diameter - r)[:, None, :] / dr, np.inf)
+        walls = np.where(wall[:, None, :], (diameter / 2 - dw)[:, None, :] / np.abs(uf[..., 1::2]), np.inf)
+    return np.minimum(pairs.min(axis=-1), walls.min(axis=-1)).reshape((b,) + lead)

@@ -133,15 +133,14 @@ class LinearEngine:
         for group in by_size.values():
             if len(group) < 2:
                 continue  # drive() alone does the same, without the stacking
-            diameter = group[0][1].lattice.diameter
-            terms = [point.opening_terms(diameter) for _, _, point in group]
-            if not all(len(t[0]) and len(t[5]) for t in terms):
+            points = [point for _, _, point in group]
+            if not all(p.on.any() and (p.bot | p.top).any() for p in points):
                 continue  # a packing without pair or wall contacts: drive() as before
             u = drive_batch.steady_state_cases_many(
-                [point.hessian() for _, _, point in group], model.mass, model.damping, ws,
+                [p.hessian() for p in points], model.mass, model.damping, ws,
                 [(m.source_index, m.input1, m.input2) for _, m, _ in group], model.amplitude,
                 [dkey[4] for dkey, _, _ in group])
-            first = drive_batch.opening_amplitude_many(u, model.amplitude, terms)
+            first = drive_batch.opening_amplitude_many(u, model.amplitude, group[0][1].lattice.diameter, points)
             for k, (dkey, _, point) in enumerate(group):
                 self._driven[dkey] = (point, u[k], first[k])
 
