@@ -250,24 +250,13 @@ def test_prefetch_with_omegas_drives_each_material_bit_for_bit_as_alone(monkeypa
         assert _same(first[k], L.opening_amplitude(p.q.reshape(-1, 2), LAT.diameter, LAT.lx, LAT.ly, alone, 1e-3))
 
 
-def test_lift_and_batch_energies_are_the_plain_sums():
-    # packing._lift adds the lift on the x-x entries only, batch._energies sums runs of one
-    # compress: the numbers of the expressions they replace, bit for bit
+def test_batch_energies_are_the_plain_sums():
+    # batch._energies sums runs of one compress: the numbers of the per-row expression it
+    # replaces (dense.Packing.at's), bit for bit, for runs of every length a 5 x 6 packing has
     rng = np.random.default_rng(10)
     n = LAT.n
-    tt = L._translation_projector(n)
-    for h in (rng.standard_normal((2 * n, 2 * n)), rng.standard_normal((4, 2 * n, 2 * n))):
-        h = h + np.swapaxes(h, -1, -2)
-        scale, lifted = L._lift(h, n)
-        want = np.abs(np.diagonal(h, axis1=-2, axis2=-1)).max(axis=-1)
-        assert _same(scale, want)
-        assert _same(lifted, h + (want if h.ndim == 2 else want[:, None, None]) * tt)
-    bad = np.eye(2 * n)
-    bad[3, 3] = np.inf  # non-finite: the full sum, nan where inf meets 0
-    with np.errstate(invalid="ignore"):
-        assert _same(L._lift(bad, n)[1], bad + np.inf * tt)
-    b, p = 6, 90
-    e, on = rng.uniform(0, 1, (b, p)), rng.uniform(size=(b, p)) < 0.7
-    ew, bot, top = rng.uniform(0, 1, (b, n)), rng.uniform(size=(b, n)) < 0.2, rng.uniform(size=(b, n)) < 0.2
+    b, p = 40, 140
+    e, on = rng.uniform(0, 1, (b, p)), rng.uniform(size=(b, p)) < rng.uniform(0, 1, (b, 1))
+    ew, bot, top = rng.uniform(0, 1, (b, n)), rng.uniform(size=(b, n)) < 0.3, rng.uniform(size=(b, n)) < 0.3
     want = [float(e[a][on[a]].sum() + np.concatenate([ew[a][bot[a]], ew[a][top[a]]]).sum()) for a in range(b)]
     assert _same(batch._energies(e, on, ew, bot, top), np.array(want))

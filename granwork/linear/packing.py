@@ -247,15 +247,11 @@ def _newton_step(h, g, n, converged, lifted=None):
 def _lift(h, n):
     """(scale, h + scale t t^T): the largest |diagonal| and h with the rigid x translation lifted;
     for a stack ``[b, 2n, 2n]`` element-wise the same, matrix by matrix."""
-    scale = np.abs(np.diagonal(h, axis1=-2, axis2=-1)).max(axis=-1)
-    if not np.all(np.isfinite(scale)):  # inf * 0 is nan: only the full sum gives those entries
-        return scale, h + (scale if h.ndim == 2 else scale[:, None, None]) * _translation_projector(n)
-    # t t^T is c = t_x^2 on the x-x entries and 0 elsewhere, where h + scale * 0 is h (a Hessian
-    # summed by bincount holds no -0.0): the x-x entries alone get the sum, the same numbers
-    c = _translation_projector(n)[0, 0]
-    lifted = h.copy()
-    lifted[..., 0::2, 0::2] += (scale if h.ndim == 2 else scale[:, None, None]) * c
-    return scale, lifted
+    if h.ndim == 2:
+        scale = np.abs(np.diag(h)).max()
+        return scale, h + scale * _translation_projector(n)
+    scale = np.abs(np.diagonal(h, axis1=1, axis2=2)).max(axis=1)
+    return scale, h + scale[:, None, None] * _translation_projector(n)
 
 
 def _line_search(fun, q, e, g, step):
