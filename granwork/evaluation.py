@@ -72,7 +72,7 @@ def _checked(m: Material, engine, model: Model, omegas, scene: Scene) -> Evaluat
         correction = {w: corr[w][:, 0] for w in omegas} if corr else None
         gains = {w: g[:, 0] + (correction[w] if correction else 0.0) for w, g in raw.items()}
         for w, g in gains.items():
-            if not np.all(np.isfinite(g)):
+            if not np.isfinite(g).all():
                 raise SimulationFailed(f"non-finite gain at omega {w:g}")
     except SimulationFailed as err:
         return Evaluation("failed", str(err), seconds=time.perf_counter() - t0)

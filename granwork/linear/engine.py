@@ -217,7 +217,7 @@ class LinearEngine:
             # the drive amplitude over the one at which a contact first opens: the linear model's
             # validity, read off the responses already solved (the error estimate of a linear run)
             first = linear.opening_amplitude_of(u, a, terms)  # [n_omega, 4], every case at once
-        opening = {w: float(a / np.min(first[j])) for j, w in enumerate(omegas)}
+        opening = {w: float(a / first[j].min()) for j, w in enumerate(omegas)}
         at = {w: j for j, w in enumerate(omegas)}
         ut = u[:, :, tracked, 0]  # [n_omega, 4, k]: each trace's phasors are (disjoint) views of it
         transfer = None
@@ -241,7 +241,7 @@ class LinearEngine:
         """The dense kernel's point at ``pos`` [n, 2] for this material, or None where
         ``linear._hessian_auto`` would not build a dense all-pairs Hessian."""
         lat = m.lattice
-        if m.n > linear._ALL_PAIRS_MAX_N or 2 * m.n > linear._DENSE_MAX_DOF or not lat.ly >= lat.diameter:
+        if not _dense_lattice(m.rows, m.cols):
             return None
         q = np.ascontiguousarray(pos, float).ravel()
         if self._point is not None:
@@ -258,6 +258,13 @@ def _predicted_start(m: Material) -> bool:
     """Relax from ``granwork.linear.start.predicted``: where the small-packing kernel runs (its
     table costs one relaxation and 2n gradients per lattice, once per process)."""
     return _small_lattice(m.rows, m.cols) and all(k > 0 for k in m.stiffness)
+
+
+@functools.lru_cache(maxsize=64)
+def _dense_lattice(rows: int, cols: int) -> bool:
+    """Where ``linear._hessian_auto`` builds a dense all-pairs Hessian (``_point_at``)."""
+    lat = Lattice(rows, cols)
+    return lat.n <= linear._ALL_PAIRS_MAX_N and 2 * lat.n <= linear._DENSE_MAX_DOF and lat.ly >= lat.diameter
 
 
 @functools.lru_cache(maxsize=64)

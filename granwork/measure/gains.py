@@ -52,6 +52,14 @@ def _drive_sum(case: str, amplitude: float) -> float:
     return port_amplitudes(case, amplitude).sum()
 
 
+@functools.lru_cache(maxsize=64)
+def _drive_sums(amplitude: float) -> np.ndarray:
+    """``_drive_sum`` of every case, ``[4, 1]`` (read-only)."""
+    out = np.array([[_drive_sum(c, amplitude)] for c in CASES])
+    out.setflags(write=False)
+    return out
+
+
 def gains(m: Material, run: Run, omegas=None) -> dict[float, np.ndarray]:
     """Gains ``{omega: [4, k]}`` (CASES order, k tracked particles) read from ``run`` at each of
     ``omegas`` (default: every driven frequency): the run's own gains plus the model's correction
@@ -70,12 +78,18 @@ def gain_parts(m: Material, run: Run, omegas=None) -> tuple[dict[float, np.ndarr
     series = None  # (dt, start, stop, phase, ports) for a time series, made once when one comes
     out, corrected = {}, False
     for w in ws:
+        copies = [first.get((c, w)) for c in CASES]
+        if None in copies:
+            c = CASES[copies.index(None)]
+            raise ValueError(f"the run has no copy driving case {c} at omega {w:g}")
+        traces = [run.traces[r] for r in copies]
+        if all(t.phasors is not None and not extras(run.scene[r])[1] for r, t in zip(copies, traces)):
+            # exact phasors: each gain its modulus over the case's drive (element-wise, as case by case)
+            out[w] = np.abs(np.array([t.phasors[w] for t in traces])) / _drive_sums(model.amplitude)
+            continue
         rows = []
-        for c in CASES:
-            r = first.get((c, w))
-            if r is None:
-                raise ValueError(f"the run has no copy driving case {c} at omega {w:g}")
-            item, trace = run.scene[r], run.traces[r]
+        for c, r, trace in zip(CASES, copies, traces):
+            item = run.scene[r]
             if trace.phasors is not None and not extras(item)[1]:
                 rows.append(np.abs(trace.phasors[w]) / _drive_sum(c, model.amplitude))
                 continue

@@ -4,6 +4,7 @@ Index convention (REFERENCE.md): particle ``i = row*cols + col``, row 0 at the b
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -32,11 +33,13 @@ class Lattice:
     def lx(self) -> float:
         return self.cols * D0
 
-    @property
+    # ly and the diameter are asked many times per evaluation: kept once computed (a frozen
+    # dataclass's cached_property writes the instance's __dict__, not a field)
+    @functools.cached_property
     def ly(self) -> float:
         return (self.rows - 1) * (math.sqrt(3) / 2) * D0 + D0
 
-    @property
+    @functools.cached_property
     def diameter(self) -> float:
         """Inflated diameter D = d0*sqrt(1 + dphi/phi0), the same for every disk."""
         phi0 = self.n * math.pi * D0**2 / 4 / (self.lx * self.ly)

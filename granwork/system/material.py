@@ -13,6 +13,7 @@ material (``fitness``, ``age``, ``gains``, ...) are accepted and ignored.
 """
 from __future__ import annotations
 
+import functools
 import json
 import math
 from dataclasses import dataclass, field
@@ -32,6 +33,12 @@ SCORING_KEYS = {"model", "objectives"}
 METADATA_KEYS = {"fitness", "age", "gains", "origin", "seconds", "name", "comment", "id"}
 
 
+@functools.lru_cache(maxsize=64)
+def _lattice(rows: int, cols: int) -> Lattice:
+    """One (immutable) Lattice per size, shared: its cached properties then serve every material."""
+    return Lattice(rows, cols)
+
+
 @dataclass(frozen=True)
 class Material:
     stiffness: tuple[float, ...]
@@ -49,7 +56,7 @@ class Material:
 
     @property
     def lattice(self) -> Lattice:
-        return Lattice(self.rows, self.cols)
+        return _lattice(self.rows, self.cols)
 
     @property
     def n(self) -> int:
