@@ -15,12 +15,20 @@ import numpy as np
 
 from granwork.linear import packing as linear
 
+CHUNK = 25  # materials per stacked solve: 50 at once ran slower (their 2.3 MB of matrices out of cache)
+
 
 def steady_state_cases_many(hessians, mass: float, damping: float, omegas, ports, amplitude: float,
                             phases) -> np.ndarray:
     """``packing.steady_state_cases`` of b dense Hessians ``[b, 2n, 2n]`` with their ports
     ``[b, 3]`` (source, input1, input2) and input-2 phases ``[b]``, one mass and damping: complex
     ``[b, n_omega, 4, n, 2]``."""
+    return np.concatenate([_cases(hessians[s:s + CHUNK], mass, damping, omegas, ports[s:s + CHUNK], amplitude,
+                                  phases[s:s + CHUNK]) for s in range(0, len(hessians), CHUNK)])
+
+
+def _cases(hessians, mass, damping, omegas, ports, amplitude, phases) -> np.ndarray:
+    """``steady_state_cases_many`` of one chunk."""
     hs = np.asarray(hessians, float)
     b, n2 = hs.shape[:2]
     omegas = np.atleast_1d(np.asarray(omegas, float))
