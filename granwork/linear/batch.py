@@ -156,12 +156,13 @@ def _energies(e, on, ew, bot, top) -> np.ndarray:
     walls = np.stack([ew, ew], axis=1)[np.stack([bot, top], axis=1)]  # per row: bottom, then top
     ends = np.cumsum(on.sum(axis=1)).tolist()
     wends = np.cumsum(bot.sum(axis=1) + top.sum(axis=1)).tolist()
-    out = np.empty(len(ends))
+    total = np.add.reduce  # what ndarray.sum calls, without the method's wrapping
+    out = [0.0] * len(ends)
     s = ws = 0
     for a, (t, wt) in enumerate(zip(ends, wends)):
-        out[a] = float(pairs[s:t].sum() + walls[ws:wt].sum())
+        out[a] = total(pairs[s:t]) + total(walls[ws:wt])
         s, ws = t, wt
-    return out
+    return np.array(out, float)
 
 
 def relax_many(starts, ks, diameter, lx, ly, mixing="published", tol=None, maxiter=60) -> list:

@@ -29,25 +29,26 @@ def steady_state_cases_many(hessians, mass: float, damping: float, omegas, ports
 
 def _cases(hessians, mass, damping, omegas, ports, amplitude, phases) -> np.ndarray:
     """``steady_state_cases_many`` of one chunk."""
-    hs = np.asarray(hessians, float)
-    b, n2 = hs.shape[:2]
+    b, n2 = len(hessians), hessians[0].shape[0]
     omegas = np.atleast_1d(np.asarray(omegas, float))
-    free = np.empty((b, n2 - 6), int)
+    nf = n2 - 6
+    free = np.empty((b, nf), int)
     pdofs = np.empty((b, 3), int)
-    for k, p in enumerate(ports):
-        prt, free[k] = linear._free_dofs(n2, tuple(int(i) for i in p))
+    hff = np.empty((b, nf, nf), complex)  # packing's hff.astype(complex): (h, +0.0)
+    hfp = np.empty((b, nf, 3))
+    for k, (h, p) in enumerate(zip(hessians, ports)):
+        prt, free[k] = linear._free_dofs(n2, tuple(map(int, p)))
         pdofs[k] = 2 * prt
-    nf = free.shape[1]
-    rows = np.arange(b)[:, None, None]
-    hff = hs[rows, free[:, :, None], free[:, None, :]]  # [b, nf, nf]
-    hfp = hs[rows, free[:, :, None], pdofs[:, None, :]]  # [b, nf, 3]: only x of a port moves
+        hf = np.asarray(h, float).take(free[k], axis=0)  # packing's blocks, taken the same way
+        hff[k] = hf.take(free[k], axis=1)
+        hfp[k] = hf.take(pdofs[k], axis=1)  # only x of a port moves
     up = np.array([linear._case_amplitudes(amplitude, float(ph)) for ph in phases])  # [b, 3, 4]
     rhs = -(hfp @ up)  # matrix by matrix, as packing's [nf, 3] @ [3, 4]
     m, bd = np.full(nf, float(mass)), np.full(nf, float(damping))
-    out = np.zeros((b, len(omegas), 2 * (n2 // 2), 4), complex)  # [b, w, DOF, case]
+    out = np.zeros((b, len(omegas), n2, 4), complex)  # [b, w, DOF, case]
     at = np.arange(b)[:, None]
     for w, omega in enumerate(omegas):
-        a = hff.astype(complex)
+        a = hff if w == len(omegas) - 1 else hff.copy()  # the last frequency takes the blocks themselves
         a.reshape(b, -1)[:, :: nf + 1] += -omega * omega * m + 1j * omega * bd
         ow = out[:, w]
         ow[at, free] = np.linalg.solve(a, rhs)  # [b, nf, 4]: one gesv per matrix

@@ -257,7 +257,9 @@ class LinearEngine:
 def _predicted_start(m: Material) -> bool:
     """Relax from ``granwork.linear.start.predicted``: where the small-packing kernel runs (its
     table costs one relaxation and 2n gradients per lattice, once per process)."""
-    return _small_lattice(m.rows, m.cols) and all(k > 0 for k in m.stiffness)
+    # every k > 0, as np.all(m.k > 0): a nan anywhere makes the sum nan (min alone may skip it)
+    k = m.stiffness
+    return _small_lattice(m.rows, m.cols) and min(k, default=1.0) > 0 and sum(k) == sum(k)
 
 
 @functools.lru_cache(maxsize=64)

@@ -48,11 +48,15 @@ class Drive(tuple):
 
 def extras(item) -> tuple[tuple[float, ...], dict]:
     """(extra omegas, noise) of a scene item (empty for a plain ``(case, omega)``)."""
+    if type(item) is tuple:  # a plain item: no attribute lookups (they fail, slowly, a dozen times per evaluation)
+        return (), {}
     return getattr(item, "extra_omegas", ()), getattr(item, "noise", None) or {}
 
 
 def drive_omegas(item) -> tuple[float, ...]:
     """Every angular frequency in the drive of a scene item."""
+    if type(item) is tuple:
+        return (float(item[1]),)
     return (float(item[1]),) + extras(item)[0]
 
 
