@@ -81,7 +81,7 @@ def test_pairs_out_of_reach_cannot_touch():
 
 
 @pytest.mark.parametrize("mixing", L.MIXINGS)
-def test_batched_relaxations_equal_single_ones_bit_for_bit(mixing, monkeypatch):
+def test_batched_relaxations_equal_single_ones_bit_for_bit(mixing):
     lat = LAT
     model = Model()
     mats = _materials(24, 3)
@@ -89,8 +89,7 @@ def test_batched_relaxations_equal_single_ones_bit_for_bit(mixing, monkeypatch):
     starts = np.array([start.predicted(lat, m.k) for m in mats])
     ks = np.array([m.k for m in mats])
     together = batch.relax_many(starts, ks, lat.diameter, lat.lx, lat.ly, mixing, tol)
-    # batch composition must not matter either: the odd ones again, alone, in stacks of 5
-    monkeypatch.setattr(batch, "STACK", 5)
+    # batch composition must not matter either: the odd ones again, alone
     odd = batch.relax_many(starts[1::2], ks[1::2], lat.diameter, lat.lx, lat.ly, mixing, tol)
     for a, m in enumerate(mats):
         alone, point = L.relax_state(starts[a], m.k, lat.diameter, lat.lx, lat.ly, mixing, method="newton", tol=tol)

@@ -18,10 +18,6 @@ import numpy as np
 
 from granwork.linear import dense, packing as linear
 
-# materials per stack: a generation of 50 in one ran slower than in two of 25 (on 5 x 6, 2 cores:
-# the stack's arrays, a 60 x 60 Hessian per material and its lift, then stay in cache)
-STACK = 25
-
 
 class _Stack:
     """The dense kernel's energy, gradient and Hessian for ``b`` materials of one lattice."""
@@ -171,9 +167,6 @@ def relax_many(starts, ks, diameter, lx, ly, mixing="published", tol=None, maxit
     ``(None, None)`` where Newton fails (the caller then takes ``packing.relax``'s fallbacks)."""
     starts = np.asarray(starts, float)
     b, n = starts.shape[:2]
-    if b > STACK:  # the same numbers whatever the stack (see the module's docstring)
-        return [r for s in range(0, b, STACK)
-                for r in relax_many(starts[s:s + STACK], ks[s:s + STACK], diameter, lx, ly, mixing, tol, maxiter)]
     if tol is None:
         tol = 1e-11 * max(1.0, n / 30)
     stack = _Stack(ks, diameter, lx, ly, mixing)

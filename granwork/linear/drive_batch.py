@@ -15,7 +15,9 @@ import numpy as np
 
 from granwork.linear import packing as linear
 
-CHUNK = 25  # materials per stacked solve: 50 at once ran slower (their 2.3 MB of matrices out of cache)
+# materials per stacked solve: a generation of 50 at once ran slower than two of 25 inside an
+# evolution's loop (bench speed's chain, 2 cores: 104-131 against 123-143 us per material)
+CHUNK = 25
 
 
 def steady_state_cases_many(hessians, mass: float, damping: float, omegas, ports, amplitude: float,
