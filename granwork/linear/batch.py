@@ -172,6 +172,9 @@ def relax_many(starts, ks, diameter, lx, ly, mixing="published", tol=None, maxit
     stack = _Stack(ks, diameter, lx, ly, mixing)
     q = starts.reshape(b, 2 * n).copy()
     e, g, h, point = stack.at(np.arange(b), q)
+    # sum |g| of each current point: the row sums of a stack are each row's own sum (pairwise,
+    # along the contiguous axis), taken once per evaluation instead of once per test
+    gs = np.abs(g).sum(axis=1).tolist()
     q, e, g = list(q), list(e), list(g)
     here = [(point, a) for a in range(b)]  # where each material's current point was evaluated
     converged = [False] * b
@@ -200,10 +203,11 @@ def relax_many(starts, ks, diameter, lx, ly, mixing="published", tol=None, maxit
         while trial:
             rows = np.array([a for a, _ in trial])
             e2, g2, h2, point = stack.at(rows, np.array([x for _, x in trial]))
+            gs2 = np.abs(g2).sum(axis=1).tolist()
             again, again_kind = [], []
-            for row, ((a, x), kd, ea, ga, ha) in enumerate(zip(trial, kind, e2, g2, h2)):
+            for row, ((a, x), kd, ea, ga, ha, gsa) in enumerate(zip(trial, kind, e2, g2, h2, gs2)):
                 if kd == "last":  # packing._last_step
-                    if np.abs(ga).sum() <= np.abs(g[a]).sum():
+                    if gsa <= gs[a]:
                         out[a] = (x.reshape(n, 2), point(row, x))
                     else:
                         out[a] = (q[a].reshape(n, 2), here[a][0](here[a][1], q[a]))
@@ -211,10 +215,10 @@ def relax_many(starts, ks, diameter, lx, ly, mixing="published", tol=None, maxit
                 # packing._line_search
                 s, al = steps[a], alpha[a]
                 if ea <= e[a] + 1e-4 * al * (g[a] @ s) or (
-                        abs(ea - e[a]) <= 1e-10 * abs(e[a]) and np.abs(ga).sum() < np.abs(g[a]).sum()):
-                    q[a], e[a], g[a], h[a] = x, float(ea), ga, ha
+                        abs(ea - e[a]) <= 1e-10 * abs(e[a]) and gsa < gs[a]):
+                    q[a], e[a], g[a], h[a], gs[a] = x, float(ea), ga, ha, gsa
                     here[a] = (point, row)
-                    converged[a] = np.abs(ga).sum() < tol
+                    converged[a] = gsa < tol
                     active.append(a)
                     continue
                 al *= 0.5
