@@ -141,15 +141,17 @@ class LinearEngine:
                 [(m.source_index, m.input1, m.input2) for _, m, _ in group], model.amplitude,
                 [dkey[4] for dkey, _, _ in group])
             first = drive_batch.opening_amplitude_many(u, model.amplitude, group[0][1].lattice.diameter, points)
+            ratio = (model.amplitude / first.min(axis=-1)).tolist()  # [b, n_omega], as drive() divides
             for k, (dkey, _, point) in enumerate(group):
-                self._driven[dkey] = (point, u[k], first[k])
+                self._driven[dkey] = (point, u[k], dict(zip(ws, ratio[k])))
 
     def _keep_point(self, key: tuple, point) -> None:
         self._point = (key, point)
         self._points[key] = point
         self._points.move_to_end(key)
         n = len(point.q) // 2
-        while len(self._points) > max(1, min(POINT_CACHE, POINT_CACHE_BYTES // (56 * n * n))):
+        limit = max(1, min(POINT_CACHE, POINT_CACHE_BYTES // (56 * n * n)))
+        while len(self._points) > limit:
             self._points.popitem(last=False)
 
     def _store(self, key: tuple, pos: np.ndarray) -> None:
@@ -204,7 +206,7 @@ class LinearEngine:
         a = model.amplitude
         done = self._driven.get(self._drive_key(m, model, omegas)) if self._driven and point is not None else None
         if done is not None and done[0] is point:  # solved by prefetch at this very point
-            H, u, first = point.hessian(), done[1], done[2]
+            H, u, opening = point.hessian(), done[1], dict(done[2])
         else:
             if point is not None:  # the same Hessian and contacts, bit for bit, without recomputing
                 H, terms = point.hessian(), point.opening_terms(lat.diameter)
@@ -217,14 +219,17 @@ class LinearEngine:
             # the drive amplitude over the one at which a contact first opens: the linear model's
             # validity, read off the responses already solved (the error estimate of a linear run)
             first = linear.opening_amplitude_of(u, a, terms)  # [n_omega, 4], every case at once
-        opening = {w: float(a / first[j].min()) for j, w in enumerate(omegas)}
+            opening = {w: float(a / first[j].min()) for j, w in enumerate(omegas)}
         at = {w: j for j, w in enumerate(omegas)}
         ut = u[:, :, tracked, 0]  # [n_omega, 4, k]: each trace's phasors are (disjoint) views of it
         transfer = None
         traces = []
         for item in scene:
             c = CASES.index(item[0])
-            phasors = {w: ut[at[w], c] for w in drive_omegas(item)}
+            if type(item) is tuple:  # a plain (case, omega): one frequency
+                phasors = {float(item[1]): ut[at[float(item[1])], c]}
+            else:
+                phasors = {w: ut[at[w], c] for w in drive_omegas(item)}
             noise = extras(item)[1]
             if not noise:
                 traces.append(Trace(phasors=phasors))
