@@ -61,6 +61,19 @@ class _Stack:
         self.i, self.j, self.gi, self.gj, self.flat = dense.select(sel, *self._layout)
         self.half_k, self.neg_k, self.c2 = (v[:, sel] for v in self._per_pair)
         self._kept_key = None
+        self._bins = None  # (rows, their bincount bins) for this pair selection
+
+    def _bins_of(self, b: int):
+        """(force bins of the i and j terms ``[b * 2P]``, Hessian bins ``[b * (16P + n)]``) of b
+        stacked rows: each row's bins offset by its place in the stack. Kept for the most rows
+        asked so far; fewer rows take the leading part (rows 0..b-1 have the same offsets)."""
+        if self._bins is None or self._bins[0] < b:
+            n2 = 2 * self.n
+            off = (n2 * np.arange(b))[:, None]
+            self._bins = (b, (self.gi.reshape(1, -1) + off).ravel(), (self.gj.reshape(1, -1) + off).ravel(),
+                          (self.flat.reshape(1, -1) + (n2 * n2 * np.arange(b))[:, None]).ravel())
+        _, bi, bj, bh = self._bins
+        return bi[:b * self.gi.size], bj[:b * self.gj.size], bh[:b * self.flat.size]
 
     def at(self, rows: np.ndarray, q: np.ndarray, lift: bool = True, keep: np.ndarray | None = None,
            hessian: bool = True):
@@ -99,9 +112,8 @@ class _Stack:
         d2w = self.c2w[rows] * wall
         rb = r[:, None, :]
         g = (de[:, None, :] * dxy / rb).reshape(b, -1)
-        off = (n2 * np.arange(b))[:, None]
-        f = (np.bincount((self.gi.reshape(1, -1) + off).ravel(), g.ravel(), b * n2)
-             - np.bincount((self.gj.reshape(1, -1) + off).ravel(), g.ravel(), b * n2)).reshape(b, n2)
+        bin_i, bin_j, bin_h = self._bins_of(b)
+        f = (np.bincount(bin_i, g.ravel(), b * n2) - np.bincount(bin_j, g.ravel(), b * n2)).reshape(b, n2)
         f[:, 1::2] -= np.where(bot, dew, -dew)
         energy = None if not lift else _energies(e, on, ew, bot, top)
         if not hessian:  # forces only (harmonic balance's residual where no step follows)
@@ -125,8 +137,7 @@ class _Stack:
             bins = (flat.reshape(1, -1) + ((kk * kk + 1) * np.arange(b))[:, None]).ravel()
             hess = np.bincount(bins, vals.ravel(), b * (kk * kk + 1)).reshape(b, kk * kk + 1)[:, :-1]
             return energy, -f, hess.reshape(b, kk, kk), None
-        bins = (self.flat.reshape(1, -1) + (n2 * n2 * np.arange(b))[:, None]).ravel()
-        hess = np.bincount(bins, vals.ravel(), b * n2 * n2).reshape(b, n2, n2)
+        hess = np.bincount(bin_h, vals.ravel(), b * n2 * n2).reshape(b, n2, n2)
         if not lift:
             return energy, -f, hess, None
         scale, lifted = linear._lift(hess, n)
