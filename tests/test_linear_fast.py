@@ -243,7 +243,8 @@ def test_prefetch_with_omegas_drives_each_material_bit_for_bit_as_alone(monkeypa
     ports = [(m.source_index, m.input1, m.input2) for m in mats[1:6]]
     phases = [0.0, 0.3, 1.0, 2.5, 0.0]
     u = drive_batch.steady_state_cases_many(hs, 1.0, 1.0, [10.0, 20.0], ports, 1e-3, phases)
-    first = drive_batch.opening_amplitude_many(u, 1e-3, LAT.diameter, points)
+    first, ok = drive_batch.opening_amplitude_many(u, 1e-3, LAT.diameter, points)
+    assert ok.all()
     for k, (p, m) in enumerate(zip(points, mats[1:6])):
         alone = real(hs[k], 1.0, 1.0, [10.0, 20.0], *ports[k], 1e-3, phases[k])
         assert _same(u[k], alone)

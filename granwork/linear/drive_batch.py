@@ -39,7 +39,7 @@ def _cases(hessians, mass, damping, omegas, ports, amplitude, phases) -> np.ndar
     hff = np.empty((b, nf, nf), complex)  # packing's hff.astype(complex): (h, +0.0)
     hfp = np.empty((b, nf, 3))
     for k, (h, p) in enumerate(zip(hessians, ports)):
-        prt, free[k] = linear._free_dofs(n2, tuple(map(int, p)))
+        prt, free[k] = linear._free_dofs(n2, p if type(p) is tuple else tuple(map(int, p)))
         pdofs[k] = 2 * prt
         hf = np.asarray(h, float).take(free[k], axis=0)  # packing's blocks, taken the same way
         hff[k] = hf.take(free[k], axis=1)
@@ -58,11 +58,12 @@ def _cases(hessians, mass, damping, omegas, ports, amplitude, phases) -> np.ndar
     return np.ascontiguousarray(out.transpose(0, 1, 3, 2)).reshape(b, len(omegas), 4, n2 // 2, 2)
 
 
-def opening_amplitude_many(u: np.ndarray, amplitude: float, diameter: float, points) -> np.ndarray:
+def opening_amplitude_many(u: np.ndarray, amplitude: float, diameter: float, points):
     """``packing.opening_amplitude_of(u[k], amplitude, points[k].opening_terms(diameter))`` for
     every k: u ``[b, ..., n, 2]``, points b ``granwork.linear.dense.Point`` of the packings;
-    returns ``[b, ...]``. Every pair a point evaluated and every disk is taken, those not in
-    contact (and the padding to the longest pair list) left out of the minimum as inf: the
+    returns (``[b, ...]``, ok ``[b]``: the packing has a contact, without which packing's minimum
+    has nothing to take and raises). Every pair a point evaluated and every disk is taken, those
+    not in contact (and the padding to the longest pair list) left out of the minimum as inf: the
     contacts' ratios are the same numbers, and a minimum does not depend on what else is there."""
     b = len(points)
     lead = u.shape[1:-2]
@@ -91,4 +92,4 @@ def opening_amplitude_many(u: np.ndarray, amplitude: float, diameter: float, poi
     with np.errstate(divide="ignore", invalid="ignore"):
         pairs = np.where(on[:, None, :], (diameter - r)[:, None, :] / dr, np.inf)
         walls = np.where(wall[:, None, :], (diameter / 2 - dw)[:, None, :] / np.abs(uf[..., 1::2]), np.inf)
-    return np.minimum(pairs.min(axis=-1), walls.min(axis=-1)).reshape((b,) + lead)
+    return np.minimum(pairs.min(axis=-1), walls.min(axis=-1)).reshape((b,) + lead), on.any(axis=1) | wall.any(axis=1)

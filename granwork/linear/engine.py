@@ -134,16 +134,15 @@ class LinearEngine:
             if len(group) < 2:
                 continue  # drive() alone does the same, without the stacking
             points = [point for _, _, point in group]
-            if not all(p.on.any() and (p.bot | p.top).any() for p in points):
-                continue  # a packing without pair or wall contacts: drive() as before
             u = drive_batch.steady_state_cases_many(
                 [p.hessian() for p in points], model.mass, model.damping, ws,
                 [(m.source_index, m.input1, m.input2) for _, m, _ in group], model.amplitude,
                 [dkey[4] for dkey, _, _ in group])
-            first = drive_batch.opening_amplitude_many(u, model.amplitude, group[0][1].lattice.diameter, points)
+            first, ok = drive_batch.opening_amplitude_many(u, model.amplitude, group[0][1].lattice.diameter, points)
             ratio = (model.amplitude / first.min(axis=-1)).tolist()  # [b, n_omega], as drive() divides
             for k, (dkey, _, point) in enumerate(group):
-                self._driven[dkey] = (point, u[k], dict(zip(ws, ratio[k])))
+                if ok[k]:  # else drive() alone, as before (it raises where packing's minimum does)
+                    self._driven[dkey] = (point, u[k], dict(zip(ws, ratio[k])))
 
     def _keep_point(self, key: tuple, point) -> None:
         self._point = (key, point)
