@@ -246,6 +246,9 @@ def test_prefetch_with_omegas_drives_each_material_bit_for_bit_as_alone(monkeypa
     first, ok = drive_batch.opening_amplitude_many(u, 1e-3, LAT.diameter, points)
     assert ok.all()
     for k, (p, m) in enumerate(zip(points, mats[1:6])):
+        # the single drive's opening terms, read off the point, are packing's from its contacts
+        assert all(_same(x, y) for x, y in zip(p.opening_terms(LAT.diameter),
+                                                 L.opening_terms(LAT.diameter, *p.contacts())))
         alone = real(hs[k], 1.0, 1.0, [10.0, 20.0], *ports[k], 1e-3, phases[k])
         assert _same(u[k], alone)
         assert _same(first[k], L.opening_amplitude(p.q.reshape(-1, 2), LAT.diameter, LAT.lx, LAT.ly, alone, 1e-3))

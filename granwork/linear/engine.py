@@ -11,7 +11,8 @@ of the steady state plus the causal linear response to the noise.
 Cost (5 x 6): the relaxation starts from a genome-determined prediction (granwork.linear.start)
 and runs on the small-packing kernel (granwork.linear.dense); the drive reuses the relaxation's
 Hessian and contacts. A caller holding many materials (a generation) can ``prefetch`` them: one
-batched relaxation (granwork.linear.batch), bit for bit the single ones.
+batched relaxation (granwork.linear.batch) and, given the frequencies, their drives solved together
+(granwork.linear.drive_batch), bit for bit the single ones.
 """
 from __future__ import annotations
 
