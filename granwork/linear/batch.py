@@ -36,6 +36,7 @@ class _Stack:
         self._per_pair = (0.5 * kij, -kij, kij / (diameter * diameter))
         self.half_kw, self.neg_kw, self.c2w = 0.5 * ks, -ks, ks / (self.radius * self.radius)
         self._ref = np.full((self.b, 2 * self.n), np.inf)  # per material, as dense.Packing
+        self._bins = None  # set with the pair selection (_reach)
 
     def _kept(self, keep: np.ndarray) -> np.ndarray:
         """``self.flat`` mapped to the flat index in ``[k, k]`` of the kept DOFs, k*k elsewhere."""

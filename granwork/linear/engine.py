@@ -47,7 +47,7 @@ def prefetch_pairs(engine, pairs) -> None:
         ws = tuple(omegas[0]) if omegas and omegas[0] else None
         groups.setdefault((model, ws), []).append(m)
     for (model, ws), mats in groups.items():
-        engine.prefetch(mats, model, ws)
+        engine.prefetch(mats, model) if ws is None else engine.prefetch(mats, model, ws)
 
 
 class LinearEngine:
