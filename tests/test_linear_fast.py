@@ -206,3 +206,61 @@ def test_stack_hessian_of_kept_dofs_is_the_full_hessians_rows_and_columns():
     # hessian=False: the same gradients, no Hessian (the residual where no Newton step follows)
     _, g3, h3, _ = st.at(np.arange(64), q, lift=False, keep=keep, hessian=False)
     assert h3 is None and np.array_equal(g, g3)
+
+
+def test_prefetch_with_omegas_drives_each_material_bit_for_bit_as_alone(monkeypatch):
+    """prefetch(..., omegas) solves the batch's four cases together (granwork.linear.drive_batch):
+    every evaluation is bit for bit a plain engine's, gains, error estimate and opening ratios;
+    a child of a kept parent (port mutation), a material with its own phase, a lattice the batch
+    does not take and a material then driven at other frequencies included."""
+    model = Model()
+    mats = _materials(10, 8)
+    parent = mats[0]
+    free = [i for i in range(LAT.n) if i not in (LAT.default_source, LAT.default_output, parent.input1, parent.input2)]
+    child = from_dict(parent.to_dict() | {"input1": free[0], "input2": free[-1]})
+    phased = from_dict(mats[1].to_dict() | {"phase": 0.7})
+    big = _materials(1, 9, Lattice(10, 10))[0]
+    engine = LinearEngine()
+    evaluate(parent, model, [10.0, 20.0], engine)  # kept: the child's relaxation is a cache hit
+    batch_mats = mats[1:] + [child, phased, big]
+    engine.prefetch(batch_mats, model, [20.0, 10.0])
+    singles = []
+    real = L.steady_state_cases
+    monkeypatch.setattr(L, "steady_state_cases", lambda *a, **k: singles.append(1) or real(*a, **k))
+    for m, ws in [(m, [10.0, 20.0]) for m in batch_mats] + [(mats[2], [30.0])]:  # mats[2] again, elsewhere
+        before = len(singles)
+        a = evaluate(m, model, ws, engine)
+        alone = len(singles) > before
+        b = evaluate(m, model, ws, LinearEngine())
+        assert a.ok and b.ok
+        assert alone == (m is big or ws == [30.0])  # solved by the prefetch, but for those two
+        assert _same(a.relaxed, b.relaxed)
+        assert all(_same(a.gains[w], b.gains[w]) for w in ws) and a.error_estimate == b.error_estimate
+    # the drives themselves: every phasor and opening amplitude of the batch as packing's
+    from granwork.linear import drive_batch
+    points = [engine._points.get(engine._key(m, model)) for m in mats[1:6]]
+    hs = [p.hessian() for p in points]
+    ports = [(m.source_index, m.input1, m.input2) for m in mats[1:6]]
+    phases = [0.0, 0.3, 1.0, 2.5, 0.0]
+    u = drive_batch.steady_state_cases_many(hs, 1.0, 1.0, [10.0, 20.0], ports, 1e-3, phases)
+    first, ok = drive_batch.opening_amplitude_many(u, 1e-3, LAT.diameter, points)
+    assert ok.all()
+    for k, (p, m) in enumerate(zip(points, mats[1:6])):
+        # the single drive's opening terms, read off the point, are packing's from its contacts
+        assert all(_same(x, y) for x, y in zip(p.opening_terms(LAT.diameter),
+                                                 L.opening_terms(LAT.diameter, *p.contacts())))
+        alone = real(hs[k], 1.0, 1.0, [10.0, 20.0], *ports[k], 1e-3, phases[k])
+        assert _same(u[k], alone)
+        assert _same(first[k], L.opening_amplitude(p.q.reshape(-1, 2), LAT.diameter, LAT.lx, LAT.ly, alone, 1e-3))
+
+
+def test_batch_energies_are_the_plain_sums():
+    # batch._energies sums runs of one compress: the numbers of the per-row expression it
+    # replaces (dense.Packing.at's), bit for bit, for runs of every length a 5 x 6 packing has
+    rng = np.random.default_rng(10)
+    n = LAT.n
+    b, p = 40, 140
+    e, on = rng.uniform(0, 1, (b, p)), rng.uniform(size=(b, p)) < rng.uniform(0, 1, (b, 1))
+    ew, bot, top = rng.uniform(0, 1, (b, n)), rng.uniform(size=(b, n)) < 0.3, rng.uniform(size=(b, n)) < 0.3
+    want = [float(e[a][on[a]].sum() + np.concatenate([ew[a][bot[a]], ew[a][top[a]]]).sum()) for a in range(b)]
+    assert _same(batch._energies(e, on, ew, bot, top), np.array(want))

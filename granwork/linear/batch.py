@@ -36,6 +36,7 @@ class _Stack:
         self._per_pair = (0.5 * kij, -kij, kij / (diameter * diameter))
         self.half_kw, self.neg_kw, self.c2w = 0.5 * ks, -ks, ks / (self.radius * self.radius)
         self._ref = np.full((self.b, 2 * self.n), np.inf)  # per material, as dense.Packing
+        self._bins = None  # set with the pair selection (_reach)
 
     def _kept(self, keep: np.ndarray) -> np.ndarray:
         """``self.flat`` mapped to the flat index in ``[k, k]`` of the kept DOFs, k*k elsewhere."""
@@ -61,6 +62,19 @@ class _Stack:
         self.i, self.j, self.gi, self.gj, self.flat = dense.select(sel, *self._layout)
         self.half_k, self.neg_k, self.c2 = (v[:, sel] for v in self._per_pair)
         self._kept_key = None
+        self._bins = None  # (rows, their bincount bins) for this pair selection
+
+    def _bins_of(self, b: int):
+        """(force bins of the i and j terms ``[b * 2P]``, Hessian bins ``[b * (16P + n)]``) of b
+        stacked rows: each row's bins offset by its place in the stack. Kept for the most rows
+        asked so far; fewer rows take the leading part (rows 0..b-1 have the same offsets)."""
+        if self._bins is None or self._bins[0] < b:
+            n2 = 2 * self.n
+            off = (n2 * np.arange(b))[:, None]
+            self._bins = (b, (self.gi.reshape(1, -1) + off).ravel(), (self.gj.reshape(1, -1) + off).ravel(),
+                          (self.flat.reshape(1, -1) + (n2 * n2 * np.arange(b))[:, None]).ravel())
+        _, bi, bj, bh = self._bins
+        return bi[:b * self.gi.size], bj[:b * self.gj.size], bh[:b * self.flat.size]
 
     def at(self, rows: np.ndarray, q: np.ndarray, lift: bool = True, keep: np.ndarray | None = None,
            hessian: bool = True):
@@ -99,12 +113,10 @@ class _Stack:
         d2w = self.c2w[rows] * wall
         rb = r[:, None, :]
         g = (de[:, None, :] * dxy / rb).reshape(b, -1)
-        off = (n2 * np.arange(b))[:, None]
-        f = (np.bincount((self.gi.reshape(1, -1) + off).ravel(), g.ravel(), b * n2)
-             - np.bincount((self.gj.reshape(1, -1) + off).ravel(), g.ravel(), b * n2)).reshape(b, n2)
+        bin_i, bin_j, bin_h = self._bins_of(b)
+        f = (np.bincount(bin_i, g.ravel(), b * n2) - np.bincount(bin_j, g.ravel(), b * n2)).reshape(b, n2)
         f[:, 1::2] -= np.where(bot, dew, -dew)
-        energy = None if not lift else np.array(
-            [float(e[a][on[a]].sum() + np.concatenate([ew[a][bot[a]], ew[a][top[a]]]).sum()) for a in range(b)])
+        energy = None if not lift else _energies(e, on, ew, bot, top)
         if not hessian:  # forces only (harmonic balance's residual where no step follows)
             return energy, -f, None, None
         # the Hessian, as dense.Packing.hessian
@@ -126,8 +138,7 @@ class _Stack:
             bins = (flat.reshape(1, -1) + ((kk * kk + 1) * np.arange(b))[:, None]).ravel()
             hess = np.bincount(bins, vals.ravel(), b * (kk * kk + 1)).reshape(b, kk * kk + 1)[:, :-1]
             return energy, -f, hess.reshape(b, kk, kk), None
-        bins = (self.flat.reshape(1, -1) + (n2 * n2 * np.arange(b))[:, None]).ravel()
-        hess = np.bincount(bins, vals.ravel(), b * n2 * n2).reshape(b, n2, n2)
+        hess = np.bincount(bin_h, vals.ravel(), b * n2 * n2).reshape(b, n2, n2)
         if not lift:
             return energy, -f, hess, None
         scale, lifted = linear._lift(hess, n)
@@ -144,6 +155,24 @@ class _Stack:
         return energy, -f, list(zip(scale, lifted)), point
 
 
+def _energies(e, on, ew, bot, top) -> np.ndarray:
+    """Per row a, ``float(e[a][on[a]].sum() + np.concatenate([ew[a][bot[a]], ew[a][top[a]]]).sum())``
+    as dense.Packing.at sums it: the same runs of contacts (pairs in order; bottom wall, then top)
+    summed as contiguous arrays, cut out of one compress of every row (numpy's pairwise sum of a
+    run does not depend on where the run starts in memory)."""
+    pairs = e[on]  # row-major: row 0's contacts, then row 1's, ...
+    walls = np.stack([ew, ew], axis=1)[np.stack([bot, top], axis=1)]  # per row: bottom, then top
+    ends = np.cumsum(on.sum(axis=1)).tolist()
+    wends = np.cumsum(bot.sum(axis=1) + top.sum(axis=1)).tolist()
+    total = np.add.reduce  # what ndarray.sum calls, without the method's wrapping
+    out = [0.0] * len(ends)
+    s = ws = 0
+    for a, (t, wt) in enumerate(zip(ends, wends)):
+        out[a] = total(pairs[s:t]) + total(walls[ws:wt])
+        s, ws = t, wt
+    return np.array(out, float)
+
+
 def relax_many(starts, ks, diameter, lx, ly, mixing="published", tol=None, maxiter=60) -> list:
     """Damped Newton (``packing._newton``) from each start ``[b, n, 2]`` for stiffnesses ``ks``
     ``[b, n]``, harmonic contacts: a list of b ``(relaxed positions [n, 2], dense.Point there)``,
@@ -155,6 +184,9 @@ def relax_many(starts, ks, diameter, lx, ly, mixing="published", tol=None, maxit
     stack = _Stack(ks, diameter, lx, ly, mixing)
     q = starts.reshape(b, 2 * n).copy()
     e, g, h, point = stack.at(np.arange(b), q)
+    # sum |g| of each current point: the row sums of a stack are each row's own sum (pairwise,
+    # along the contiguous axis), taken once per evaluation instead of once per test
+    gs = np.abs(g).sum(axis=1).tolist()
     q, e, g = list(q), list(e), list(g)
     here = [(point, a) for a in range(b)]  # where each material's current point was evaluated
     converged = [False] * b
@@ -183,10 +215,11 @@ def relax_many(starts, ks, diameter, lx, ly, mixing="published", tol=None, maxit
         while trial:
             rows = np.array([a for a, _ in trial])
             e2, g2, h2, point = stack.at(rows, np.array([x for _, x in trial]))
+            gs2 = np.abs(g2).sum(axis=1).tolist()
             again, again_kind = [], []
-            for row, ((a, x), kd, ea, ga, ha) in enumerate(zip(trial, kind, e2, g2, h2)):
+            for row, ((a, x), kd, ea, ga, ha, gsa) in enumerate(zip(trial, kind, e2, g2, h2, gs2)):
                 if kd == "last":  # packing._last_step
-                    if np.abs(ga).sum() <= np.abs(g[a]).sum():
+                    if gsa <= gs[a]:
                         out[a] = (x.reshape(n, 2), point(row, x))
                     else:
                         out[a] = (q[a].reshape(n, 2), here[a][0](here[a][1], q[a]))
@@ -194,10 +227,10 @@ def relax_many(starts, ks, diameter, lx, ly, mixing="published", tol=None, maxit
                 # packing._line_search
                 s, al = steps[a], alpha[a]
                 if ea <= e[a] + 1e-4 * al * (g[a] @ s) or (
-                        abs(ea - e[a]) <= 1e-10 * abs(e[a]) and np.abs(ga).sum() < np.abs(g[a]).sum()):
-                    q[a], e[a], g[a], h[a] = x, float(ea), ga, ha
+                        abs(ea - e[a]) <= 1e-10 * abs(e[a]) and gsa < gs[a]):
+                    q[a], e[a], g[a], h[a], gs[a] = x, float(ea), ga, ha, gsa
                     here[a] = (point, row)
-                    converged[a] = np.abs(ga).sum() < tol
+                    converged[a] = gsa < tol
                     active.append(a)
                     continue
                 al *= 0.5

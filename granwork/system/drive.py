@@ -48,17 +48,24 @@ class Drive(tuple):
 
 def extras(item) -> tuple[tuple[float, ...], dict]:
     """(extra omegas, noise) of a scene item (empty for a plain ``(case, omega)``)."""
+    if type(item) is tuple:  # a plain item: no attribute lookups (they fail, slowly, a dozen times per evaluation)
+        return (), {}
     return getattr(item, "extra_omegas", ()), getattr(item, "noise", None) or {}
 
 
 def drive_omegas(item) -> tuple[float, ...]:
     """Every angular frequency in the drive of a scene item."""
+    if type(item) is tuple:
+        return (float(item[1]),)
     return (float(item[1]),) + extras(item)[0]
 
 
 def scene_omegas(scene: Scene) -> list[float]:
     """The sorted distinct frequencies driven anywhere in ``scene``."""
-    return sorted({w for item in scene for w in drive_omegas(item)})
+    out: set = set()
+    for item in scene:  # a plain (case, omega) tuple has no extras: its omega alone, without the lookups
+        out.update((float(item[1]),) if type(item) is tuple else drive_omegas(item))
+    return sorted(out)
 
 
 def port_phases(phase: float) -> np.ndarray:
