@@ -434,7 +434,8 @@ def test_unstable_orbit_is_not_an_md_start(flip, monkeypatch):
     exact = model.damping_scheme in discrete.SCHEMES
     orbs = orbit.items_orbits(m, model, pos, scene, orbit.START_HARMONICS, exact, stability=True)  # kept
     assert orbs[r].converged and orbit.unstable(orbs[r]) and orbs[r].period == 1
-    assert abs(orbs[r].multiplier - data["multiplier"]) < 1e-3
+    assert abs(orbit.multiplier(orbs[r], model) - data["multiplier"]) < 1e-3  # on its own 64 samples
+    assert 1.06 < orbs[r].multiplier < 1.075  # confirmed at 256 samples: 1.0695 (512: 1.067)
     assert on[r] == "linear (orbit unstable)"
     assert np.array_equal(states[r], discrete.initial_states(m, model, pos, scene)[r])
     for i, o in enumerate(orbs):
@@ -524,3 +525,19 @@ def test_stability_of_an_orbit_kept_without_its_tangent(best_seed1):
     assert b.converged and b.multiplier is not None and 0 < b.multiplier < 1.0
     assert np.max(np.abs(b.coefficients - a.coefficients)) < 1e-8 * np.max(np.abs(a.coefficients))
     orbit._CACHE.clear()
+
+
+def test_an_unstable_verdict_is_confirmed_on_a_finer_tangent(fresh_orbits):
+    # at amplitude 1e-2 many contacts switch within a period: this orbit's own 64 tangent samples
+    # gave a multiplier of 1.23, a tangent at 128-1024 samples 0.89-0.90 (stable); the start
+    # refused it before the confirmation (the stress test's error 8.5e-3 -> 9.3e-2)
+    from granwork.bench.speed import random_materials
+    m = random_materials(1, np.random.default_rng(5))[0]
+    model = model_for("accurate", amplitude=1e-2)
+    pos = _relaxed(m, model)
+    scene = (("10", 10.0),)
+    o = orbit.items_orbits(m, model, pos, scene, orbit.START_HARMONICS, True)[0]
+    assert o.converged and orbit.multiplier(o, model) > 1.1
+    states, on = orbit.initial_states(m, model, pos, scene, "always")
+    checked = orbit.items_orbits(m, model, pos, scene, orbit.START_HARMONICS, True, stability=True)[0]
+    assert on == ["orbit"] and 0.85 < checked.multiplier < 0.95

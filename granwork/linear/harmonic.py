@@ -284,6 +284,16 @@ def _jump(sys_, amps, omega, c, tol, maxiter, failed, its):
 DOUBLING_SCALES = (0.1, 0.03, 0.3)
 
 
+def tangent_samples(pos, k, diameter, lx, ly, ports, port_phases, o: Orbit, samples: int,
+                    mixing="published", contact="harmonic") -> np.ndarray:
+    """The free-free tangent stiffness ``[samples, nf, nf]`` along orbit ``o`` at ``samples``
+    times a period (its own orbit: coefficients, ports; the packing ``pos``, stiffnesses ``k``
+    and geometry as in :func:`solve_cases`)."""
+    sys_ = _System(pos, k, diameter, lx, ly, ports, port_phases, o.harmonics, mixing, contact, samples)
+    A = sys_.A
+    return sys_.evaluate((sys_.E @ o.port_coefficients)[None], np.zeros((1, A, A)), [o.coefficients])[0][3]
+
+
 def period_doubled(pos, k, diameter, lx, ly, ports, port_phases, o: Orbit, c2, mode, mixing="published",
                    contact="harmonic", tol: float = 1e-10, maxiter: int = MAXITER) -> Orbit | None:
     """The orbit of period 2T near orbit ``o`` (period T = 2 pi / omega, unstable through a

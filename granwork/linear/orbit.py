@@ -137,6 +137,13 @@ def _checked(m: Material, model: Model, pos: np.ndarray, o: harmonic.Orbit, exac
         return o
     try:
         o.multiplier = multiplier(o, model, _mass(m, model, exact))
+        if unstable(o):  # confirmed on a finer tangent: the orbit's own samples can miss a contact's switch
+            lat = m.lattice
+            phase = m.phase if m.phase is not None else model.phase
+            fine = harmonic.tangent_samples(pos, m.k, lat.diameter, lat.lx, lat.ly,
+                                            [m.source_index, m.input1, m.input2], port_phases(phase), o,
+                                            CONFIRM_SAMPLES * o.period, model.mixing, contact_law(model))
+            o.multiplier = floquet.largest_multiplier(fine, o.omega, _mass(m, model, exact), model.damping)
     except ValueError:  # a non-finite tangent: nothing to start an MD run on
         o.multiplier = math.inf
         return o
@@ -158,6 +165,10 @@ def multiplier(o: harmonic.Orbit, model: Model, mass: float | None = None) -> fl
     return floquet.largest_multiplier(o.tangent, o.omega, model.mass if mass is None else mass, model.damping)
 
 
+# samples a period of the tangent that confirms an orbit found unstable on its own 64: a random
+# material at amplitude 1e-2 (bench.speed.random_materials, rng 5; omega 10, case 10) had 1.23
+# there and 0.90, 0.897, 0.896, 0.894 at 128, 256, 512, 1024 (held4 #3's flip: 1.075 / 1.067)
+CONFIRM_SAMPLES = 256
 DOUBLING_HARMONICS = 2  # the period-2 orbit's harmonics of omega / 2 per harmonic of the start's orbit
 
 

@@ -35,10 +35,8 @@ def tangent_at(m, pos, o, N):
     """The free-free tangent [N, nf, nf] along orbit o at N samples a period."""
     lat = m.lattice
     phase = m.phase if m.phase is not None else model.phase
-    H = o.harmonics
-    s = harmonic._System(pos, m.k, lat.diameter, lat.lx, lat.ly, [m.source_index, m.input1, m.input2],
-                         port_phases(phase), H, model.mixing, contact_law(model), N)
-    return s.evaluate((s.E @ o.port_coefficients)[None], np.zeros((1, s.A, s.A)), [o.coefficients])[0][3]
+    return harmonic.tangent_samples(pos, m.k, lat.diameter, lat.lx, lat.ly, [m.source_index, m.input1, m.input2],
+                                    port_phases(phase), o, N, model.mixing, contact_law(model))
 
 
 rows = []
