@@ -100,7 +100,7 @@ def _halves(m: Material, run: Run, omegas) -> dict:
 def _doubled_omegas(run: Run) -> set[float]:
     """The frequencies at which a copy of ``run`` started on a period-2 orbit."""
     return {float(item[1]) for item, label in zip(run.scene, run.meta.get("orbit_start") or [])
-            if label == "orbit (period doubled)"}
+            if label.startswith("orbit (") and "period doubled" in label}
 
 
 def _even_samples(n: int, per: float) -> int:

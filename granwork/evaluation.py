@@ -36,7 +36,8 @@ class Evaluation:
     engine: str | None = None  # the engine that produced the gains (auto: linear or lammps)
     # omega -> {case: how its MD run started} where a case started on its nonlinear orbit or fell
     # back from it ("orbit", "orbit (restarted past a fold)", "linear", "linear (harmonic balance did not converge)",
-    # "orbit (period doubled)", "linear (orbit unstable)"; Model.orbit_start, orbit.initial_states)
+    # "orbit (period doubled)", "orbit (restarted past a fold, period doubled)", "linear (orbit
+    # unstable)"; Model.orbit_start, orbit.initial_states)
     start: dict[float, dict[str, str]] | None = None
 
     @property

@@ -263,8 +263,9 @@ def initial_states(m: Material, model: Model, positions: np.ndarray, scene: Scen
     exactly ``discrete.initial_states``. Per copy: "orbit", "orbit (restarted past a fold)"
     (``harmonic.Orbit.restarted``), "linear" (not asked for), "linear (harmonic balance did not
     converge)": a copy whose Newton fails keeps the linear start and says so, "orbit (period
-    doubled)": the orbit was unstable through a multiplier near -1 and the copy starts on the
-    stable orbit of period 2T past that doubling (:func:`_doubled`), or "linear (orbit unstable)":
+    doubled)": the orbit was unstable through a real negative multiplier and the copy starts on the
+    stable orbit of period 2T past that doubling (:func:`_doubled`; "orbit (restarted past a fold,
+    period doubled)" where that orbit was a restart's), or "linear (orbit unstable)":
     the orbit's largest Floquet multiplier is above 1 (:func:`unstable`) and no such orbit was
     found, the MD would leave it (held-out material held4 #3 at omega 20, case 11: after about 16
     time units, README Accuracy), and the copy keeps the linear start. ``orbit_positions``: the packing to solve the orbits on (default ``positions``; the
@@ -303,8 +304,9 @@ def initial_states(m: Material, model: Model, positions: np.ndarray, scene: Scen
             v0 = _velocity(o, n)
         states[r, :, :2] = x0.reshape(n, 2)
         states[r, :, 2:] = v0.reshape(n, 2)
-        on.append("orbit (period doubled)" if o.period == 2 else
-                  "orbit (restarted past a fold)" if o.restarted else "orbit")
+        notes = [note for note, yes in (("restarted past a fold", o.restarted), ("period doubled", o.period == 2))
+                 if yes]
+        on.append(f"orbit ({', '.join(notes)})" if notes else "orbit")
     return states, on
 
 
