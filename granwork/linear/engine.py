@@ -268,18 +268,21 @@ def _predicted_start(m: Material) -> bool:
 
 
 @functools.lru_cache(maxsize=64)
+def _all_pairs_lattice(rows: int, cols: int, max_dof: int) -> bool:
+    """Whether the small-packing kernel's all-pairs arrays take this lattice, with at most
+    ``max_dof`` DOFs (asked a few times per evaluation)."""
+    lat = Lattice(rows, cols)
+    return lat.n <= linear._ALL_PAIRS_MAX_N and 2 * lat.n <= max_dof and lat.ly >= lat.diameter
+
+
 def _dense_lattice(rows: int, cols: int) -> bool:
     """Where ``linear._hessian_auto`` builds a dense all-pairs Hessian (``_point_at``)."""
-    lat = Lattice(rows, cols)
-    return lat.n <= linear._ALL_PAIRS_MAX_N and 2 * lat.n <= linear._DENSE_MAX_DOF and lat.ly >= lat.diameter
+    return _all_pairs_lattice(rows, cols, linear._DENSE_MAX_DOF)
 
 
-@functools.lru_cache(maxsize=64)
 def _small_lattice(rows: int, cols: int) -> bool:
-    """The lattice part of ``_predicted_start`` (asked a few times per evaluation)."""
-    lat = Lattice(rows, cols)
-    return (2 * lat.n <= linear._DENSE_NEWTON_MAX_DOF and lat.n <= linear._ALL_PAIRS_MAX_N
-            and lat.ly >= lat.diameter)
+    """The lattice part of ``_predicted_start``."""
+    return _all_pairs_lattice(rows, cols, linear._DENSE_NEWTON_MAX_DOF)
 
 
 def _noise_transfer(H, model: Model, m: Material, tracked: list[int]):

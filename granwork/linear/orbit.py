@@ -31,6 +31,21 @@ START_HARMONICS = 8
 OPENING_THRESHOLD = 0.5  # measured on the tuning materials: 0.75 leaves 2.1e-3 there, 0.5 4.0e-4 (README, Accuracy)
 
 
+def _packing(m: Material) -> tuple:
+    """(k, diameter, lx, ly, ports): a material's packing as ``granwork.linear.harmonic`` takes it."""
+    lat = m.lattice
+    return m.k, lat.diameter, lat.lx, lat.ly, [m.source_index, m.input1, m.input2]
+
+
+def _phases(m: Material, model: Model) -> np.ndarray:
+    return port_phases(m.phase if m.phase is not None else model.phase)
+
+
+def _law(model: Model) -> tuple:
+    """(mixing, contact): the contact law's arguments of ``granwork.linear.harmonic``."""
+    return model.mixing, contact_law(model)
+
+
 def _c(m: Material, model: Model, omega: float, H: int, exact: bool) -> np.ndarray:
     if exact:
         dt = model.timestep(m.lattice)
@@ -87,8 +102,6 @@ def items_orbits(m: Material, model: Model, positions: np.ndarray, items, harmon
     past a period doubling the period-2 orbit), kept apart from the orbit Newton found, so what a
     call returns never depends on which calls came before it. A kept orbit without its tangent
     is solved again from itself to be checked."""
-    lat = m.lattice
-    phase = m.phase if m.phase is not None else model.phase
     pos = np.ascontiguousarray(positions, float)
     items = [(c, float(w)) for c, w in items]
     keys = {it: _key(m, model, pos, it[1], harmonics, exact, samples) + (it[0],) for it in items}
@@ -113,8 +126,7 @@ def items_orbits(m: Material, model: Model, positions: np.ndarray, items, harmon
         amps = np.array([port_amplitudes(c, model.amplitude) for c, _ in todo])
         omegas = np.array([w for _, w in todo])
         cs = np.array([_c(m, model, w, harmonics, exact) for w in omegas])
-        solved = harmonic.solve_cases(pos, m.k, lat.diameter, lat.lx, lat.ly, [m.source_index, m.input1, m.input2],
-                                      amps, port_phases(phase), omegas, cs, model.mixing, contact_law(model), samples,
+        solved = harmonic.solve_cases(pos, *_packing(m), amps, _phases(m, model), omegas, cs, *_law(model), samples,
                                       starts=[starts.get(it) for it in todo] if starts else None)
         for it, o in zip(todo, solved):
             use = o
@@ -138,11 +150,8 @@ def _checked(m: Material, model: Model, pos: np.ndarray, o: harmonic.Orbit, exac
     try:
         o.multiplier = multiplier(o, model, _mass(m, model, exact))
         if unstable(o):  # confirmed on a finer tangent: the orbit's own samples can miss a contact's switch
-            lat = m.lattice
-            phase = m.phase if m.phase is not None else model.phase
-            fine = harmonic.tangent_samples(pos, m.k, lat.diameter, lat.lx, lat.ly,
-                                            [m.source_index, m.input1, m.input2], port_phases(phase), o,
-                                            CONFIRM_SAMPLES * o.period, model.mixing, contact_law(model))
+            fine = harmonic.tangent_samples(pos, *_packing(m), _phases(m, model), o, CONFIRM_SAMPLES * o.period,
+                                            *_law(model))
             o.multiplier = floquet.largest_multiplier(fine, o.omega, _mass(m, model, exact), model.damping)
     except ValueError:  # a non-finite tangent: nothing to start an MD run on
         o.multiplier = math.inf
@@ -181,12 +190,8 @@ def _doubled(m: Material, model: Model, pos: np.ndarray, o: harmonic.Orbit, exac
     mu, mode = floquet.leading_mode(o.tangent, o.omega, _mass(m, model, exact), model.damping)
     if not (mu.real < 0 and floquet.is_real(mu)):
         return None
-    lat = m.lattice
-    phase = m.phase if m.phase is not None else model.phase
-    H = o.harmonics
-    d = harmonic.period_doubled(pos, m.k, lat.diameter, lat.lx, lat.ly, [m.source_index, m.input1, m.input2],
-                                port_phases(phase), o, _c(m, model, o.omega / 2, DOUBLING_HARMONICS * H, exact), mode,
-                                model.mixing, contact_law(model))
+    c2 = _c(m, model, o.omega / 2, DOUBLING_HARMONICS * o.harmonics, exact)
+    d = harmonic.period_doubled(pos, *_packing(m), _phases(m, model), o, c2, mode, *_law(model))
     if d is None:
         return None
     d.restarted = o.restarted
@@ -208,8 +213,6 @@ def continuous_step(m: Material, model: Model, positions: np.ndarray, items, dis
     themselves against Newton's, README Accuracy), cached apart from the Newton-converged ones.
     The discrete orbits' stored state is dropped once used (a later step without it evaluates
     the same state again, to the same bits)."""
-    lat = m.lattice
-    phase = m.phase if m.phase is not None else model.phase
     pos = np.ascontiguousarray(positions, float)
     items = [(c, float(w)) for c, w in items]
     keys = {it: _key(m, model, pos, it[1], harmonics, False, None, "step" if od.period == 1 else "step2") + (it[0],)
@@ -221,9 +224,8 @@ def continuous_step(m: Material, model: Model, positions: np.ndarray, items, dis
         todo = [(it, o) for it, o in todo_all if (o.omega, o.coefficients.shape[0]) == g]
         omegas = np.array([o.omega for _, o in todo])
         cs = np.array([_c(m, model, o.omega, o.harmonics, False) for _, o in todo])
-        stepped = harmonic.step_cases(pos, m.k, lat.diameter, lat.lx, lat.ly, [m.source_index, m.input1, m.input2],
-                                      port_phases(phase), omegas, cs, [o for _, o in todo], model.mixing,
-                                      contact_law(model))
+        stepped = harmonic.step_cases(pos, *_packing(m), _phases(m, model), omegas, cs, [o for _, o in todo],
+                                      *_law(model))
         for (it, od), o in zip(todo, stepped):
             od.forces = od.tangent = None
             o.period = od.period

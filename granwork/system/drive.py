@@ -62,10 +62,7 @@ def drive_omegas(item) -> tuple[float, ...]:
 
 def scene_omegas(scene: Scene) -> list[float]:
     """The sorted distinct frequencies driven anywhere in ``scene``."""
-    out: set = set()
-    for item in scene:  # a plain (case, omega) tuple has no extras: its omega alone, without the lookups
-        out.update((float(item[1]),) if type(item) is tuple else drive_omegas(item))
-    return sorted(out)
+    return sorted({w for item in scene for w in drive_omegas(item)})
 
 
 def port_phases(phase: float) -> np.ndarray:
