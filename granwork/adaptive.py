@@ -7,7 +7,9 @@ the halves of the recorded window, the time-step error model. With ``model.adapt
 whose estimate is above ``model.tolerance`` is run again from the same relaxed packing with the
 settle the transient needs (its size over the decay rate of the damped packing) and the time step
 the nonlinear time-step error needs, up to ``MAX_PASSES`` runs; a material in the linear regime
-is done after the first run, at the cost of the preset it starts from.
+is done after the first run, at the cost of the preset it starts from. Without ``model.adaptive``,
+``model.rerun_above`` (the default preset's 1e-2) gives the same runs to the frequencies whose
+first estimate is above it: results the estimate itself flags as wrong.
 
 The physics says beforehand where a second run is likely (``opening_ratio``: the drive over the
 amplitude at which the linear response opens a contact, ``linear.packing.opening_amplitude``);
@@ -252,25 +254,30 @@ def run_scene(engine, m: Material, model: Model, scene: Scene, tracked: list[int
 
 
 def measure(engine, m: Material, model: Model, scene, tracked=None, packing=None):
-    """(run, raw gains, correction or None, {omega: estimate}, passes): ``scene`` driven from one
+    """(run, raw gains, correction or None, {omega: estimate}, passes, reruns): ``scene`` driven from one
     relaxation, the estimate of every omega, and (``model.adaptive``) the frequencies whose estimate
-    exceeds ``model.tolerance`` driven again with a longer settle and a finer step where that helps.
-    The gains and corrections of a re-run frequency replace the first run's."""
+    exceeds ``model.tolerance`` driven again with a longer settle and a finer step where that helps;
+    without adaptive, only those whose first estimate exceeds ``model.rerun_above`` are.
+    The gains and corrections of a re-run frequency replace the first run's; ``reruns`` maps each
+    re-run frequency to the model its gains now come from (in time units, as chosen)."""
     run = run_scene(engine, m, model, scene, tracked, packing)
     raw, corr = gains_mod.gain_parts(m, run)
     discrete_run = any(t.x is not None and t.discrete for t in run.traces)
     if not discrete_run and "error_estimate" in run.meta:  # the engine's own (harmonic balance)
-        return run, raw, corr, dict(run.meta["error_estimate"]), 1
+        return run, raw, corr, dict(run.meta["error_estimate"]), 1, {}
     if not discrete_run:
         ratio = run.meta.get("opening_ratio") or analyse(m, model, run.relaxed, list(raw)).opening_ratio
-        return run, raw, corr, {w: errors.linear_estimate(ratio[w]) for w in raw}, 1
+        return run, raw, corr, {w: errors.linear_estimate(ratio[w]) for w in raw}, 1, {}
     lin = analyse(m, run.model, run.relaxed, list(raw))
     est = md_estimates(m, run, raw, corr, lin)
-    passes = 1
+    passes, reruns = 1, {}
     simultaneous = len(scene) != len(CASES) * len(scene_omegas(scene))
     current = run.model
-    while model.adaptive and passes < MAX_PASSES and max(est.values()) > model.tolerance:
-        todo = [w for w in est if est[w] > model.tolerance]
+    # without adaptive, only the frequencies flagged above rerun_above get its runs (to tolerance)
+    flagged = set(est) if model.adaptive else {w for w in est if model.rerun_above is not None
+                                                and est[w] > model.rerun_above}
+    while flagged and passes < MAX_PASSES and max(est[w] for w in flagged) > model.tolerance:
+        todo = [w for w in est if w in flagged and est[w] > model.tolerance]
         devs = {w: errors.relative(raw[w][:, 0], lin.discrete[w], raw[w][:, 0]) for w in todo}
         worst = max(todo, key=lambda w: est[w])
         nxt = _next_model(m, current, lin, devs[worst], est[worst], max(todo))
@@ -288,9 +295,9 @@ def measure(engine, m: Material, model: Model, scene, tracked=None, packing=None
         passes += 1
         current = rerun.model
         for w in r2:
-            raw[w], est[w] = r2[w], e2[w]
+            raw[w], est[w], reruns[w] = r2[w], e2[w], nxt
             if corr is not None and c2 is not None:
                 corr[w] = c2[w]
         lin.discrete.update(lin2.discrete)
-    return run, raw, corr, est, passes
+    return run, raw, corr, est, passes, reruns
 

@@ -39,6 +39,9 @@ class Evaluation:
     # "orbit (period doubled)", "orbit (restarted past a fold, period doubled)", "linear (orbit
     # unstable)"; Model.orbit_start, orbit.initial_states)
     start: dict[float, dict[str, str]] | None = None
+    # omega -> {"settle", "record", "dt_ratio"} of the run its gains come from, where it was run again
+    # (Model.adaptive, Model.rerun_above): render with these to reproduce them
+    reruns: dict[float, dict[str, float]] | None = None
 
     @property
     def ok(self) -> bool:
@@ -69,7 +72,7 @@ def _checked(m: Material, engine, model: Model, omegas, scene: Scene) -> Evaluat
     from granwork import adaptive
     t0 = time.perf_counter()
     try:
-        run, raw, corr, estimate, passes = adaptive.measure(engine, m, model, scene)
+        run, raw, corr, estimate, passes, reruns = adaptive.measure(engine, m, model, scene)
         raw = {w: raw[w] for w in omegas}
         correction = {w: corr[w][:, 0] for w in omegas} if corr else None
         gains = {w: g[:, 0] + (correction[w] if correction else 0.0) for w, g in raw.items()}
@@ -83,7 +86,9 @@ def _checked(m: Material, engine, model: Model, omegas, scene: Scene) -> Evaluat
         return Evaluation("failed", f"scoring failed: {err}", seconds=time.perf_counter() - t0)
     return Evaluation("ok", None, gains, time.perf_counter() - t0, run.relaxed, correction,
                       {w: float(estimate[w]) for w in omegas}, passes, run.meta.get("engine", getattr(engine, "name", None)),
-                      _starts(run, omegas))
+                      _starts(run, omegas),
+                      {w: {"settle": r.settle, "record": r.record, "dt_ratio": r.dt_ratio}
+                       for w, r in reruns.items() if w in omegas} or None)
 
 
 def _starts(run, omegas) -> dict | None:
@@ -149,6 +154,8 @@ def evaluation_record(ev: Evaluation, omega: float, decimals: int | None = 2) ->
             rec["error_estimate"] = ev.error_estimate[omega]
         if ev.start is not None and omega in ev.start:
             rec["start"] = ev.start[omega]
+        if ev.reruns and omega in ev.reruns:
+            rec["rerun"] = ev.reruns[omega]
         rec["fitness"] = clean(ev.fitness(omega, "nand", decimals))
         rec["nandness"] = clean(ev.nandness(omega, decimals))
     else:

@@ -1,8 +1,10 @@
 """The error model (granwork.measure.errors) against closed forms, and the estimate on real runs."""
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
+from conftest import reference
 
 from granwork.measure import errors
 
@@ -47,8 +49,11 @@ def test_adaptive_bounds_a_finer_run_on_an_opening_material():
     assert ev.ok and ev.passes > 1
     err = float(np.max(np.abs(ev.gains[10.0] - ref.gains[10.0]) / np.maximum(ref.gains[10.0], 0.1)))
     assert err <= ev.error_estimate[10.0] <= max(10 * err, 2e-3)
-    first = evaluate(m, model_for("accurate", orbit_start="off"), [10.0], eng)
+    first = evaluate(m, replace(model_for("accurate", orbit_start="off"), rerun_above=None), [10.0], eng)
     assert first.error_estimate[10.0] > 1e-2  # the one-pass estimate sees the opening contacts
+    # so the default (rerun_above 1e-2) runs it again as adaptive does: the same runs, the same gains
+    rescued = evaluate(m, model_for("accurate", orbit_start="off"), [10.0], eng)
+    assert rescued.passes == ev.passes and np.array_equal(rescued.gains[10.0], ev.gains[10.0])
     orb = evaluate(m, model_for("adaptive"), [10.0], eng)
     err = float(np.max(np.abs(orb.gains[10.0] - ref.gains[10.0]) / np.maximum(ref.gains[10.0], 0.1)))
     assert orb.passes == 1 and err <= orb.error_estimate[10.0] <= max(10 * err, 2e-3)
@@ -94,3 +99,31 @@ def test_window_tail_of_windows_that_swing_about_the_steady_state_is_under_one_c
     onset = np.array([0.3300, 0.3286, 0.32864])[:, None] * np.ones(4)
     d1o = (onset[0, 0] - onset[1, 0]) / ref[0]
     assert np.all(errors.window_tail(onset, 1.884, 0.5, ref, np.full(4, 2e-3), 4.0, 2.19) > 10 * abs(d1o))
+
+
+@pytest.mark.lammps
+def test_default_runs_a_flagged_frequency_again_past_an_unfound_fold():
+    """held2 #3 (tests/data/hb_fold_unfound_truth.json): case 01 at omega 20 is driven past a fold
+    that no orbit start finds; one pass from its linear start is 48% off the converged truth, with
+    an estimate of 2.1. The default runs that frequency again (estimate above rerun_above) to 1e-3."""
+    from granwork.evaluation import evaluate, make_engine
+    from granwork.system.material import from_dict
+    from granwork.system.model import model_for
+    data = reference("hb_fold_unfound_truth.json")
+    m, truth = from_dict(data["material"]), np.array(data["truth"]["20.0"])
+    eng = make_engine("lammps")
+    one = evaluate(m, replace(model_for("accurate"), rerun_above=None), [20.0], eng)
+    ev = evaluate(m, model_for("accurate"), [20.0], eng)
+
+    def err(e):
+        return float(np.max(np.abs(e.gains[20.0] - truth) / np.maximum(truth, 0.1)))
+    assert one.passes == 1 and err(one) > 0.4 and one.error_estimate[20.0] > 1.0
+    assert ev.passes > 1 and err(ev) <= 1e-3 <= ev.error_estimate[20.0] * 10
+    assert err(ev) <= ev.error_estimate[20.0]
+    # the JSON row says which run the gains come from, and that run alone gives them again
+    from granwork.evaluation import evaluation_record
+    rerun = evaluation_record(ev, 20.0)["rerun"]
+    assert rerun == ev.reruns[20.0] and rerun["settle"] > 4.0
+    again = evaluate(m, replace(model_for("accurate", **rerun), rerun_above=None), [20.0], eng)
+    # (to 1e-5, not bit for bit: its orbit starts are solved, to their tolerance, from other first guesses)
+    assert again.passes == 1 and np.allclose(again.gains[20.0], ev.gains[20.0], rtol=1e-5, atol=0)

@@ -152,6 +152,9 @@ class Model:
                                      "estimate exceeds tolerance (granwork.adaptive)")
     tolerance: float = _f(1e-3, float, "the worst gain error an adaptive run aims at, |G - G_conv|/max(G_conv, 0.1)",
                           low=0, low_open=True)
+    rerun_above: float | None = _f(None, float, "without adaptive: a frequency whose error estimate exceeds this "
+                                   "is run again as adaptive runs it, to tolerance (none: never)",
+                                   low=0, low_open=True, nullable=True)
 
     def timestep(self, lattice: Lattice) -> float:
         return self.dt if self.dt is not None else lattice.diameter / self.dt_ratio
@@ -270,9 +273,12 @@ FIDELITIES: dict[str, dict] = {
     # Where the linear response comes within half the drive of opening a contact, the copy starts
     # on its nonlinear orbit instead, corrected by the orbit's own time-step error (orbit_start;
     # held-out worst 3.6e-2 -> 7.3e-4, README "Accuracy"); elsewhere bit for bit as before.
+    # A frequency whose own estimate says 1% or worse (ten tolerances: a copy driven past a fold
+    # that no orbit start found, held2 #3 48% off) is run again as `adaptive` runs it; no random
+    # population material came near (README "Accuracy"), so their cost is unchanged.
     "accurate": dict(damping_scheme="second-order", dt_ratio=40.0, warm_start=True, linear_correction=True,
                      steps=None, discard=None, settle=4.0, record=2.0, spectral="projection", min_periods=2.0,
-                     orbit_start="opening"),
+                     orbit_start="opening", rerun_above=1e-2),
     # `accurate` where its own error estimate is within 1e-3, a second run (longer settle, finer
     # step, chosen from the estimate) where it is not: contacts that open (granwork.adaptive)
     "adaptive": dict(damping_scheme="second-order", dt_ratio=40.0, warm_start=True, linear_correction=True,
