@@ -199,3 +199,18 @@ def test_pareto_front_is_the_first_front_of_large_pools(k):
     objs = np.round(rng.uniform(0, 1, (1500, k)), 2)
     ids = rng.permutation(5000)[:1500]
     assert pareto_front(objs, ids) == fronts(objs, ids)[0]
+
+
+def test_two_column_sweep_equals_the_dominance_matrix():
+    # fronts() of (age, one objective) takes the sweep (afpo._fronts_2d); the matrix path is the reference
+    rng = np.random.default_rng(23)
+    for trial in range(300):
+        p = int(rng.integers(1, 160))
+        ages, objs, ids, tie = random_population(rng, p, 1, int(rng.choice([0, 1])))
+        vec = np.column_stack([ages, objs]).astype(float)
+        if rng.random() < 0.2:
+            vec[:, 1] = rng.random(p)  # continuous: hardly a tie
+        front = afpo._front_index(vec, ids, tie)
+        order = np.lexsort((ids, front))
+        cuts = np.flatnonzero(np.diff(front[order])) + 1
+        assert fronts(vec, ids, tie) == [part.tolist() for part in np.split(order, cuts)], trial

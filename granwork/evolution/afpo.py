@@ -39,6 +39,7 @@ of two materials with the same age and the same published rounded F the one near
 """
 from __future__ import annotations
 
+import bisect
 import json
 import math
 from dataclasses import dataclass
@@ -365,10 +366,41 @@ def fronts(vectors: np.ndarray, ids: np.ndarray, tiebreak: np.ndarray | None = N
     _check(vectors, ids)
     if len(vectors) == 0:
         return []
+    if vectors.shape[1] == 2 and (tiebreak is None or (tiebreak.shape[1] == 1 and not np.isnan(tiebreak).any())):
+        return _fronts_2d(vectors, ids, tiebreak)
     front = _front_index(vectors, ids, tiebreak)
     order = np.lexsort((ids, front))
     cuts = np.flatnonzero(np.diff(front[order])) + 1
     return [part.tolist() for part in np.split(order, cuts)]
+
+
+def _fronts_2d(vectors: np.ndarray, ids: np.ndarray, tiebreak: np.ndarray | None) -> list[list[int]]:
+    """``fronts`` of two columns (age and one objective: the single-gate run), one tie column at
+    most: a sweep instead of the dominance matrix (a tenth of its time at a population of 50).
+
+    In the order (a, b, tie, id) a row can only be dominated by rows before it, and a row q
+    before p dominates p exactly when q.b <= p.b (then q.a <= p.a, and equal vectors are
+    decided by the tie and the id, which the order already follows). Front k's smallest b so
+    far never exceeds front k+1's (each member of k+1 has a dominator in k), so p's front, the
+    longest chain of its dominators, is the number of fronts whose smallest b is <= p.b.
+    """
+    a, b = vectors[:, 0], vectors[:, 1]
+    keys = (ids, b, a) if tiebreak is None else (ids, tiebreak[:, 0], b, a)
+    order = np.lexsort(keys).tolist()
+    bs = b.tolist()
+    lows: list[float] = []  # the smallest b of each front so far (non-decreasing)
+    out: list[list[int]] = []
+    for i in order:
+        v = bs[i]
+        f = bisect.bisect_right(lows, v)
+        if f == len(lows):
+            lows.append(v)
+            out.append([i])
+        else:
+            lows[f] = v  # v < lows[f] (bisect_right)
+            out[f].append(i)
+    idl = ids.tolist()
+    return [sorted(f, key=idl.__getitem__) for f in out]
 
 
 def crowding(vectors: np.ndarray) -> np.ndarray:
