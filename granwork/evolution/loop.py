@@ -326,6 +326,7 @@ class Evolution:
         self._h5_pending: list[tuple] = []  # generations journaled but not yet appended to run.h5
         self._h5_rows = 0
         self._h5_written = time.perf_counter()
+        self._task_model_of: tuple | None = None  # (model, objectives, model dict, {material omega: frequencies})
 
     # --- setup -------------------------------------------------------------------------------
     def header(self) -> dict:
@@ -452,8 +453,7 @@ class Evolution:
         """Results for ``inds`` from the cache or from one batch of evaluations on ``engine``."""
         todo: dict[str, Task] = {}
         keys = []
-        model = self.model.to_dict()  # one dict shared by the batch's tasks (nobody modifies it)
-        drives: dict = {}  # material omega -> the frequencies to run
+        model, drives = self._task_model()
         for ind in inds:
             key = ind.key()
             keys.append(key)
@@ -486,6 +486,15 @@ class Evolution:
                 ind.seconds = 0.0
                 self.counters["cache_hits"] += 1
         self._score_all(inds)
+
+    def _task_model(self) -> tuple[dict, dict]:
+        """The tasks' model dict (one, shared by every task of the run: nobody modifies it) and
+        the frequencies to run per material omega, made again only if ``self.model`` is replaced
+        (``asdict`` of the model every generation was 0.1 ms)."""
+        made = self._task_model_of
+        if made is None or made[0] is not self.model or made[1] is not self.objectives:
+            made = self._task_model_of = (self.model, self.objectives, self.model.to_dict(), {})
+        return made[2], made[3]
 
     def _evaluate(self, inds: list[Individual]) -> None:
         engines = self._engines()

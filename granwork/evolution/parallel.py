@@ -8,6 +8,7 @@ a run does not depend on where its evaluations ran.
 """
 from __future__ import annotations
 
+import functools
 import math
 import os
 import signal
@@ -15,6 +16,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
+from itertools import chain
 
 _ENGINES: dict = {}
 TIMEOUT_ENV = "GRANWORK_TASK_TIMEOUT"
@@ -55,6 +57,17 @@ class Task:
         return {k: v for k, v in self.__dict__.items() if k != "built"}
 
 
+@functools.lru_cache(maxsize=1)
+def _imports() -> tuple:
+    """What ``evaluate_task`` calls, imported on first use (a process that only hands tasks out
+    never loads the engines); three imports per evaluation were 3 us of its 300."""
+    from numpy import ndarray
+    from granwork.evaluation import evaluate
+    from granwork.system.material import from_dict
+    from granwork.system.model import Model
+    return evaluate, from_dict, Model, ndarray
+
+
 def evaluate_task(task: Task, engine=None, material=None, model=None) -> dict:
     """One material at every frequency of the task: a JSON-able result, never an exception.
 
@@ -64,19 +77,21 @@ def evaluate_task(task: Task, engine=None, material=None, model=None) -> dict:
     a run (the run records it; the batch goes on). ``material`` and ``model``: the task's, already
     made from its dictionaries by the caller (``evaluate_tasks``).
     """
-    from granwork.evaluation import evaluate
-    from granwork.system.material import from_dict
-    from granwork.system.model import Model
+    evaluate, from_dict, Model, ndarray = _imports()
     t0 = time.perf_counter()
     try:
         eng = engine if engine is not None else _engine(task.engine)
         m = material if material is not None else task.built if task.built is not None else from_dict(task.material)
         ev = evaluate(m, Model(**task.model) if model is None else model, list(task.omegas), engine=eng)
         name = getattr(ev, "engine", None) or getattr(eng, "name", task.engine)
-        gains = {w: [float(v) for v in g] for w, g in ev.gains.items()} if ev.ok else None
-        if gains is not None and not all(math.isfinite(v) for g in gains.values() for v in g):
-            return {"status": "failed", "reason": "non-finite gain", "gains": None,
-                    "seconds": float(ev.seconds), "engine": str(name)}
+        gains = None
+        if ev.ok:
+            # a float64 vector's tolist is its float() values, at a tenth of the cost
+            gains = {w: g.tolist() if type(g) is ndarray and g.dtype.char == "d" and g.ndim == 1
+                     else [float(v) for v in g] for w, g in ev.gains.items()}
+            if not all(map(math.isfinite, chain.from_iterable(gains.values()))):
+                return {"status": "failed", "reason": "non-finite gain", "gains": None,
+                        "seconds": float(ev.seconds), "engine": str(name)}
         estimate = getattr(ev, "error_estimate", None)
         worst = max(estimate.values()) if ev.ok and estimate else None
         return {"status": ev.status, "reason": ev.reason, "gains": gains,
