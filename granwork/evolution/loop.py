@@ -102,10 +102,11 @@ class Individual:
 
     def _json_tail(self) -> str:
         """The record's text from ``status`` to ``error_estimate``."""
-        src = (self.result, self.objectives, self.gains)
-        if self._tail is None or any(a is not b for a, b in zip(self._tail[0], src)):
-            self._tail = (src, _tail_text(self.result, self.objectives, self.gains))
-        return self._tail[1]
+        t = self._tail  # (result, objectives, gains, text): the text while those are the same objects
+        if t is None or t[0] is not self.result or t[1] is not self.objectives or t[2] is not self.gains:
+            t = self._tail = (self.result, self.objectives, self.gains,
+                              _tail_text(self.result, self.objectives, self.gains))
+        return t[3]
 
     def record(self) -> dict:
         g = [[None if math.isnan(v) else float(v) for v in row] for row in self.gains]
@@ -120,8 +121,8 @@ class Individual:
 
     def record_json(self) -> str:
         """``dumps(self.record())``, the same text, from the fragments."""
-        lineage, material = self._fixed()[:2]
-        return (f'{lineage},"age":{int(self.age)},{material},"selected":{_JSON_BOOL[self.selected]},'
+        fixed = self._fixed_json or self._fixed()
+        return (f'{fixed[0]},"age":{int(self.age)},{fixed[1]},"selected":{_JSON_BOOL[self.selected]},'
                 f'"rank":{int(self.rank)},"pareto":{_JSON_BOOL[self.pareto]},'
                 f'"evaluated":{_JSON_BOOL[self.evaluated]},{self._json_tail()},'
                 f'"seconds":{float.__repr__(round(float(self.seconds), 6))}}}')

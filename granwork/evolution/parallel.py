@@ -112,8 +112,13 @@ def evaluate_tasks(tasks, engine=None) -> list[dict]:
     from granwork.system.model import Model
     try:  # made once here for the prefetch and the evaluations alike
         mats = [from_dict(t.material) if t.built is None else t.built for t in tasks]
-        made: dict = {}  # a batch shares one model dict (loop._run_tasks)
-        models = [made.setdefault(id(t.model), Model(**t.model)) for t in tasks]
+        made: dict = {}  # a batch shares one model dict (loop._run_tasks): one Model per dict
+        models = []
+        for t in tasks:
+            model = made.get(id(t.model))
+            if model is None:  # (setdefault would build a Model for every task: 5 us each)
+                model = made[id(t.model)] = Model(**t.model)
+            models.append(model)
     except Exception:  # noqa: BLE001 - a bad task: evaluate_task reports it as failed, one by one
         return [evaluate_task(t, engine) for t in tasks]
     linear = [(m, model, t.omegas) for t, m, model in zip(tasks, mats, models) if t.engine == "linear"]
