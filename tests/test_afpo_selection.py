@@ -214,3 +214,15 @@ def test_two_column_sweep_equals_the_dominance_matrix():
         order = np.lexsort((ids, front))
         cuts = np.flatnonzero(np.diff(front[order])) + 1
         assert fronts(vec, ids, tie) == [part.tolist() for part in np.split(order, cuts)], trial
+
+
+def test_one_objective_pareto_front_is_the_first_front():
+    # pareto_front of one column takes the shortcut (the lowest value, then the lowest id)
+    rng = np.random.default_rng(29)
+    for trial in range(200):
+        p = int(rng.integers(1, 120))
+        objs = rng.integers(0, int(rng.choice([1, 3, 50])), (p, 1)) / 7.0
+        if rng.random() < 0.3:
+            objs[rng.integers(0, p)] = -0.0
+        ids = rng.permutation(5 * p)[:p]
+        assert pareto_front(objs, ids) == fronts(objs, ids)[0] == oracle_fronts(objs + 0.0, ids)[0], trial

@@ -488,6 +488,8 @@ def pareto_front(objectives: np.ndarray, ids: np.ndarray) -> list[int]:
     _check(vectors, ids)
     if len(vectors) == 0:
         return []
+    if vectors.shape[1] == 1:  # one objective: the lowest value, of its ties the lowest id
+        return [int(np.lexsort((ids, vectors[:, 0]))[0])]
     w, cls = _classes(vectors)
     dominated = np.zeros(len(w), dtype=bool)
     for a in range(0, len(w), _BLOCK):
