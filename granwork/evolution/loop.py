@@ -80,7 +80,9 @@ class Individual:
         Callers must not modify it."""
         if self._material_dict is None:
             m = self.material
-            self._material_dict = m.to_dict() | {"rows": m.rows, "cols": m.cols}
+            d = m.to_dict()  # a new dict: rows and cols set in place, as ``|`` orders them
+            d["rows"], d["cols"] = m.rows, m.cols
+            self._material_dict = d
         return self._material_dict
 
     def _fixed(self) -> tuple:

@@ -76,13 +76,19 @@ class Material:
         return np.asarray(self.stiffness, dtype=float)
 
     def to_dict(self) -> dict[str, Any]:
-        d: dict[str, Any] = {"stiffness": [float(v) for v in self.stiffness],
+        # spelled out: the evolution makes one per evaluated genome (the generic loop cost twice this)
+        d: dict[str, Any] = {"stiffness": list(map(float, self.stiffness)),
                              "input1": self.input1, "input2": self.input2}
-        if (self.rows, self.cols) != (5, 6):
+        if self.rows != 5 or self.cols != 6:
             d["rows"], d["cols"] = self.rows, self.cols
-        for key in ("source", "output", "omega", "phase"):
-            if getattr(self, key) is not None:
-                d[key] = getattr(self, key)
+        if self.source is not None:
+            d["source"] = self.source
+        if self.output is not None:
+            d["output"] = self.output
+        if self.omega is not None:
+            d["omega"] = self.omega
+        if self.phase is not None:
+            d["phase"] = self.phase
         if self.scoring is not None:
             d.update(self.scoring.to_dict())
         return d
