@@ -80,7 +80,9 @@ class Individual:
         Callers must not modify it."""
         if self._material_dict is None:
             m = self.material
-            self._material_dict = m.to_dict() | {"rows": m.rows, "cols": m.cols}
+            d = m.to_dict()  # a new dict: rows and cols set in place, as ``|`` orders them
+            d["rows"], d["cols"] = m.rows, m.cols
+            self._material_dict = d
         return self._material_dict
 
     def _fixed(self) -> tuple:
@@ -102,10 +104,11 @@ class Individual:
 
     def _json_tail(self) -> str:
         """The record's text from ``status`` to ``error_estimate``."""
-        src = (self.result, self.objectives, self.gains)
-        if self._tail is None or any(a is not b for a, b in zip(self._tail[0], src)):
-            self._tail = (src, _tail_text(self.result, self.objectives, self.gains))
-        return self._tail[1]
+        t = self._tail  # (result, objectives, gains, text): the text while those are the same objects
+        if t is None or t[0] is not self.result or t[1] is not self.objectives or t[2] is not self.gains:
+            t = self._tail = (self.result, self.objectives, self.gains,
+                              _tail_text(self.result, self.objectives, self.gains))
+        return t[3]
 
     def record(self) -> dict:
         g = [[None if math.isnan(v) else float(v) for v in row] for row in self.gains]
@@ -120,8 +123,8 @@ class Individual:
 
     def record_json(self) -> str:
         """``dumps(self.record())``, the same text, from the fragments."""
-        lineage, material = self._fixed()[:2]
-        return (f'{lineage},"age":{int(self.age)},{material},"selected":{_JSON_BOOL[self.selected]},'
+        fixed = self._fixed_json or self._fixed()
+        return (f'{fixed[0]},"age":{int(self.age)},{fixed[1]},"selected":{_JSON_BOOL[self.selected]},'
                 f'"rank":{int(self.rank)},"pareto":{_JSON_BOOL[self.pareto]},'
                 f'"evaluated":{_JSON_BOOL[self.evaluated]},{self._json_tail()},'
                 f'"seconds":{float.__repr__(round(float(self.seconds), 6))}}}')
@@ -326,6 +329,7 @@ class Evolution:
         self._h5_pending: list[tuple] = []  # generations journaled but not yet appended to run.h5
         self._h5_rows = 0
         self._h5_written = time.perf_counter()
+        self._task_model_of: tuple | None = None  # (model, objectives, model dict, {material omega: frequencies})
 
     # --- setup -------------------------------------------------------------------------------
     def header(self) -> dict:
@@ -452,8 +456,7 @@ class Evolution:
         """Results for ``inds`` from the cache or from one batch of evaluations on ``engine``."""
         todo: dict[str, Task] = {}
         keys = []
-        model = self.model.to_dict()  # one dict shared by the batch's tasks (nobody modifies it)
-        drives: dict = {}  # material omega -> the frequencies to run
+        model, drives = self._task_model()
         for ind in inds:
             key = ind.key()
             keys.append(key)
@@ -486,6 +489,15 @@ class Evolution:
                 ind.seconds = 0.0
                 self.counters["cache_hits"] += 1
         self._score_all(inds)
+
+    def _task_model(self) -> tuple[dict, dict]:
+        """The tasks' model dict (one, shared by every task of the run: nobody modifies it) and
+        the frequencies to run per material omega, made again only if ``self.model`` is replaced
+        (``asdict`` of the model every generation was 0.1 ms)."""
+        made = self._task_model_of
+        if made is None or made[0] is not self.model or made[1] is not self.objectives:
+            made = self._task_model_of = (self.model, self.objectives, self.model.to_dict(), {})
+        return made[2], made[3]
 
     def _evaluate(self, inds: list[Individual]) -> None:
         engines = self._engines()
