@@ -56,7 +56,7 @@ def test_rendered_epsilons_are_the_numpy_law(best_seed1):
     for a, b, eps in coeffs:
         kij = L.pair_stiffness(layout.type_k[int(a) - 1], layout.type_k[int(b) - 1], model.mixing)
         np.testing.assert_allclose(float(eps), kij * c, rtol=1e-12)
-    walls = re.findall(r"wall/region \S+ lj126 (\S+)", text)
+    walls = re.findall(r"wall/(?:region \S+ )?lj126 (?:ylo 0.0 )?(\S+)", text)
     assert walls and all(float(e) / k == pytest.approx(c, rel=1e-12)
                          for e, (k, _) in zip(walls, layout.wall_classes))
     touching = render.system(m, model_for("published", contact="lj"), full_scene([10.0]))

@@ -72,3 +72,28 @@ def test_large_scenes_use_one_wall_fix_and_few_commands():
 def test_small_scenes_keep_the_class_fixes(best_seed1):
     m = from_dict(best_seed1)
     assert render.grouped_walls(m, model_for(), full_scene([10.0]))
+
+
+@pytest.mark.parametrize("contact", ["harmonic", "lj"])
+def test_copies_stacked_in_z_give_the_y_stacked_gains(monkeypatch, best_seed1, contact):
+    # z-stacked copies between the box's faces (fix wall/harmonic, wall/lj126) are the y-stacked
+    # copies between their slabs' faces (fix wall/region over a union): the same law; only the
+    # order of the force sums (neighbour lists) and the copies' y round-off differ
+    m = from_dict(best_seed1)
+    model = model_for("accurate", contact=contact)
+    scene = full_scene([10.0])
+    assert render.stacked_in_z(m, model, scene) and not render.stacked_in_z(m, model, scene[:1])
+    text = render.system(m, model, scene, minimize=False)
+    assert "dimension       3" in text and "wall/region" not in text and "union" not in text
+    eng = LammpsEngine()
+    try:
+        a = evaluate(m, model, [10.0], eng)
+        monkeypatch.setattr(render, "stacked_in_z", lambda *args: False)
+        assert "dimension       2" in render.system(m, model, scene, minimize=False)
+        b = evaluate(m, model, [10.0], eng)
+    finally:
+        eng.close()
+        monkeypatch.undo()
+    assert a.ok and b.ok, (a.reason, b.reason)
+    assert not np.array_equal(a.gains[10.0], b.gains[10.0])  # two runs, not one result kept
+    np.testing.assert_allclose(a.gains[10.0], b.gains[10.0], rtol=1e-9, atol=0)

@@ -136,7 +136,7 @@ class LammpsEngine:
         tol = fire_component_tolerance(model, n)
         if not np.max(np.abs(f)) < tol * (1 + 1e-9):
             raise SimulationFailed(f"relaxation did not converge (max |F| component {np.max(np.abs(f)):.3g} > {tol:.3g})")
-        self._check_walls(m, x, 0)
+        self._check_walls(m, x, 0.0)
         lat = m.lattice
         native = x.copy()  # exactly LAMMPS's numbers, wrapped into the box: the driven runs start here
         x[:, 0] = near_site(x[:, 0], lat.positions()[:, 0], lat.lx)
@@ -145,14 +145,14 @@ class LammpsEngine:
         return Packing(relaxed=x, native=native, iterations=int(self.lmp.extract_global("ntimestep")),
                        seconds=time.perf_counter() - t0)
 
-    def _check_walls(self, m: Material, pos: np.ndarray, copy: int) -> None:
+    def _check_walls(self, m: Material, pos: np.ndarray, offset: float) -> None:
         # Walls act on the wall rows only (render._walls). An interior disk within D/2 of a wall
         # would feel nothing there, so such a packing is refused rather than scored wrongly.
         lat = m.lattice
         interior = np.setdiff1d(np.arange(m.n), lat.wall_rows())
         if interior.size == 0:
             return
-        y = pos[interior, 1] - copy * render.pitch(m)
+        y = pos[interior, 1] - offset  # the copy's y offset (render.copy_shift)
         r = lat.diameter / 2
         if np.min(y) < r or np.max(y) > lat.ly - r:
             raise SimulationFailed("an interior disk reached a wall (the packing rearranged)")
@@ -179,7 +179,7 @@ class LammpsEngine:
                                                       orbit_positions=packing.relaxed)
             else:
                 states = initial_states(m, model, packing.native, scene)
-            start = render.warm_start(m, packing.native, scene, states) + "\n"
+            start = render.warm_start(m, model, packing.native, scene, states) + "\n"
         self._commands("clear\n" + render.system(m, model, scene, packing.native, minimize=False) + "\n" + start
                        + f"reset_timestep {self._clock}\n" + render.case(m, model, scene, tracked))
         cols = render.record_columns(m, scene, tracked)
@@ -207,8 +207,9 @@ class LammpsEngine:
         if np.max(np.abs(xs - site)) > lat.diameter:
             raise SimulationFailed("a tracked disk moved more than a diameter (unstable run)")
         _check_growth(xs[:, model.record_start():])
+        dy = render.copy_shift(m, model, scene)[0]
         for c in range(len(scene)):
-            self._check_walls(m, final[c * m.n:(c + 1) * m.n], c)
+            self._check_walls(m, final[c * m.n:(c + 1) * m.n], c * dy)
         k = len(tracked)
         return [Trace(x=xs[c * k:(c + 1) * k], discrete=True) for c in range(len(scene))], starts
 

@@ -60,6 +60,24 @@ def pitch(m: Material) -> float:
     return m.lattice.ly + 2 * m.lattice.diameter
 
 
+def stacked_in_z(m: Material, model: Model, scene: Scene) -> bool:
+    """Whether the copies of ``scene`` are stacked along z (a 3-d box) rather than along y.
+
+    With the class walls (``grouped_walls``) and more than one copy, each class's fix wall/region
+    over the union of the copies' slabs cost a third of the driven run (the union tests every
+    slab for every wall disk at every step). Stacked along z, every copy lies between the same
+    planes y = 0 and y = Ly, which are then the box's own faces: one ``fix wall/harmonic`` (or
+    ``wall/lj126``) per class, with no region. The z coordinate never moves (no force, no
+    velocity along it), and copies a pitch apart in z never touch. A single copy (the rendered
+    files, the relaxation) and the per-atom walls stay in 2-d, stacked along y."""
+    return len(scene) > 1 and grouped_walls(m, model, scene)
+
+
+def copy_shift(m: Material, model: Model, scene: Scene) -> tuple[float, float]:
+    """(y, z) offset between consecutive copies of ``scene`` (``stacked_in_z``)."""
+    return (0.0, pitch(m)) if stacked_in_z(m, model, scene) else (pitch(m), 0.0)
+
+
 def atom_id(m: Material, copy: int, particle: int) -> int:
     return copy * m.n + particle + 1
 
@@ -202,6 +220,8 @@ def _wca_eps(k: float, model: Model, diameter: float) -> float:
 def _walls(m: Material, model: Model, scene: Scene, layout: Layout, minimize: bool = True) -> tuple[str, str]:
     lat = m.lattice
     r = lat.diameter / 2
+    if stacked_in_z(m, model, scene):
+        return "", _face_walls(m, model, scene, layout)
     h = pitch(m)
     slabs = [f"region          slab{c + 1} block INF INF {_num(c * h)} {_num(c * h + lat.ly)} INF INF"
              for c in range(len(scene))]
@@ -221,6 +241,25 @@ def _walls(m: Material, model: Model, scene: Scene, layout: Layout, minimize: bo
         lines.append(f"fix             wall{j} wall{j} wall/region {region} {args}")
         lines.append(f"fix_modify      wall{j} energy yes")
     return "\n".join(slabs), "\n".join(lines)
+
+
+def _face_walls(m: Material, model: Model, scene: Scene, layout: Layout) -> str:
+    """Copies stacked along z (``stacked_in_z``): per stiffness class one fix wall on the box's
+    faces y = 0 and y = Ly, the law of the class's fix wall/region (E = eps (R - d)^2, or the
+    shifted LJ 12-6, cut at R = D/2), for the wall rows of every copy."""
+    lat = m.lattice
+    r = lat.diameter / 2
+    lines = []
+    for j, (k, members) in enumerate(layout.wall_classes, start=1):
+        ids = [atom_id(m, c, i) for c in range(len(scene)) for i in members]
+        lines.append(f"group           wall{j} id {_ids(ids)}")
+        if model.contact == "harmonic":
+            style, face = "harmonic", f"{_num(k / (2 * r * r))} 0.0 {_num(r)}"
+        else:
+            style, face = "lj126", f"{_num(_wca_eps(k, model, lat.diameter))} {_num(r / LJ_MIN)} {_num(r)}"
+        lines.append(f"fix             wall{j} wall{j} wall/{style} ylo 0.0 {face} yhi {_num(lat.ly)} {face} units box")
+        lines.append(f"fix_modify      wall{j} energy yes")
+    return "\n".join(lines)
 
 
 def _per_atom_walls(m: Material, model: Model, scene: Scene, layout: Layout, minimize: bool = True) -> str:
@@ -298,12 +337,14 @@ def system(m: Material, model: Model, scene: Scene, positions: np.ndarray | None
     d = lat.diameter
     pos = lat.positions() if positions is None else np.asarray(positions, dtype=float)
     h = pitch(m)
+    in_z = stacked_in_z(m, model, scene)
+    dy, dz = copy_shift(m, model, scene)
     if not np.all(np.isfinite(pos)):
         raise ValueError("non-finite position reached the renderer")
     xs = pos[:, 0].tolist()
-    atoms = "\n".join(f"create_atoms    {t} single {x!r} {y!r} 0.0 remap yes"
+    atoms = "\n".join(f"create_atoms    {t} single {x!r} {y!r} {_num(c * dz)} remap yes"
                        for c in range(len(scene))
-                       for t, x, y in zip(layout.atom_type, xs, (pos[:, 1] + c * h).tolist()))
+                       for t, x, y in zip(layout.atom_type, xs, (pos[:, 1] + c * dy).tolist()))
     coeffs = _pair_coeffs(layout.type_k, model.mixing, model.contact, contact_law(model), d)
     if model.contact == "harmonic":
         pair_style, pair_modify = "harmonic/cut", ""
@@ -326,8 +367,13 @@ def system(m: Material, model: Model, scene: Scene, positions: np.ndarray | None
     if held:
         ports.append(f"group           held id {_ids(held)}")
     ports.append("group           mobile subtract all " + " ".join([n for n, _ in drives] + (["held"] if held else [])))
+    if in_z:  # z from -pitch/2 to (copies - 1/2) pitch, not periodic
+        box = f"0.0 {_num(lat.ly)} {_num(-h / 2)} {_num((len(scene) - 0.5) * h)}"
+    else:
+        box = f"0.0 {_num((len(scene) - 1) * h + lat.ly)} -0.5 0.5"
     return _fill("system.lmp", rows=lat.rows, cols=lat.cols, n=m.n, diameter=_num(d), lx=_num(lat.lx),
-                 ly=_num(lat.ly), nrep=len(scene), pitch=_num(h), box_ly=_num((len(scene) - 1) * h + lat.ly),
+                 ly=_num(lat.ly), nrep=len(scene), pitch=_num(h), axis="z" if in_z else "y",
+                 dimension=3 if in_z else 2, zbound="f" if in_z else "p", box_yz=box,
                  ntypes=len(layout.type_k), create_atoms=atoms, mass=_num(effective_mass(model, m.lattice)), contact_comment=comment,
                  pair_style=pair_style, pair_modify=pair_modify, pair_coeffs=coeffs,
                  skin=_num(0.1 * d), wall_comment=wall_comment, slabs=slabs, walls=walls,
@@ -425,22 +471,22 @@ def _header(m: Material, model: Model, what: str) -> str:
     return "\n".join(lines + [""])
 
 
-def refined(m: Material, positions: np.ndarray, scene: Scene) -> str:
+def refined(m: Material, model: Model, positions: np.ndarray, scene: Scene) -> str:
     """``set atom`` lines putting every disk of every copy at ``positions`` ``[n, 2]``."""
-    h = pitch(m)
+    h = copy_shift(m, model, scene)[0]
     lines = [f"set             atom {atom_id(m, c, i)} x {_num(positions[i, 0])} y {_num(positions[i, 1] + c * h)}"
              for c in range(len(scene)) for i in range(m.n)]
     return _fill("refined.lmp", set_lines="\n".join(lines))
 
 
-def warm_start(m: Material, positions: np.ndarray, scene: Scene, states: np.ndarray) -> str:
+def warm_start(m: Material, model: Model, positions: np.ndarray, scene: Scene, states: np.ndarray) -> str:
     """``set atom`` lines putting every free disk of every copy on its initial state.
 
     positions ``[n, 2]`` relaxed; states ``[len(scene), n, 4]`` (dx, dy, vx, vy) per copy, from
     ``granwork.linear.discrete.initial_states``; the ports are left to the drive.
     """
     ports = {m.source_index, m.input1, m.input2}
-    h = pitch(m)
+    h = copy_shift(m, model, scene)[0]  # y offset of copy c (0 where the copies are stacked in z)
     lines = []
     for c in range(len(scene)):
         for i in range(m.n):
@@ -470,9 +516,9 @@ def files(m: Material, model: Model, omegas: list[float], warm=None) -> dict[str
         for c in CASES:
             scene: Scene = ((c, float(w)),)
             if model.warm_start:
-                start = warm_start(m, warm[0], scene, warm[1][(c, float(w))]) + "\n"
+                start = warm_start(m, model, warm[0], scene, warm[1][(c, float(w))]) + "\n"
             else:
-                start = refined(m, warm[0], scene) + "\n" if model.relax_newton else ""
+                start = refined(m, model, warm[0], scene) + "\n" if model.relax_newton else ""
             out[case_file_name(c, w)] = (
                 _header(m, model, f"granwork: input case {c} at omega {w:g} (relaxation, then the driven run)")
                 + system(m, model, scene) + "\n" + relax(m, model) + "\n" + start
