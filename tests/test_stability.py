@@ -63,9 +63,10 @@ def test_amplitudes_from_linear_to_contacts_opening(engine):
     np.testing.assert_allclose(gains[1e-4], gains[1e-3], rtol=2e-3)
     # contacts open: the response saturates (measured: G00 0.85 at 1e-3, 0.80 at 3e-3, 0.43 at 1e-2)
     assert np.all(gains[1e-2] < 0.7 * gains[1e-3]) and np.all(gains[3e-3] < gains[1e-3])
-    # disks fly apart: a failure with its reason, not a number
+    # disks fly apart: a failure with its reason, not a number (the copies stacked in z share the
+    # box's walls, so a disk through them leaves the box; stacked in y it reached the gap first)
     ev = evaluate(m, model_for("published", amplitude=3e-2, **SHORT), [10.0], engine)
-    assert_failed_because(ev, "reached a wall")
+    assert_failed_because(ev, "disks pushed through the walls")
 
 
 def test_frequencies_up_to_beyond_the_highest_mode(engine):

@@ -182,8 +182,19 @@ def _signal_lines(name: str, terms, noise: np.ndarray | None, model: Model, dt: 
 
 
 def _other_groups(m: Material, model: Model, scene: Scene) -> int:
+    # asked several times a render and a run (group_count, grouped_walls, stacked_in_z, copy_shift)
+    try:
+        return _other_groups_kept(m, model, scene)
+    except TypeError:  # a scene item carrying noise arrays is not hashable
+        return _count_other_groups(m, model, scene)
+
+
+def _count_other_groups(m: Material, model: Model, scene: Scene) -> int:
     drives, held = _drive_groups(m, model, scene)
     return 3 + len(drives) + bool(held)  # all, mobile, tracked (dumps), ports
+
+
+_other_groups_kept = lru_cache(maxsize=64)(_count_other_groups)
 
 
 # Per step, each fix wall/region loops over every atom (its group mask), and the per-atom wall is
