@@ -12,6 +12,7 @@ gives a ``Packing``; ``drive(m, model, packing, scene, tracked)`` gives a ``Run`
 from __future__ import annotations
 
 import ctypes
+import functools
 import time
 
 import numpy as np
@@ -22,6 +23,7 @@ from granwork.linear.discrete import initial_states
 from granwork.md import render
 from granwork.system.state import Packing, Run, Trace
 from granwork.system.drive import CASES, Scene
+from granwork.system.geometry import Lattice
 from granwork.system.material import Material
 from granwork.system.model import Model, fire_component_tolerance, relaxation_tolerance
 from granwork.system.contact import law as contact_law
@@ -149,7 +151,7 @@ class LammpsEngine:
         # Walls act on the wall rows only (render._walls). An interior disk within D/2 of a wall
         # would feel nothing there, so such a packing is refused rather than scored wrongly.
         lat = m.lattice
-        interior = np.setdiff1d(np.arange(m.n), lat.wall_rows())
+        interior = _interior(lat.rows, lat.cols)
         if interior.size == 0:
             return
         y = pos[interior, 1] - offset  # the copy's y offset (render.copy_shift)
@@ -212,6 +214,16 @@ class LammpsEngine:
             self._check_walls(m, final[c * m.n:(c + 1) * m.n], c * dy)
         k = len(tracked)
         return [Trace(x=xs[c * k:(c + 1) * k], discrete=True) for c in range(len(scene))], starts
+
+
+@functools.lru_cache(maxsize=16)
+def _interior(rows: int, cols: int) -> np.ndarray:
+    """Particle indices off the wall rows of a rows x cols lattice (read-only; checked five times
+    an evaluation)."""
+    lat = Lattice(rows, cols)
+    out = np.setdiff1d(np.arange(lat.n), lat.wall_rows())
+    out.flags.writeable = False
+    return out
 
 
 def _refined(m: Material, model: Model, x: np.ndarray, native: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
