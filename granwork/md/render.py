@@ -202,6 +202,8 @@ _other_groups_kept = lru_cache(maxsize=64)(_count_other_groups)
 # accurate fidelity, best of 5): 5 x 6 in 4 copies 78 ns per atom-step grouped against
 # 114 per-atom, 10 x 10 in 4 copies 60 against 67, in 8 copies 87 against 67; per-atom 49 at
 # 40 x 40. So one fix per class only while classes x atoms is small, else the per-atom wall.
+# (Measured with the class fixes on a union of the copies' slabs; stacked in z they are cheaper,
+# 5 x 6 in 4 copies about 30% of the driven run less, so the bound may now be set too low.)
 GROUPED_WALL_WORK = 10_000  # wall classes x atoms of the scene
 
 
