@@ -56,9 +56,11 @@ def test_rendered_epsilons_are_the_numpy_law(best_seed1):
     for a, b, eps in coeffs:
         kij = L.pair_stiffness(layout.type_k[int(a) - 1], layout.type_k[int(b) - 1], model.mixing)
         np.testing.assert_allclose(float(eps), kij * c, rtol=1e-12)
-    walls = re.findall(r"wall/(?:region \S+ )?lj126 (?:ylo 0.0 )?(\S+)", text)
-    assert walls and all(float(e) / k == pytest.approx(c, rel=1e-12)
-                         for e, (k, _) in zip(walls, layout.wall_classes))
+    # every wall epsilon is c k of a wall class (z-stacked copies: a bottom and a top class a fix)
+    walls = re.findall(r"(?:wall/region \S+ lj126|ylo 0.0|yhi \S+) (\S+) \S+ \S+", text)
+    ks = [k for k, _ in layout.wall_classes]
+    assert all(any(float(e) / k == pytest.approx(c, rel=1e-12) for k in ks) for e in walls)
+    assert all(any(float(e) / k == pytest.approx(c, rel=1e-12) for e in walls) for k in ks)
     touching = render.system(m, model_for("published", contact="lj"), full_scene([10.0]))
     assert touching != text and "/72" not in text
 

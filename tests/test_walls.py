@@ -97,3 +97,44 @@ def test_copies_stacked_in_z_give_the_y_stacked_gains(monkeypatch, best_seed1, c
     assert a.ok and b.ok, (a.reason, b.reason)
     assert not np.array_equal(a.gains[10.0], b.gains[10.0])  # two runs, not one result kept
     np.testing.assert_allclose(a.gains[10.0], b.gains[10.0], rtol=1e-9, atol=0)
+
+
+def test_face_walls_give_each_wall_row_disk_its_own_face_and_stiffness(best_seed1):
+    # z-stacked: a fix serves a bottom-row class on ylo and a top-row class on yhi; every wall-row
+    # disk of every copy is in exactly one fix, whose face on its side carries its own stiffness
+    import re
+    m = from_dict(best_seed1)
+    model = model_for("accurate")
+    scene = full_scene([10.0])
+    text = render.system(m, model, scene, minimize=False)
+    lat = m.lattice
+    r = lat.diameter / 2
+    groups = {g: [int(a) for a in ids.split()] for g, ids in re.findall(r"group\s+(wall\d+) id (.*)", text)}
+    faces = {g: dict((f, float(e)) for f, e in re.findall(r"(ylo|yhi) \S+ (\S+)", rest))
+             for g, rest in re.findall(r"fix\s+(wall\d+) \S+ wall/harmonic (.*)", text)}
+    assert len(faces) < len(render.Layout.of(m).wall_classes)  # fewer fixes than classes
+    seen = []
+    for g, ids in groups.items():
+        for a in ids:
+            i = (a - 1) % m.n
+            side = "ylo" if i // lat.cols == 0 else "yhi"
+            assert faces[g][side] == m.stiffness[i] / (2 * r * r)
+            seen.append(a)
+    want = [render.atom_id(m, c, int(i)) for c in range(len(scene)) for i in lat.wall_rows()]
+    assert sorted(seen) == sorted(want)
+
+
+def test_a_wall_row_disk_at_the_other_wall_is_refused(best_seed1):
+    from granwork.errors import SimulationFailed
+    m = from_dict(best_seed1)
+    lat = m.lattice
+    pos = lat.positions()
+    eng = LammpsEngine()
+    eng._check_walls(m, pos, 0.0)  # the lattice itself passes
+    bad = pos.copy()
+    bad[0, 1] = lat.ly - 0.4 * lat.diameter  # a bottom-row disk within D/2 of the top wall
+    with pytest.raises(SimulationFailed, match="other wall"):
+        eng._check_walls(m, bad, 0.0)
+    shifted = pos.copy()
+    shifted[:, 1] += 3.0
+    eng._check_walls(m, shifted, 3.0)  # a copy's offset taken off

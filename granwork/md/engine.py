@@ -150,12 +150,19 @@ class LammpsEngine:
     def _check_walls(self, m: Material, pos: np.ndarray, offset: float) -> None:
         # Walls act on the wall rows only (render._walls). An interior disk within D/2 of a wall
         # would feel nothing there, so such a packing is refused rather than scored wrongly.
+        # A wall-row disk meets only its own row's wall: z-stacked copies give the bottom and the
+        # top row's classes one fix, each its own face (render._face_walls), so a wall-row disk
+        # within D/2 of the other wall is refused too.
         lat = m.lattice
+        r = lat.diameter / 2
+        if lat.rows >= 2:
+            bottom, top = _wall_row(lat.rows, lat.cols, 0), _wall_row(lat.rows, lat.cols, lat.rows - 1)
+            if np.max(pos[bottom, 1] - offset) > lat.ly - r or np.min(pos[top, 1] - offset) < r:
+                raise SimulationFailed("a wall-row disk reached the other wall (the packing rearranged)")
         interior = _interior(lat.rows, lat.cols)
         if interior.size == 0:
             return
         y = pos[interior, 1] - offset  # the copy's y offset (render.copy_shift)
-        r = lat.diameter / 2
         if np.min(y) < r or np.max(y) > lat.ly - r:
             raise SimulationFailed("an interior disk reached a wall (the packing rearranged)")
 
@@ -222,6 +229,14 @@ def _interior(rows: int, cols: int) -> np.ndarray:
     an evaluation)."""
     lat = Lattice(rows, cols)
     out = np.setdiff1d(np.arange(lat.n), lat.wall_rows())
+    out.flags.writeable = False
+    return out
+
+
+@functools.lru_cache(maxsize=16)
+def _wall_row(rows: int, cols: int, row: int) -> np.ndarray:
+    """Particle indices of one row of a rows x cols lattice (read-only)."""
+    out = np.arange(row * cols, (row + 1) * cols)
     out.flags.writeable = False
     return out
 

@@ -257,20 +257,42 @@ def _walls(m: Material, model: Model, scene: Scene, layout: Layout, minimize: bo
 
 
 def _face_walls(m: Material, model: Model, scene: Scene, layout: Layout) -> str:
-    """Copies stacked along z (``stacked_in_z``): per stiffness class one fix wall on the box's
-    faces y = 0 and y = Ly, the law of the class's fix wall/region (E = eps (R - d)^2, or the
-    shifted LJ 12-6, cut at R = D/2), for the wall rows of every copy."""
+    """Copies stacked along z (``stacked_in_z``): fix walls on the box's faces y = 0 and y = Ly
+    with the law of the class fixes' wall/region (E = eps (R - d)^2, or the shifted LJ 12-6, cut
+    at R = D/2), for the wall rows of every copy.
+
+    A fix has one epsilon per face, and a bottom-row disk only ever meets the bottom wall (the top
+    one is Ly - 2R beyond its reach; ``engine._check_walls`` refuses a packing where a wall-row
+    disk crossed to the other side), so one fix serves a stiffness class of the bottom row on
+    its ylo face and one of the top row on its yhi face: half the fixes (each loops over every
+    atom at every step), each disk still in exactly one of them, the same forces bit for bit."""
     lat = m.lattice
     r = lat.diameter / 2
+    if lat.rows < 2:  # one row touches both walls: a fix per class with both faces
+        sides = [((k, members), (k, members)) for k, members in layout.wall_classes]
+    else:
+        row = lambda i: i // lat.cols
+        bottom = [(k, tuple(i for i in mem if row(i) == 0)) for k, mem in layout.wall_classes]
+        top = [(k, tuple(i for i in mem if row(i) == lat.rows - 1)) for k, mem in layout.wall_classes]
+        bottom, top = [c for c in bottom if c[1]], [c for c in top if c[1]]
+        sides = [(bottom[j] if j < len(bottom) else None, top[j] if j < len(top) else None)
+                 for j in range(max(len(bottom), len(top)))]
     lines = []
-    for j, (k, members) in enumerate(layout.wall_classes, start=1):
+    for j, (lo, hi) in enumerate(sides, start=1):
+        members = sorted(set((lo[1] if lo else ()) + (hi[1] if hi else ())))
         ids = [atom_id(m, c, i) for c in range(len(scene)) for i in members]
         lines.append(f"group           wall{j} id {_ids(ids)}")
-        if model.contact == "harmonic":
-            style, face = "harmonic", f"{_num(k / (2 * r * r))} 0.0 {_num(r)}"
-        else:
-            style, face = "lj126", f"{_num(_wca_eps(k, model, lat.diameter))} {_num(r / LJ_MIN)} {_num(r)}"
-        lines.append(f"fix             wall{j} wall{j} wall/{style} ylo 0.0 {face} yhi {_num(lat.ly)} {face} units box")
+        faces = []
+        for face, coord, cls in (("ylo", "0.0", lo), ("yhi", _num(lat.ly), hi)):
+            if cls is None:
+                continue
+            k = cls[0]
+            if model.contact == "harmonic":
+                style, args = "harmonic", f"{_num(k / (2 * r * r))} 0.0 {_num(r)}"
+            else:
+                style, args = "lj126", f"{_num(_wca_eps(k, model, lat.diameter))} {_num(r / LJ_MIN)} {_num(r)}"
+            faces.append(f"{face} {coord} {args}")
+        lines.append(f"fix             wall{j} wall{j} wall/{style} {' '.join(faces)} units box")
         lines.append(f"fix_modify      wall{j} energy yes")
     return "\n".join(lines)
 
