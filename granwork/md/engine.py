@@ -12,6 +12,7 @@ gives a ``Packing``; ``drive(m, model, packing, scene, tracked)`` gives a ``Run`
 from __future__ import annotations
 
 import ctypes
+import functools
 import time
 
 import numpy as np
@@ -22,6 +23,7 @@ from granwork.linear.discrete import initial_states
 from granwork.md import render
 from granwork.system.state import Packing, Run, Trace
 from granwork.system.drive import CASES, Scene
+from granwork.system.geometry import Lattice
 from granwork.system.material import Material
 from granwork.system.model import Model, fire_component_tolerance, relaxation_tolerance
 from granwork.system.contact import law as contact_law
@@ -136,7 +138,7 @@ class LammpsEngine:
         tol = fire_component_tolerance(model, n)
         if not np.max(np.abs(f)) < tol * (1 + 1e-9):
             raise SimulationFailed(f"relaxation did not converge (max |F| component {np.max(np.abs(f)):.3g} > {tol:.3g})")
-        self._check_walls(m, x, 0)
+        self._check_walls(m, x, 0.0)
         lat = m.lattice
         native = x.copy()  # exactly LAMMPS's numbers, wrapped into the box: the driven runs start here
         x[:, 0] = near_site(x[:, 0], lat.positions()[:, 0], lat.lx)
@@ -145,15 +147,22 @@ class LammpsEngine:
         return Packing(relaxed=x, native=native, iterations=int(self.lmp.extract_global("ntimestep")),
                        seconds=time.perf_counter() - t0)
 
-    def _check_walls(self, m: Material, pos: np.ndarray, copy: int) -> None:
+    def _check_walls(self, m: Material, pos: np.ndarray, offset: float) -> None:
         # Walls act on the wall rows only (render._walls). An interior disk within D/2 of a wall
         # would feel nothing there, so such a packing is refused rather than scored wrongly.
+        # A wall-row disk meets only its own row's wall: z-stacked copies give the bottom and the
+        # top row's classes one fix, each its own face (render._face_walls), so a wall-row disk
+        # within D/2 of the other wall is refused too.
         lat = m.lattice
-        interior = np.setdiff1d(np.arange(m.n), lat.wall_rows())
+        r = lat.diameter / 2
+        if lat.rows >= 2:
+            bottom, top = _wall_row(lat.rows, lat.cols, 0), _wall_row(lat.rows, lat.cols, lat.rows - 1)
+            if np.max(pos[bottom, 1] - offset) > lat.ly - r or np.min(pos[top, 1] - offset) < r:
+                raise SimulationFailed("a wall-row disk reached the other wall (the packing rearranged)")
+        interior = _interior(lat.rows, lat.cols)
         if interior.size == 0:
             return
-        y = pos[interior, 1] - copy * render.pitch(m)
-        r = lat.diameter / 2
+        y = pos[interior, 1] - offset  # the copy's y offset (render.copy_shift)
         if np.min(y) < r or np.max(y) > lat.ly - r:
             raise SimulationFailed("an interior disk reached a wall (the packing rearranged)")
 
@@ -179,7 +188,7 @@ class LammpsEngine:
                                                       orbit_positions=packing.relaxed)
             else:
                 states = initial_states(m, model, packing.native, scene)
-            start = render.warm_start(m, packing.native, scene, states) + "\n"
+            start = render.warm_start(m, model, packing.native, scene, states) + "\n"
         self._commands("clear\n" + render.system(m, model, scene, packing.native, minimize=False) + "\n" + start
                        + f"reset_timestep {self._clock}\n" + render.case(m, model, scene, tracked))
         cols = render.record_columns(m, scene, tracked)
@@ -207,10 +216,29 @@ class LammpsEngine:
         if np.max(np.abs(xs - site)) > lat.diameter:
             raise SimulationFailed("a tracked disk moved more than a diameter (unstable run)")
         _check_growth(xs[:, model.record_start():])
+        dy = render.copy_shift(m, model, scene)[0]
         for c in range(len(scene)):
-            self._check_walls(m, final[c * m.n:(c + 1) * m.n], c)
+            self._check_walls(m, final[c * m.n:(c + 1) * m.n], c * dy)
         k = len(tracked)
         return [Trace(x=xs[c * k:(c + 1) * k], discrete=True) for c in range(len(scene))], starts
+
+
+@functools.lru_cache(maxsize=16)
+def _interior(rows: int, cols: int) -> np.ndarray:
+    """Particle indices off the wall rows of a rows x cols lattice (read-only; checked five times
+    an evaluation)."""
+    lat = Lattice(rows, cols)
+    out = np.setdiff1d(np.arange(lat.n), lat.wall_rows())
+    out.flags.writeable = False
+    return out
+
+
+@functools.lru_cache(maxsize=16)
+def _wall_row(rows: int, cols: int, row: int) -> np.ndarray:
+    """Particle indices of one row of a rows x cols lattice (read-only)."""
+    out = np.arange(row * cols, (row + 1) * cols)
+    out.flags.writeable = False
+    return out
 
 
 def _refined(m: Material, model: Model, x: np.ndarray, native: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
