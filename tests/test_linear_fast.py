@@ -264,3 +264,17 @@ def test_batch_energies_are_the_plain_sums():
     ew, bot, top = rng.uniform(0, 1, (b, n)), rng.uniform(size=(b, n)) < 0.3, rng.uniform(size=(b, n)) < 0.3
     want = [float(e[a][on[a]].sum() + np.concatenate([ew[a][bot[a]], ew[a][top[a]]]).sum()) for a in range(b)]
     assert _same(batch._energies(e, on, ew, bot, top), np.array(want))
+
+
+def test_kernel_and_packing_with_no_pair_in_reach():
+    # a line-search trial can fling the disks apart (seen in a polish descent): no pair is then in
+    # reach, np.bincount of nothing is int64, and the forces' wall term raised a casting error
+    lat = LAT
+    k = np.linspace(1.0, 10.0, lat.n)
+    pos = lat.positions().copy()
+    pos[:, 1] = 1e3 * lat.diameter * np.arange(lat.n)  # far apart vertically, one below the wall
+    kernel = dense.Packing(k, lat.diameter, lat.lx, lat.ly)
+    p = kernel.at(pos.ravel().copy())
+    e, f = L.energy_and_forces(pos, k, lat.diameter, lat.lx, lat.ly)
+    assert p.gradient.dtype == f.dtype == np.float64
+    assert p.energy == e and _same(p.gradient, -f.ravel())

@@ -179,7 +179,8 @@ class Packing:
             ew, dew, d2w = (np.where(wall, v, 0.0) for v in (ew, dew, d2w))
         # forces as packing.energy_and_forces: sum over i, minus the sum over j, then the walls
         g = (de * dxy / r).ravel()  # x terms of every pair, then the y terms
-        f = np.bincount(gi.ravel(), g, 2 * n) - np.bincount(gj.ravel(), g, 2 * n)
+        # float: np.bincount of no pairs (a line-search trial flung apart) is int64, and the walls' -= then fails
+        f = (np.bincount(gi.ravel(), g, 2 * n) - np.bincount(gj.ravel(), g, 2 * n)).astype(float, copy=False)
         f[1::2] -= np.where(bot, dew, -dew)
         p.gradient = -f
         p.energy = float(e[on].sum() + np.concatenate([ew[bot], ew[top]]).sum())

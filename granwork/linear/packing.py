@@ -119,8 +119,9 @@ def energy_and_forces(pos, k, diameter, lx, ly, mixing="published", contact="har
     i, j, dx, dy, r, e, de, _, w, _, sign, ew, dew, _ = terms
     # dE/dp_j = E'(r) n_ij, dE/dp_i = -E'(r) n_ij
     gx, gy = de * dx / r, de * dy / r
-    fx = np.bincount(i, gx, n) - np.bincount(j, gx, n)
-    fy = np.bincount(i, gy, n) - np.bincount(j, gy, n)
+    # float: np.bincount of no contacts is int64 (as dense.Packing.at)
+    fx = (np.bincount(i, gx, n) - np.bincount(j, gx, n)).astype(float, copy=False)
+    fy = (np.bincount(i, gy, n) - np.bincount(j, gy, n)).astype(float, copy=False)
     fy -= np.bincount(w, dew * sign, n)
     return float(e.sum() + ew.sum()), np.column_stack([fx, fy])
 
