@@ -106,6 +106,33 @@ def test_multistart_abandons_hops_only_and_guard_reaches_the_descents(material, 
     assert seen[0][1] is None and all(ab is not None for _, ab in seen[1:])  # the start is not abandoned
 
 
+def test_least_squares_stage_lowers_the_squares_inside_the_box(material):
+    p = _problem(material)
+    z, off = np.zeros((1, 30)), np.zeros((2, 4))
+    k0 = np.random.default_rng(6).uniform(1, 10, 30)
+    k0[4] = 10.0  # on the bound: least_squares needs a strictly feasible start, the stage moves it in
+    lo, hi = np.ones(30), np.full(30, 10.0)
+    k = MS.least_squares_stage(p, k0, z, off, lo, hi, 20)
+    assert np.all(k >= 1) and np.all(k <= 10)
+    sq = lambda x: float(np.sum(MS.sample_errors(p, x, z, off, False)[0] ** 2))
+    assert sq(k) < 0.8 * sq(k0)
+
+
+def test_stall_restarts_the_chain_and_keeps_the_best(material):
+    """``stall = N``: after N hops without an MD-confirmed gain of STALL_GAIN the chain starts again
+    from a fresh random point; the search's best never gets worse (it is kept across chains)."""
+    objs = parse_objectives("nand@10,nand@20")
+    kw = dict(starts=2, hops=14, seed=3, md_engine=LinearEngine(), max_seconds=60, rounds=0)
+    plain = MS.polish_multistart(material, model_for(), objs, **kw)
+    res = MS.polish_multistart(material, model_for(), objs, stall=2, least_squares=10, **kw)
+    assert "restart" not in [r["kind"] for r in plain.trace]
+    kinds = [r["kind"] for r in res.trace]
+    assert kinds.count("restart") >= 2 and kinds[:2] == ["material", "random"]
+    bests = [r["best"] for r in res.trace]
+    assert all(b <= a for a, b in zip(bests, bests[1:]))
+    assert res.after["md"].key <= res.before["md"].key
+
+
 def test_starts_and_hops_are_seeded_and_in_bounds(material):
     a = MS.make_starts(material.k, 5, np.random.default_rng(3))
     b = MS.make_starts(material.k, 5, np.random.default_rng(3))

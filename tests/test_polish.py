@@ -111,3 +111,22 @@ def test_cli_default_is_the_multistart_search(capsys, monkeypatch):
     d = json.loads(capsys.readouterr().out)
     assert d["trace"] and d["trace"][0]["kind"] == "material"
     assert d["md"]["after"]["F"] <= d["md"]["before"]["F"]
+
+
+@pytest.mark.parametrize("argv, want", [
+    ([], {"least_squares": None, "stall": None, "hops": None}),  # the function's defaults: the search as before
+    (["--least-squares", "50", "--stall", "30", "--hops", "2000"], {"least_squares": 50, "stall": 30, "hops": 2000}),
+])
+def test_cli_search_options_reach_the_multistart(argv, want, capsys, monkeypatch):
+    from pathlib import Path
+    from granwork.design import multistart as MS
+    monkeypatch.chdir(Path(__file__).resolve().parents[1])
+    seen = {}
+    real = MS.polish_multistart
+
+    def spy(*a, **kw):
+        seen.update(kw)
+        return real(*a, **{**kw, "hops": 0, "starts": 1, "rounds": 0})  # the options, not the search, are tested
+    monkeypatch.setattr(MS, "polish_multistart", spy)
+    assert cli.main(["polish", SEED1, "--max-seconds", "5", "--json", *argv]) == 0
+    assert {key: seen.get(key) for key in want} == want

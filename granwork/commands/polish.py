@@ -68,6 +68,12 @@ def add_parser(sub):
     ms.add_argument("--abandon", action="store_true",
                     help="give up a restart still above twice the best value after 8 SLP iterations "
                          "(the restarts in about 0.6 of the time; measured no better in F)")
+    ms.add_argument("--least-squares", type=positive_int("--least-squares", 0), metavar="N",
+                    help="start every descent with N bounded Gauss-Newton evaluations on the sum of squared "
+                         "gain errors (multistart.least_squares_stage; default 0: none; measured no better, README)")
+    ms.add_argument("--stall", type=positive_int("--stall", 0), metavar="N",
+                    help="restart the hop chain from a new random start after N hops without an MD-confirmed "
+                         "gain of 0.002 (the best so far is kept; default 0: one chain; measured no better, README)")
     p.add_argument("--out", metavar="FILE", help="write the polished material JSON")
     p.add_argument("--json", action="store_true", help="one JSON object: before and after, MD first")
     p.add_argument("--plot", metavar="FILE",
@@ -147,7 +153,8 @@ def run(args) -> int:
     labels = [o.label for o in objectives]
     extra = {"starts": args.starts, "hops": args.hops, "perturb": args.perturb, "seed": args.seed,
              "robust": args.robust, "samples": args.samples, "max_seconds": args.max_seconds,
-             "guard": True if args.guard else None, "abandon": True if args.abandon else None}
+             "guard": True if args.guard else None, "abandon": True if args.abandon else None,
+             "least_squares": args.least_squares, "stall": args.stall}
     given = {key: v for key, v in extra.items() if v is not None}
     if args.local and (given or args.ports is not None):
         flag = "--ports" if args.ports is not None else "--" + next(iter(given)).replace("_", "-")

@@ -10,7 +10,12 @@ solve and its adjoint, ~6 ms on 5 x 6), so a global search of local descents cos
    ``starts - 1`` uniform random stiffness sets; the ports, omega and phase are the material's;
 2. perturbed restarts (monotonic basin hopping): from the best point so far, every stiffness
    moved by N(0, s) (:func:`hop`), descended again with that point's MD offset (``abandon``: a
-   restart still above ABANDON[1] times the best V after ABANDON[0] iterations is given up);
+   restart still above ABANDON[1] times the best V after ABANDON[0] iterations is given up;
+   ``stall = N``: the chain of hops restarts from a fresh random point after N hops without an
+   MD-confirmed gain of STALL_GAIN, the search's best kept across chains; ``least_squares = E``:
+   every descent first takes E bounded least-squares evaluations, :func:`least_squares_stage`,
+   so that a new chain reaches its corner in a few descents; both measured options, not the
+   default: README issue 10);
 3. MD decides: a descent whose linear value beats the best is scored by MD (the caller's engine),
    and kept only if its MD-corrected value V (the offset measured there) is lower. So the search
    never keeps a design the linear model alone likes (measured: linear 0.054 / MD 0.25 and linear
@@ -51,6 +56,7 @@ LINEAR_SHARE = 0.6  # share of max_seconds the linear search may use before refi
 HOP_SIGMA = 1.0  # scale of the perturbed restarts (polycomputation from published single-NAND
 # bests, linear search: 0.039 after 300 hops at 0.5, 0.063 at 1.0, 0.023 at 2.0; no scale best on all)
 STOP = 0.004  # a linear worst error below this rounds to F = 0.00 with room for the MD offset
+STALL_GAIN = 0.002  # with ``stall``: a chain's MD-confirmed gain smaller than this does not count as progress
 ABANDON = (8, 2.0)  # a restart still above 2x the best V after 8 SLP iterations is given up (one
 # recorded polycomputation search, 204 descents: 37 % of the iterations, no MD-confirmed improvement lost)
 
@@ -151,6 +157,29 @@ def descend(p: _Problem, k0: np.ndarray, deltas: np.ndarray, offset: np.ndarray,
     return k, v + pen
 
 
+def least_squares_stage(p: _Problem, k0: np.ndarray, deltas: np.ndarray, offset: np.ndarray, lo, hi,
+                        evaluations: int) -> np.ndarray:
+    """``k0`` moved by at most ``evaluations`` bounded Gauss-Newton (scipy ``least_squares``, trf)
+    evaluations on the sum of squares of every residual (all samples stacked), the start of a
+    :func:`descend`. Why: from a random start the SLP's LP stops at the first corner of the
+    minimax where no linearised step lowers the worst error (polycomputation, ports (29, 2), 8
+    random starts: 0.26-0.82), while the smooth sum of squares is followed past those corners
+    (the same starts, 20-50 evaluations and then the SLP: 0.12-0.37; README, issue 10)."""
+    from scipy.optimize import least_squares
+
+    def fun(k):
+        return sample_errors(p, k, deltas, offset)[0].ravel()
+
+    def jac(k):  # the residuals' evaluation is cached by linear_gains: the Jacobian costs nothing more
+        return sample_errors(p, k, deltas, offset)[1].reshape(-1, len(k))
+
+    x0 = np.clip(np.asarray(k0, float), lo, hi)
+    inner = (x0 > lo) & (x0 < hi)  # least_squares wants a strictly feasible start
+    x0 = np.where(inner, x0, np.clip(x0, lo + 1e-9, hi - 1e-9))
+    res = least_squares(fun, x0, jac=jac, bounds=(lo, hi), method="trf", max_nfev=evaluations)
+    return np.clip(res.x, lo, hi)
+
+
 def opening_penalty(p: _Problem, trust: float | None = None):
     """k -> max(0, e(k) - trust): the linear engine's error estimate e (its predicted contact
     opening, granwork.measure.errors.linear_estimate) beyond ``trust`` (default LINEAR_TRUST), the
@@ -237,7 +266,7 @@ def polish_multistart(material: Material, model: Model, objectives, starts: int 
                       linear_steps: int = 300, rounds: int = 6, steps: int = 30,
                       stop: float = STOP, grid: float | None = None, max_seconds: float = 120.0,
                       md_engine=None, linear_engine=None, log=None, guard: bool = False,
-                      abandon: bool = False) -> MultistartResult:
+                      abandon: bool = False, least_squares: int = 0, stall: int = 0) -> MultistartResult:
     """Multistart polish with perturbed restarts of ``material`` for ``objectives`` (module docstring).
 
     ``starts`` linear descents (the material, then random), then up to ``hops`` perturbed restarts
@@ -250,6 +279,7 @@ def polish_multistart(material: Material, model: Model, objectives, starts: int 
     descent accepts steps on V plus :func:`opening_penalty` (as polish_linear's guard); measured
     worse here (README, issue 10): the MD-checked search's best designs have predicted openings of
     0.46-1.11 where MD agrees with the offset-corrected gains, and the guard keeps it out of them.
+    ``least_squares``, ``stall``: module docstring, step 2 (0: off, the search before issue 10).
     """
     t_start = time.perf_counter()
     rng = np.random.default_rng(seed)
@@ -275,19 +305,30 @@ def polish_multistart(material: Material, model: Model, objectives, starts: int 
     best_off = off0
     pen = opening_penalty(p) if guard else None
 
+    # the chain's state (``stall``: a chain that stops improving is restarted from a new random
+    # start; the search's best above is kept across chains): its best point, MD score, V, offset
+    chain = {"k": k_orig, "md": before["md"], "v": v_before, "off": off0, "since": 0}
+
     def run(kind, k0, idx, offset):
         nonlocal iterations, best, best_off
         it: list[float] = []
-        give_up = (ABANDON[0], ABANDON[1] * best[2]) if abandon and kind == "hop" else None
+        give_up = (ABANDON[0], ABANDON[1] * chain["v"]) if abandon and kind == "hop" else None
+        if least_squares:
+            k0 = least_squares_stage(p, k0, deltas, offset, *box, least_squares)
         k, v_lin = descend(p, k0, deltas, offset, *box, linear_steps, it, penalty=pen, abandon=give_up)
         iterations += len(it)
         row = {"descent": idx, "kind": kind, "iterations": iterations, "candidate": v_lin, "md": None}
-        if v_lin < best[2]:  # looks better with the offset it was optimised with: MD decides
+        chain["since"] += 1
+        if v_lin < chain["v"]:  # looks better with the offset it was optimised with: MD decides
             md = p.md_gains(k)
             if md is not None:
                 off = _offset(p, k, md)
                 v = value(p, k, deltas, off)
                 row["md"] = v
+                if v < chain["v"]:
+                    if v < chain["v"] - STALL_GAIN:
+                        chain["since"] = 0
+                    chain.update(k=k, md=p.score(md), v=v, off=off)
                 if v < best[2]:
                     best, best_off = (k, p.score(md), v), off
                     rows.append({"k": k, "descent": idx, "kind": kind, "linear_value": v_lin, "value": v,
@@ -307,10 +348,18 @@ def polish_multistart(material: Material, model: Model, objectives, starts: int 
         if idx and not searching():
             break
         run(kind, k0, idx, off0 if kind == "material" else zero)
+    chain["since"] = 0
     for _ in range(hops):
         if not searching():
             break
-        run("hop", hop(best[0], perturb, rng), len(trace), best_off)
+        if stall and chain["since"] >= stall:  # this chain's corner holds: a fresh random start
+            chain.update(k=None, md=None, v=math.inf, off=zero, since=0)
+            run("restart", rng.uniform(K_MIN, K_MAX, size=n), len(trace), zero)
+            continue
+        if chain["k"] is None:  # the restart's MD run failed: another
+            chain["since"] = stall
+            continue
+        run("hop", hop(chain["k"], perturb, rng), len(trace), chain["off"])
     refined = []
     if best[0] is not k_orig:
         got = refine(p, best[0], deltas, rounds, steps, t_start, max_seconds, history, "search", is_robust, log)
