@@ -1,0 +1,16 @@
+import json, sys, numpy as np
+exec(open("docs/studies/polish_corner/ls_try.py").read().split("for s in range")[0])
+from granwork.evaluation import evaluate
+d = json.loads(open(sys.argv[1]).read())
+k = np.array(d["k"])
+g_lin, J = p.linear_gains(k)
+md = p.md_gains(k)
+print("targets", p.targets.tolist())
+print("linear", np.round(g_lin, 4).tolist())
+print("md    ", np.round(md, 4).tolist())
+print("k", np.round(k, 2).tolist())
+print("at bounds", int(np.sum(k <= 1.0001)), int(np.sum(k >= 9.9999)))
+ev = evaluate(p.at(k), p.model, p.omegas, p.linear)
+print("estimate", ev.error_estimate)
+r = t - md.ravel()
+print("resid md", np.round(r, 4).tolist())
