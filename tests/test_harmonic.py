@@ -541,3 +541,32 @@ def test_an_unstable_verdict_is_confirmed_on_a_finer_tangent(fresh_orbits):
     states, on = orbit.initial_states(m, model, pos, scene, "always")
     checked = orbit.items_orbits(m, model, pos, scene, orbit.START_HARMONICS, True, stability=True)[0]
     assert on == ["orbit"] and 0.85 < checked.multiplier < 0.95
+
+
+def test_a_finer_step_starts_from_the_orbit_at_the_other_step(fresh_orbits, monkeypatch):
+    """A second run at a finer step (granwork.adaptive) needs the discrete orbits at that step:
+    Newton starts from the orbit kept at the first step (the operators differ by the time-step
+    error only), the fold case (hb_fold_truth.json, case 01 at omega 20) without its restarts,
+    to the orbit a cold solve finds; an orbit that failed at the other step is not tried again."""
+    from dataclasses import replace
+    data = reference("hb_fold_truth.json")
+    m = from_dict(data["material"])
+    model = model_for("accurate")
+    pos = _relaxed(m, model)
+    item = [(data["case"], 20.0)]
+    coarse = orbit.items_orbits(m, model, pos, item, orbit.START_HARMONICS, True)[0]
+    assert coarse.converged and coarse.restarted
+    fine_model = replace(model, dt_ratio=160.0)
+    warm = orbit.items_orbits(m, fine_model, pos, item, orbit.START_HARMONICS, True)[0]
+    orbit._CACHE.clear()
+    cold = orbit.items_orbits(m, fine_model, pos, item, orbit.START_HARMONICS, True)[0]
+    assert warm.converged and cold.converged and cold.restarted
+    assert warm.iterations < cold.iterations
+    assert np.max(np.abs(warm.coefficients - cold.coefficients)) < 1e-8 * np.max(np.abs(cold.coefficients))
+    # a failed orbit at the other step is returned as it is, not solved again
+    orbit._CACHE.clear()
+    with monkeypatch.context() as mp:  # (undo would restore the module's cache as well)
+        mp.setattr(harmonic, "JUMP_SCALES", ())
+        failed = orbit.items_orbits(m, model, pos, item, orbit.START_HARMONICS, True)[0]
+    assert not failed.converged
+    assert orbit.items_orbits(m, fine_model, pos, item, orbit.START_HARMONICS, True)[0] is failed

@@ -83,6 +83,18 @@ def _key(m: Material, model: Model, pos: np.ndarray, omega: float, harmonics: in
             (model.timestep(lat), model.damping_scheme) if exact else None, pos.tobytes(), how)
 
 
+_STEP = 13  # the (dt, scheme) slot of a _key
+
+
+def _other_step(key: tuple) -> harmonic.Orbit | None:
+    """The newest kept orbit of the drive of ``key`` (a discrete one's) at another time step."""
+    for k in reversed(_CACHE):
+        if (len(k) == len(key) and k[-1] == key[-1] and k[_STEP] is not None and k[_STEP] != key[_STEP]
+                and k[:_STEP] == key[:_STEP] and k[_STEP + 1:] == key[_STEP + 1:]):
+            return _CACHE[k]
+    return None
+
+
 def _keep(key: tuple, o: harmonic.Orbit) -> None:
     _CACHE[key] = o
     if len(_CACHE) > _CACHE_SIZE:
@@ -118,6 +130,16 @@ def items_orbits(m: Material, model: Model, positions: np.ndarray, items, harmon
             else:
                 starts[it] = o.coefficients
     todo = [it for it in dict.fromkeys(items) if it not in out]
+    if exact:  # a second run at a finer step (granwork.adaptive): from the orbit at the other step
+        for it in list(todo):
+            other = _other_step(keys[it]) if it not in starts else None
+            if other is None:
+                continue
+            if other.converged:
+                starts[it] = other.coefficients
+            else:  # every restart failed there; the operators differ by the time-step error only
+                out[it] = other
+                todo.remove(it)
     # one Newton per omega (measured: one for both was slower with one GMRES for all cases, and
     # no faster since each case has its own Krylov space, harmonic.gmres_cases)
     for todo in [[it for it in todo if it[1] == w] for w in dict.fromkeys(w for _, w in todo)]:
