@@ -1,8 +1,8 @@
 #!/bin/bash
-# usage: final.sh TAG GRANWORK_BIN [extra polish flags]: seeds 0-4 on both stand-ins, one line each to docs/studies/polish_corner/final.txt
+# usage: final.sh TAG GRANWORK_BIN "MATERIALS" "SEEDS" [extra polish flags]: seeds 0-4 on both stand-ins, one line each to docs/studies/polish_corner/final.txt
 export OPENBLAS_NUM_THREADS=1
-tag=$1; bin=$2; shift 2
-for mat in single_nand_seed1 single_nand_seed2; do for S in 0 1 2 3 4; do
+tag=$1; bin=$2; mats=$3; seeds=$4; shift 4
+for mat in $mats; do for S in $seeds; do
   l0=$(cut -d' ' -f1 /proc/loadavg); t0=$(date +%s.%N)
   $bin polish tests/data/$mat.json --objectives nand@10,nand@20 --seed $S --grid 0.1 --json "$@" > /tmp/pol_$tag.json 2>/tmp/pol_$tag.err
   rc=$?; t1=$(date +%s.%N); l1=$(cut -d' ' -f1 /proc/loadavg)
