@@ -1,4 +1,4 @@
-"""Materials and converged-MD truths for the HB study, cached in /work/scratch/hb/truths.json.
+"""Materials and converged-MD truths for the HB study, cached in truths.json beside this script.
 Sets: 'published' (the 5 of bench accuracy), 'tune' (rng seed 2012), 'held' (rng seed 3012), and three
 drawn later to check the default on materials nobody had looked at: 'held2' (rng seed 4012), 'held3'
 (5012), 'held4' (6012); held2 and held3 were then used to choose the fold restarts and the 8-harmonic
