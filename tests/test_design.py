@@ -145,6 +145,30 @@ def test_starts_and_hops_are_seeded_and_in_bounds(material):
     assert 0.3 < np.std(h - material.k) < 2.5  # scales between 0.5 and 2
 
 
+@pytest.mark.parametrize("n", [2, 30, 500])
+def test_untied_bounds_keep_every_pair_distinct(n):
+    lo, hi = MS.untied_bounds(n)
+    both = np.concatenate([lo, hi])
+    assert len(np.unique(both)) == 2 * n  # no disk's bound equals another disk's (or its own other) bound
+    assert lo.min() == 1 and hi.max() == 10 and np.all(lo < hi)
+
+
+def test_untie_search_keeps_every_disk_distinct_and_in_its_bounds(material):
+    """With ``untie`` the descents push disks to their own bounds: no two disks end exactly equal
+    (the search's default box lets them tie at 1 or 10), and every clip of the search is the untied box."""
+    objs = parse_objectives("nand@10,nand@20")
+    res = MS.polish_multistart(material, model_for(), objs, starts=2, hops=6, seed=2, untie=True,
+                               md_engine=LinearEngine(), max_seconds=60, rounds=2)
+    k = np.asarray(res.material.k)
+    lo, hi = MS.untied_bounds(len(k))
+    assert np.all(k >= lo) and np.all(k <= hi)
+    assert len(np.unique(k)) == len(k)
+    h = np.array([MS.hop(np.full(30, 10.0), 3.0, np.random.default_rng(s), lo, hi) for s in range(20)])
+    assert np.all(h >= lo) and np.all(h <= hi)
+    starts = MS.make_starts(material.k, 20, np.random.default_rng(0), lo, hi)
+    assert all(np.all(x >= lo) and np.all(x <= hi) for _, x in starts[1:])
+
+
 def test_multistart_improves_polycomputation_and_never_reports_worse(material):
     objs = parse_objectives("nand@10,nand@20")
     res = MS.polish_multistart(material, model_for(), objs, starts=2, hops=15, seed=1, grid=0.1,

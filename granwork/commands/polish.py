@@ -74,6 +74,9 @@ def add_parser(sub):
     ms.add_argument("--stall", type=positive_int("--stall", 0), metavar="N",
                     help="restart the hop chain from a new random start after N hops without an MD-confirmed "
                          "gain of 0.002 (the best so far is kept; default 0: one chain; measured no better, README)")
+    ms.add_argument("--untie", action="store_true",
+                    help="give disk i the bounds [1 + i 1e-6, 10 - i 1e-6] in the search, so no two disks become "
+                         "exactly equal at a bound (published mixing: equal touching disks jump the contact stiffness)")
     p.add_argument("--out", metavar="FILE", help="write the polished material JSON")
     p.add_argument("--json", action="store_true", help="one JSON object: before and after, MD first")
     p.add_argument("--plot", metavar="FILE",
@@ -154,7 +157,8 @@ def run(args) -> int:
     extra = {"starts": args.starts, "hops": args.hops, "perturb": args.perturb, "seed": args.seed,
              "robust": args.robust, "samples": args.samples, "max_seconds": args.max_seconds,
              "guard": True if args.guard else None, "abandon": True if args.abandon else None,
-             "least_squares": args.least_squares, "stall": args.stall}
+             "least_squares": args.least_squares, "stall": args.stall,
+             "untie": True if args.untie else None}
     given = {key: v for key, v in extra.items() if v is not None}
     if args.local and (given or args.ports is not None):
         flag = "--ports" if args.ports is not None else "--" + next(iter(given)).replace("_", "-")

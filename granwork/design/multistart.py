@@ -57,6 +57,7 @@ HOP_SIGMA = 1.0  # scale of the perturbed restarts (polycomputation from publish
 # bests, linear search: 0.039 after 300 hops at 0.5, 0.063 at 1.0, 0.023 at 2.0; no scale best on all)
 STOP = 0.004  # a linear worst error below this rounds to F = 0.00 with room for the MD offset
 STALL_GAIN = 0.002  # with ``stall``: a chain's MD-confirmed gain smaller than this does not count as progress
+UNTIE = 1e-6  # ``untie``: disk i's box is [1 + i UNTIE, 10 - i UNTIE] (distinct bounds, see untied_bounds)
 ABANDON = (8, 2.0)  # a restart still above 2x the best V after 8 SLP iterations is given up (one
 # recorded polycomputation search, 204 descents: 37 % of the iterations, no MD-confirmed improvement lost)
 
@@ -73,18 +74,32 @@ def perturbation_samples(n: int, sigma: float, count: int, rng: np.random.Genera
     return rng.normal(0.0, sigma, size=(count, n))
 
 
+def untied_bounds(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per-disk stiffness bounds ``(lo [n], hi [n])``, disk i's ``[1 + i UNTIE, 10 - i UNTIE]``: all 2n
+    values distinct, so no two disks a descent pushes to a bound (or a clip holds there) become
+    exactly equal. Why: under the published mixing law two equal touching disks make a contact of
+    k, two that differ by 1e-9 one of about k/2; a search whose disks share the bounds [1, 10]
+    ends with groups of equal disks at 10, where any step that moves one disk of a group jumps
+    the gains and the trust region collapses (README issue 10). With these bounds the search sees
+    the series law everywhere (smooth)."""
+    i = np.arange(n)
+    return K_MIN + i * UNTIE, K_MAX - i * UNTIE
+
+
 def sample_errors(p: _Problem, k: np.ndarray, deltas: np.ndarray, offset: np.ndarray, jacobian: bool = True):
-    """Residuals ``r [S, k_obj * 4] = t - G(clip(k + delta_s)) - D`` and (``jacobian``) dr/dk ``[S, k_obj * 4, n]``."""
+    """Residuals ``r [S, k_obj * 4] = t - G(clip(k + delta_s)) - D`` and (``jacobian``) dr/dk ``[S, k_obj * 4, n]``;
+    the clip is to ``p.k_bounds`` (the box [1, 10], or untied_bounds)."""
     n = len(k)
+    k_lo, k_hi = getattr(p, "k_bounds", (K_MIN, K_MAX))
     t = p.targets.ravel()
     res = np.empty((len(deltas), t.size))
     jac = np.empty((len(deltas), t.size, n)) if jacobian else None
     for s, d in enumerate(deltas):
-        ks = np.clip(k + d, K_MIN, K_MAX)
+        ks = np.clip(k + d, k_lo, k_hi)
         g, dg = p.linear_gains(ks, jacobian)
         res[s] = t - g.ravel() - offset.ravel()
         if jacobian:
-            inside = (k + d > K_MIN) & (k + d < K_MAX)  # a clipped coordinate does not move G
+            inside = (k + d > k_lo) & (k + d < k_hi)  # a clipped coordinate does not move G
             jac[s] = -dg.reshape(t.size, n) * inside
     return res, jac
 
@@ -199,16 +214,18 @@ def opening_penalty(p: _Problem, trust: float | None = None):
     return penalty
 
 
-def make_starts(k: np.ndarray, count: int, rng: np.random.Generator) -> list[tuple[str, np.ndarray]]:
-    """``count`` starts ``[(kind, k [n])]``: ``k`` itself, then uniform random stiffnesses in [1, 10]."""
-    return [("material", k)] + [("random", rng.uniform(K_MIN, K_MAX, size=len(k))) for _ in range(count - 1)]
+def make_starts(k: np.ndarray, count: int, rng: np.random.Generator, lo=K_MIN, hi=K_MAX) -> list[tuple[str, np.ndarray]]:
+    """``count`` starts ``[(kind, k [n])]``: ``k`` itself, then uniform random stiffnesses in [1, 10]
+    (clipped to ``[lo, hi]``; the default box leaves the draws as they were)."""
+    return [("material", k)] + [("random", np.clip(rng.uniform(K_MIN, K_MAX, size=len(k)), lo, hi))
+                                for _ in range(count - 1)]
 
 
-def hop(k: np.ndarray, sigma: float, rng: np.random.Generator) -> np.ndarray:
+def hop(k: np.ndarray, sigma: float, rng: np.random.Generator, lo=K_MIN, hi=K_MAX) -> np.ndarray:
     """A perturbed restart of ``k`` ``[n]``: every stiffness plus N(0, s), s = sigma 2^u with u uniform
-    in [-1, 1] (one scale per hop: a fixed scale was worse, see the module docstring), clipped."""
+    in [-1, 1] (one scale per hop: a fixed scale was worse, see the module docstring), clipped to [lo, hi]."""
     scale = sigma * 2.0 ** rng.uniform(-1.0, 1.0)
-    return np.clip(k + rng.normal(0.0, scale, size=len(k)), K_MIN, K_MAX)
+    return np.clip(k + rng.normal(0.0, scale, size=len(k)), lo, hi)
 
 
 def _offset(p: _Problem, k: np.ndarray, md) -> np.ndarray:
@@ -240,7 +257,8 @@ def refine(p: _Problem, k0: np.ndarray, deltas: np.ndarray, rounds: int, steps: 
     for _ in range(rounds):
         if trust < TRUST_MIN or time.perf_counter() - t_start > max_seconds:
             break
-        lo, hi = np.maximum(K_MIN, cur - trust), np.minimum(K_MAX, cur + trust)
+        k_lo, k_hi = getattr(p, "k_bounds", (K_MIN, K_MAX))
+        lo, hi = np.maximum(k_lo, cur - trust), np.minimum(k_hi, cur + trust)
         k_new, _ = descend(p, cur, deltas, offset, lo, hi, steps)
         md_new = p.md_gains(k_new)
         new_md = p.score(md_new)
@@ -266,7 +284,8 @@ def polish_multistart(material: Material, model: Model, objectives, starts: int 
                       linear_steps: int = 300, rounds: int = 6, steps: int = 30,
                       stop: float = STOP, grid: float | None = None, max_seconds: float = 120.0,
                       md_engine=None, linear_engine=None, log=None, guard: bool = False,
-                      abandon: bool = False, least_squares: int = 0, stall: int = 0) -> MultistartResult:
+                      abandon: bool = False, least_squares: int = 0, stall: int = 0,
+                      untie: bool = False) -> MultistartResult:
     """Multistart polish with perturbed restarts of ``material`` for ``objectives`` (module docstring).
 
     ``starts`` linear descents (the material, then random), then up to ``hops`` perturbed restarts
@@ -280,6 +299,9 @@ def polish_multistart(material: Material, model: Model, objectives, starts: int 
     worse here (README, issue 10): the MD-checked search's best designs have predicted openings of
     0.46-1.11 where MD agrees with the offset-corrected gains, and the guard keeps it out of them.
     ``least_squares``, ``stall``: module docstring, step 2 (0: off, the search before issue 10).
+    ``untie``: every clip and bound of the search (LP boxes, starts, hops, restarts, least squares,
+    refinement, robust samples) is :func:`untied_bounds` instead of [1, 10], so no two disks become
+    exactly equal at a bound; the result is the material as found (the grid search is unchanged).
     """
     t_start = time.perf_counter()
     rng = np.random.default_rng(seed)
@@ -296,7 +318,8 @@ def polish_multistart(material: Material, model: Model, objectives, starts: int 
                             "linear_F": float(before["linear"].published.max()), "md": float(before["md"].minimax.max()),
                             "md_F": float(before["md"].published.max()), "value": v_before, "trust": None,
                             "seconds": round(time.perf_counter() - t_start, 3)}]
-    box = np.full(n, K_MIN), np.full(n, K_MAX)
+    box = untied_bounds(n) if untie else (np.full(n, K_MIN), np.full(n, K_MAX))
+    p.k_bounds = box  # read by sample_errors and refine
     rows: list[dict] = []  # every MD-confirmed improvement of the search, in order
     trace: list[dict] = []  # after each descent: the best MD-corrected V so far (the convergence curve)
     iterations = 0
@@ -344,7 +367,7 @@ def polish_multistart(material: Material, model: Model, objectives, starts: int 
         return time.perf_counter() - t_start < LINEAR_SHARE * max_seconds and best[2] >= stop
 
     zero = np.zeros_like(off0)
-    for idx, (kind, k0) in enumerate(make_starts(_split_equal_neighbours(p, k_orig), starts, rng)):
+    for idx, (kind, k0) in enumerate(make_starts(_split_equal_neighbours(p, k_orig), starts, rng, *box)):
         if idx and not searching():
             break
         run(kind, k0, idx, off0 if kind == "material" else zero)
@@ -354,12 +377,12 @@ def polish_multistart(material: Material, model: Model, objectives, starts: int 
             break
         if stall and chain["since"] >= stall:  # this chain's corner holds: a fresh random start
             chain.update(k=None, md=None, v=math.inf, off=zero, since=0)
-            run("restart", rng.uniform(K_MIN, K_MAX, size=n), len(trace), zero)
+            run("restart", np.clip(rng.uniform(K_MIN, K_MAX, size=n), *box), len(trace), zero)
             continue
         if chain["k"] is None:  # the restart's MD run failed: another
             chain["since"] = stall
             continue
-        run("hop", hop(chain["k"], perturb, rng), len(trace), chain["off"])
+        run("hop", hop(chain["k"], perturb, rng, *box), len(trace), chain["off"])
     refined = []
     if best[0] is not k_orig:
         got = refine(p, best[0], deltas, rounds, steps, t_start, max_seconds, history, "search", is_robust, log)
