@@ -10,7 +10,6 @@ for a in sys.argv[2:]:
 from granwork.system.material import load_materials
 from granwork.measure.objectives import parse_objectives
 from granwork.commands.common import model_from_args
-import argparse
 from granwork import cli
 from granwork.design.multistart import polish_multistart
 import numpy as np

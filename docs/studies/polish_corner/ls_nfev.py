@@ -1,4 +1,4 @@
-import time, sys, numpy as np
+import time, numpy as np
 exec(open("docs/studies/polish_corner/ls_try.py").read().split("for s in range")[0])
 for s in range(6):
     k0 = rng.uniform(1, 10, n)
