@@ -90,7 +90,7 @@ def sample_errors(p: _Problem, k: np.ndarray, deltas: np.ndarray, offset: np.nda
     """Residuals ``r [S, k_obj * 4] = t - G(clip(k + delta_s)) - D`` and (``jacobian``) dr/dk ``[S, k_obj * 4, n]``;
     the clip is to ``p.k_bounds`` (the box [1, 10], or untied_bounds)."""
     n = len(k)
-    k_lo, k_hi = getattr(p, "k_bounds", (K_MIN, K_MAX))
+    k_lo, k_hi = p.k_bounds
     t = p.targets.ravel()
     res = np.empty((len(deltas), t.size))
     jac = np.empty((len(deltas), t.size, n)) if jacobian else None
@@ -257,7 +257,7 @@ def refine(p: _Problem, k0: np.ndarray, deltas: np.ndarray, rounds: int, steps: 
     for _ in range(rounds):
         if trust < TRUST_MIN or time.perf_counter() - t_start > max_seconds:
             break
-        k_lo, k_hi = getattr(p, "k_bounds", (K_MIN, K_MAX))
+        k_lo, k_hi = p.k_bounds
         lo, hi = np.maximum(k_lo, cur - trust), np.minimum(k_hi, cur + trust)
         k_new, _ = descend(p, cur, deltas, offset, lo, hi, steps)
         md_new = p.md_gains(k_new)
@@ -318,8 +318,9 @@ def polish_multistart(material: Material, model: Model, objectives, starts: int 
                             "linear_F": float(before["linear"].published.max()), "md": float(before["md"].minimax.max()),
                             "md_F": float(before["md"].published.max()), "value": v_before, "trust": None,
                             "seconds": round(time.perf_counter() - t_start, 3)}]
-    box = untied_bounds(n) if untie else (np.full(n, K_MIN), np.full(n, K_MAX))
-    p.k_bounds = box  # read by sample_errors and refine
+    if untie:
+        p.k_bounds = untied_bounds(n)  # read by sample_errors and refine
+    box = p.k_bounds
     rows: list[dict] = []  # every MD-confirmed improvement of the search, in order
     trace: list[dict] = []  # after each descent: the best MD-corrected V so far (the convergence curve)
     iterations = 0
@@ -434,7 +435,7 @@ def polish_linear(material: Material, model: Model, objectives, offset: np.ndarr
     p = _Problem(material, model, objectives, None, linear_engine)
     n = len(material.k)
     off = np.zeros((len(p.targets), 4)) if offset is None else np.asarray(offset, float)
-    box = np.full(n, K_MIN), np.full(n, K_MAX)
+    box = p.k_bounds
     deltas = np.zeros((1, n))
     pen = opening_penalty(p) if guard else None
     k, v = descend(p, _split_equal_neighbours(p, material.k.copy()), deltas, off, *box, iterations, penalty=pen)

@@ -105,6 +105,9 @@ class _Problem:
         self.md_runs = 0
         self.linear_runs = 0
         self._last = None
+        # the box a search keeps the stiffnesses in ([n] each; multistart's ``untie`` sets per-disk ones)
+        n = len(material.k)
+        self.k_bounds = (np.full(n, K_MIN), np.full(n, K_MAX))
 
     def at(self, k: np.ndarray) -> Material:
         return self.material.with_(stiffness=[float(v) for v in np.clip(k, K_MIN, K_MAX)])
