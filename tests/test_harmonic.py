@@ -570,3 +570,27 @@ def test_a_finer_step_starts_from_the_orbit_at_the_other_step(fresh_orbits, monk
         failed = orbit.items_orbits(m, model, pos, item, orbit.START_HARMONICS, True)[0]
     assert not failed.converged
     assert orbit.items_orbits(m, fine_model, pos, item, orbit.START_HARMONICS, True)[0] is failed
+
+
+def test_a_stalled_newton_is_given_up_early(fresh_orbits, monkeypatch):
+    """held2 #3 (tests/data/hb_fold_unfound_truth.json): case 01 at omega 20 is past a fold that
+    no start finds; every attempt (from the linear start, the continuation's last step, the
+    restarts) sits at a residual of about 4e-2 from its second step on. They are given up once the
+    residual fell by less than STALL_FALL over STALL_STEPS steps, in a fraction of the MAXITER
+    steps each took before, and the same orbit cases that converge converge to the same bits."""
+    data = reference("hb_fold_unfound_truth.json")
+    m = from_dict(data["material"])
+    model = model_for("accurate")
+    pos = _relaxed(m, model)
+    items = [(c, 20.0) for c in CASES]
+    fast = orbit.items_orbits(m, model, pos, items, orbit.START_HARMONICS, True)
+    orbit._CACHE.clear()
+    monkeypatch.setattr(harmonic, "STALL_FALL", np.inf)  # never stalled: every attempt to MAXITER
+    slow = orbit.items_orbits(m, model, pos, items, orbit.START_HARMONICS, True)
+    i = CASES.index(data["case"])
+    assert not fast[i].converged and not slow[i].converged
+    assert fast[i].iterations <= slow[i].iterations / 2
+    for j, (a, b) in enumerate(zip(fast, slow)):
+        if j != i:
+            assert a.converged and b.converged and a.iterations == b.iterations
+            assert np.array_equal(a.coefficients, b.coefficients)

@@ -53,6 +53,14 @@ HARMONICS = 8  # default H: measured enough for 1e-4 on the opening materials (R
 # attempts that converged took at most 13 steps (all but one at most 7); one still off after
 # MAXITER is past a fold or trapped at the kink, where more steps were wasted (30 before)
 MAXITER = 15
+# an attempt whose residual fell by less than STALL_FALL over its last STALL_STEPS steps is given
+# up as stalled (past a fold, or trapped at the kink) before MAXITER: on the accuracy study's 41
+# materials and 130 random ones (omega 10 and 20, 513 attempts that converged) no converging
+# attempt's residual fell by less than 0.6 over any three steps (the slowest: held4 #3 at omega
+# 20, 13 steps through the kink, 0.595), while the 13 that failed (held2's folds) sat at 1.0 +-
+# 0.1 from their second step on, and spent 15 steps each there
+STALL_STEPS = 3
+STALL_FALL = 0.9
 
 
 @dataclass
@@ -228,7 +236,8 @@ def solve_cases(pos, k, diameter, lx, ly, ports, port_amplitudes, port_phases, o
             Where that stalls part way up (a fold), Newton at the full drive from the linear
             start scaled by each of ``JUMP_SCALES`` (:func:`_jump`; the orbit is ``restarted``).
     Returns one :class:`Orbit` per case (``converged`` False when Newton did not get below
-    ``tol`` in ``maxiter`` steps, continuation and restarts included), each with its forces and tangent. The
+    ``tol`` in ``maxiter`` steps or stalled before (``STALL_STEPS``), continuation and restarts
+    included), each with its forces and tangent. The
     cases are independent Newton iterations whose force evaluations share calls (one stack of
     all their samples) and whose linear solves share one call of :func:`gmres_cases`.
     """
@@ -643,6 +652,7 @@ class _System:
                 state[ci] = s
         err = [np.inf] * nc
         its = [0] * nc
+        seen = [[] for _ in range(nc)]  # err after each step, for the stall rule
         done = [False] * nc
         active = list(range(nc))
         for _ in range(maxiter):
@@ -685,11 +695,12 @@ class _System:
             for ci in active:
                 its[ci] += 1
                 err[ci] = self.size(state[ci][0], state[ci][1], tol)
+                seen[ci].append(err[ci])
                 if err[ci] < tol and np.all(np.isfinite(X[ci])):
                     done[ci] = True
                     if state[ci][3] is None:
                         state[ci] = state[ci][:3] + (before[ci],)
-                else:
+                elif not (len(seen[ci]) > STALL_STEPS and err[ci] > STALL_FALL * seen[ci][-1 - STALL_STEPS]):
                     still.append(ci)
             short = [ci for ci in still if state[ci][3] is None]  # predicted last, and not: evaluated again
             if short:
