@@ -594,3 +594,30 @@ def test_a_stalled_newton_is_given_up_early(fresh_orbits, monkeypatch):
         if j != i:
             assert a.converged and b.converged and a.iterations == b.iterations
             assert np.array_equal(a.coefficients, b.coefficients)
+
+
+def test_a_shortened_newton_step_is_tried_on_its_forces_alone(flip, monkeypatch):
+    """held4 #3 at omega 20 (tests/data/hb_flip_truth.json): case 11's Newton takes 13 steps
+    through the kink, most of them halved two or three times. A halved step is tried without
+    tangents and the step taken gets them (two tangent evaluations a halved step, where each
+    trial cost one before); the orbits are those of every evaluation with its tangents, to the
+    bit."""
+    data, m, model, pos, scene, i = flip
+    items = [(c, 20.0) for c in CASES]
+    real = harmonic._Forces.at
+    tangents = {"lean": 0, "full": 0}
+
+    def counted(self, q, keep=None, hessian=True, mode="lean"):
+        tangents[mode] += len(q) if hessian or mode == "full" else 0
+        return real(self, q, keep, hessian or mode == "full")
+    monkeypatch.setattr(harmonic._Forces, "at", counted)
+    lean = orbit.items_orbits(m, model, pos, items, orbit.START_HARMONICS, True)
+    assert lean[i].converged and lean[i].iterations >= 10
+    orbit._CACHE.clear()
+    monkeypatch.setattr(harmonic._Forces, "at", lambda self, q, keep=None, hessian=True:
+                        counted(self, q, keep, hessian, "full"))
+    full = orbit.items_orbits(m, model, pos, items, orbit.START_HARMONICS, True)
+    assert tangents["lean"] < 0.7 * tangents["full"]
+    for a, b in zip(lean, full):
+        assert a.converged and a.iterations == b.iterations and np.array_equal(a.coefficients, b.coefficients)
+        assert np.array_equal(a.forces, b.forces)

@@ -672,11 +672,14 @@ class _System:
             last = {ci: now[ci] <= math.sqrt(tol) for ci in active}
             alpha = {ci: 1.0 for ci in active}
             trial = list(active)
-            # backtracking on the residual norm, the cases still searching evaluated together
+            # backtracking on the residual norm, the cases still searching evaluated together;
+            # a shortened step is tried on its forces alone, and the one taken gets its tangent
+            # below (the same bits as evaluated with it: a stalled attempt halved its step up to
+            # ten times a Newton step, each with the tangents)
             while trial:
                 res = {}
                 for forces_only in (False, True):
-                    part = [ci for ci in trial if last[ci] == forces_only]
+                    part = [ci for ci in trial if (last[ci] or alpha[ci] < 1.0) == forces_only]
                     if part:
                         res.update(zip(part, self.evaluate(q_ports[part], D[part],
                                                            [X[ci] + alpha[ci] * steps[ci] for ci in part],
@@ -691,6 +694,7 @@ class _System:
                         alpha[ci] *= 0.5
                         again.append(ci)
                 trial = again
+            shortened = {ci for ci in active if alpha[ci] < 1.0 and not last[ci]}
             still = []
             for ci in active:
                 its[ci] += 1
@@ -698,11 +702,12 @@ class _System:
                 seen[ci].append(err[ci])
                 if err[ci] < tol and np.all(np.isfinite(X[ci])):
                     done[ci] = True
-                    if state[ci][3] is None:
+                    if state[ci][3] is None and ci not in shortened:
                         state[ci] = state[ci][:3] + (before[ci],)
                 elif not (len(seen[ci]) > STALL_STEPS and err[ci] > STALL_FALL * seen[ci][-1 - STALL_STEPS]):
                     still.append(ci)
-            short = [ci for ci in still if state[ci][3] is None]  # predicted last, and not: evaluated again
+            # predicted last, and not, or taken shortened (done or going on): evaluated again
+            short = [ci for ci in active if state[ci][3] is None and (ci in still or (done[ci] and ci in shortened))]
             if short:
                 for ci, st in zip(short, self.evaluate(q_ports[short], D[short], [X[ci] for ci in short])):
                     state[ci] = st
