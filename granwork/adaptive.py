@@ -33,6 +33,11 @@ MAX_PASSES = 3
 MAX_SETTLE = 40.0  # time units; beyond it the estimate is reported as it is (no silent cost blow-up)
 MAX_DT_RATIO = 160.0  # finest time step a second run takes (D/160)
 TARGET_SHARE = 0.4  # each of transient and time step aims at this share of the tolerance
+# a further run at the same step is made only where its longer settle cuts the modelled transient
+# to this fraction or less: held2 #2 at omega 20 was run a third time 0.03 time units longer than
+# the second (21.88 against 21.86 at D/160, 0.29 s), which gave its estimate again (1.09e-3);
+# held2 #3's third run, 2.7 time units longer (a cut to 0.39), took its error 2.4e-3 -> 5.0e-4
+MIN_TRANSIENT_CUT = 0.5
 
 
 @dataclass
@@ -220,7 +225,9 @@ def _unstable_gains(m: Material, run: Run, omega: float, cases: list[int]) -> np
 
 
 def _next_model(m: Material, model: Model, lin: Linear, dev: float, estimate: float, omega: float) -> Model | None:
-    """The settings of a second run for one omega, or None where nothing more can be bought."""
+    """The settings of a second run for one omega, or None where nothing more can be bought: the
+    step as it is and the settle too little longer to cut the modelled transient to
+    ``MIN_TRANSIENT_CUT``."""
     tol = model.tolerance
     lat = m.lattice
     dt = model.timestep(lat)
@@ -238,7 +245,8 @@ def _next_model(m: Material, model: Model, lin: Linear, dev: float, estimate: fl
     record = model.steps * dt - model.record_start() * dt
     new = replace(model, dt=None, dt_ratio=float(ratio), steps=None, discard=None, settle=float(settle),
                   record=float(record))
-    if (abs(settle - model.record_start() * dt) < 1e-9 and ratio == lat.diameter / dt):
+    cut = math.exp(-errors.DECAY_MARGIN * lin.rate * (settle - model.record_start() * dt))
+    if ratio == lat.diameter / dt and cut > MIN_TRANSIENT_CUT:
         return None
     return new
 
