@@ -2,7 +2,8 @@
 Sets: 'published' (the 5 of bench accuracy), 'tune' (rng seed 2012), 'held' (rng seed 3012), and three
 drawn later to check the default on materials nobody had looked at: 'held2' (rng seed 4012), 'held3'
 (5012), 'held4' (6012); held2 and held3 were then used to choose the fold restarts and the 8-harmonic
-start (README, Accuracy), so only held4 is still held out:
+start (README, Accuracy), so only held4 is still held out; 'held5' (7012, 8 materials) was drawn to check
+the per-material cost cuts of branch `cost` (README, Accuracy), after they were made:
 random 5x6 materials (bench.speed.random_materials) whose linear opening ratio >= 1.2 at omega 10
 or 20, kept when the linear engine is >1% off the checked truth."""
 import json, sys, time, os
@@ -37,7 +38,8 @@ if which == "published":
         row = truth_of(m); row["index"] = i; db["published"].append(row); save()
         print("published", i, f"lin err {row['linear_error']:.2e} {row['seconds']:.1f}s", row["check"], flush=True)
 else:
-    seed, want = {"tune": (2012, 4), "held": (3012, 8), "held2": (4012, 8), "held3": (5012, 8), "held4": (6012, 8)}[which]
+    seed, want = {"tune": (2012, 4), "held": (3012, 8), "held2": (4012, 8), "held3": (5012, 8), "held4": (6012, 8),
+                  "held5": (7012, 8)}[which]
     db.setdefault(which, [])
     mats = bench.random_materials(300, np.random.default_rng(seed))
     done = {r["index"] for r in db[which]} | {r["index"] for r in db["rejected"] if r["set"] == which}
