@@ -33,10 +33,13 @@ MAX_PASSES = 3
 MAX_SETTLE = 40.0  # time units; beyond it the estimate is reported as it is (no silent cost blow-up)
 MAX_DT_RATIO = 160.0  # finest time step a second run takes (D/160)
 TARGET_SHARE = 0.4  # each of transient and time step aims at this share of the tolerance
-# a further run at the same step is made only where its longer settle cuts the modelled transient
-# to this fraction or less: held2 #2 at omega 20 was run a third time 0.03 time units longer than
-# the second (21.88 against 21.86 at D/160, 0.29 s), which gave its estimate again (1.09e-3);
-# held2 #3's third run, 2.7 time units longer (a cut to 0.39), took its error 2.4e-3 -> 5.0e-4
+# a run after a re-run (whose settle and step this module chose) is made only where it refines the
+# step or its longer settle cuts the modelled transient to this fraction or less: held2 #2 at
+# omega 20 was run a third time 0.03 time units longer than the second (21.88 against 21.86 at
+# D/160, 0.29 s), which gave its estimate again (1.09e-3); held2 #3's third run, 2.7 time units
+# longer (a cut to 0.39), took its error 2.4e-3 -> 5.0e-4. (A first re-run, from the preset's
+# settle, is made whatever it changes: `adaptive`'s short ones still help, published #4 at omega
+# 20 6.5e-4 -> 2.7e-4.)
 MIN_TRANSIENT_CUT = 0.5
 
 
@@ -225,9 +228,7 @@ def _unstable_gains(m: Material, run: Run, omega: float, cases: list[int]) -> np
 
 
 def _next_model(m: Material, model: Model, lin: Linear, dev: float, estimate: float, omega: float) -> Model | None:
-    """The settings of a second run for one omega, or None where nothing more can be bought: the
-    step as it is and the settle too little longer to cut the modelled transient to
-    ``MIN_TRANSIENT_CUT``."""
+    """The settings of a second run for one omega, or None where nothing more can be bought."""
     tol = model.tolerance
     lat = m.lattice
     dt = model.timestep(lat)
@@ -245,10 +246,20 @@ def _next_model(m: Material, model: Model, lin: Linear, dev: float, estimate: fl
     record = model.steps * dt - model.record_start() * dt
     new = replace(model, dt=None, dt_ratio=float(ratio), steps=None, discard=None, settle=float(settle),
                   record=float(record))
-    cut = math.exp(-errors.DECAY_MARGIN * lin.rate * (settle - model.record_start() * dt))
-    if ratio == lat.diameter / dt and cut > MIN_TRANSIENT_CUT:
+    if (abs(settle - model.record_start() * dt) < 1e-9 and ratio == lat.diameter / dt):
         return None
     return new
+
+
+def _worth_again(m: Material, current: Model, nxt: Model, lin: Linear) -> bool:
+    """Whether a run at ``nxt`` after a re-run at ``current`` (both chosen by
+    :func:`_next_model`) can buy more than the one before: a finer step, or a settle long enough
+    longer to cut the modelled transient to ``MIN_TRANSIENT_CUT``."""
+    lat = m.lattice
+    if nxt.timestep(lat) < current.timestep(lat) * (1 - 1e-9):
+        return True
+    longer = nxt.resolve(lat).record_start() * nxt.timestep(lat) - current.record_start() * current.timestep(lat)
+    return math.exp(-errors.DECAY_MARGIN * lin.rate * longer) <= MIN_TRANSIENT_CUT
 
 
 def run_scene(engine, m: Material, model: Model, scene: Scene, tracked: list[int] | None = None,
@@ -289,7 +300,7 @@ def measure(engine, m: Material, model: Model, scene, tracked=None, packing=None
         devs = {w: errors.relative(raw[w][:, 0], lin.discrete[w], raw[w][:, 0]) for w in todo}
         worst = max(todo, key=lambda w: est[w])
         nxt = _next_model(m, current, lin, devs[worst], est[worst], max(todo))
-        if nxt is None:
+        if nxt is None or (passes > 1 and not _worth_again(m, current, nxt, lin)):
             break
         lat = m.lattice
         if nxt.timestep(lat) >= stability_limit(lat, nxt.mixing, nxt.contact, nxt.mass, nxt.damping,

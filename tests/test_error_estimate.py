@@ -130,27 +130,20 @@ def test_default_runs_a_flagged_frequency_again_past_an_unfound_fold():
 
 
 def test_a_further_run_must_cut_the_transient_or_refine_the_step():
-    """adaptive._next_model: at the finest step (MAX_DT_RATIO) a settle 0.03 time units longer
-    (held2 #2's third run at omega 20, which gave its estimate again) is not run; one that cuts
-    the modelled transient to MIN_TRANSIENT_CUT or less is, and so is a finer step."""
+    """adaptive._worth_again: after a re-run at the finest step (MAX_DT_RATIO), a settle 0.03 time
+    units longer (held2 #2's third run at omega 20, which gave its estimate again) is not run; one
+    that cuts the modelled transient to MIN_TRANSIENT_CUT or less is, and so is a finer step."""
     from granwork import adaptive
     from granwork.system.material import from_dict
     from granwork.system.model import model_for
     m = from_dict(reference("hb_fold_unfound_truth.json")["material"])
     lin = adaptive.Linear({}, {}, {}, 0.5)
-    fine = model_for("accurate", dt_ratio=adaptive.MAX_DT_RATIO, settle=21.86, record=2.0).resolve(m.lattice)
-    dt = fine.timestep(m.lattice)
-    settle = fine.record_start() * dt
-
-    def dev_for(s):  # the departure whose transient needs settle s (inverting _next_model's rule)
-        return (adaptive.TARGET_SHARE * fine.tolerance / errors.TRANSIENT_FACTOR
-                * math.exp(errors.DECAY_MARGIN * lin.rate * s))
-    assert adaptive._next_model(m, fine, lin, dev_for(settle + 0.03), 1.1e-3, 20.0) is None
-    longer = settle - math.log(adaptive.MIN_TRANSIENT_CUT) / (errors.DECAY_MARGIN * lin.rate) + 0.1
-    nxt = adaptive._next_model(m, fine, lin, dev_for(longer), 1.1e-3, 20.0)
-    assert nxt is not None and nxt.settle == pytest.approx(longer)
-    # a settle long enough already (30 time units for a transient that needs 20): the step refined
-    coarse = model_for("accurate", settle=30.0, record=2.0).resolve(m.lattice)
-    nxt = adaptive._next_model(m, coarse, lin, dev_for(20.0), 2e-3, 20.0)
-    assert nxt is not None and nxt.dt_ratio > coarse.dt_ratio
-    assert nxt.settle == pytest.approx(coarse.record_start() * coarse.timestep(m.lattice))
+    fine = model_for("accurate", dt_ratio=adaptive.MAX_DT_RATIO, settle=21.86, record=2.0)
+    current = fine.resolve(m.lattice)
+    settle = current.record_start() * current.timestep(m.lattice)
+    assert not adaptive._worth_again(m, current, replace(fine, settle=settle + 0.03), lin)
+    enough = settle - math.log(adaptive.MIN_TRANSIENT_CUT) / (errors.DECAY_MARGIN * lin.rate)
+    assert adaptive._worth_again(m, current, replace(fine, settle=enough + 0.01), lin)
+    assert not adaptive._worth_again(m, current, replace(fine, settle=enough - 0.01), lin)
+    coarse = model_for("accurate", settle=21.86, record=2.0)
+    assert adaptive._worth_again(m, coarse.resolve(m.lattice), replace(coarse, dt_ratio=80.0), lin)
