@@ -55,10 +55,11 @@ HARMONICS = 8  # default H: measured enough for 1e-4 on the opening materials (R
 MAXITER = 15
 # an attempt whose residual fell by less than STALL_FALL over its last STALL_STEPS steps is given
 # up as stalled (past a fold, or trapped at the kink) before MAXITER: on the accuracy study's 41
-# materials and 130 random ones (omega 10 and 20, 513 attempts that converged) no converging
+# materials and 130 random ones (omega 10 and 20, 521 attempts that converged) no converging
 # attempt's residual fell by less than 0.6 over any three steps (the slowest: held4 #3 at omega
-# 20, 13 steps through the kink, 0.595), while the 13 that failed (held2's folds) sat at 1.0 +-
-# 0.1 from their second step on, and spent 15 steps each there
+# 20, 13 steps through the kink, 0.595; the random ones' at most 0.001), while the 13 that
+# failed (held2's folds) each ran all 15 steps, their residual flat from the second or the fifth
+# on; with the rule they stop after 4-8 (docs/studies/harmonic_balance/newton_stall.py)
 STALL_STEPS = 3
 STALL_FALL = 0.9
 
