@@ -127,3 +127,23 @@ def test_default_runs_a_flagged_frequency_again_past_an_unfound_fold():
     again = evaluate(m, replace(model_for("accurate", **rerun), rerun_above=None), [20.0], eng)
     # (to 1e-5, not bit for bit: its orbit starts are solved, to their tolerance, from other first guesses)
     assert again.passes == 1 and np.allclose(again.gains[20.0], ev.gains[20.0], rtol=1e-5, atol=0)
+
+
+def test_a_further_run_must_cut_the_transient_or_refine_the_step():
+    """adaptive._worth_again: after a re-run at the finest step (MAX_DT_RATIO), a settle 0.03 time
+    units longer (held2 #2's third run at omega 20, which gave its estimate again) is not run; one
+    that cuts the modelled transient to MIN_TRANSIENT_CUT or less is, and so is a finer step."""
+    from granwork import adaptive
+    from granwork.system.material import from_dict
+    from granwork.system.model import model_for
+    m = from_dict(reference("hb_fold_unfound_truth.json")["material"])
+    lin = adaptive.Linear({}, {}, {}, 0.5)
+    fine = model_for("accurate", dt_ratio=adaptive.MAX_DT_RATIO, settle=21.86, record=2.0)
+    current = fine.resolve(m.lattice)
+    settle = current.record_start() * current.timestep(m.lattice)
+    assert not adaptive._worth_again(m, current, replace(fine, settle=settle + 0.03), lin)
+    enough = settle - math.log(adaptive.MIN_TRANSIENT_CUT) / (errors.DECAY_MARGIN * lin.rate)
+    assert adaptive._worth_again(m, current, replace(fine, settle=enough + 0.01), lin)
+    assert not adaptive._worth_again(m, current, replace(fine, settle=enough - 0.01), lin)
+    coarse = model_for("accurate", settle=21.86, record=2.0)
+    assert adaptive._worth_again(m, coarse.resolve(m.lattice), replace(coarse, dt_ratio=80.0), lin)

@@ -570,3 +570,54 @@ def test_a_finer_step_starts_from_the_orbit_at_the_other_step(fresh_orbits, monk
         failed = orbit.items_orbits(m, model, pos, item, orbit.START_HARMONICS, True)[0]
     assert not failed.converged
     assert orbit.items_orbits(m, fine_model, pos, item, orbit.START_HARMONICS, True)[0] is failed
+
+
+def test_a_stalled_newton_is_given_up_early(fresh_orbits, monkeypatch):
+    """held2 #3 (tests/data/hb_fold_unfound_truth.json): case 01 at omega 20 is past a fold that
+    no start finds; every attempt (from the linear start, the continuation's last step, the
+    restarts) sits at a residual of about 4e-2 from its second step on. They are given up once the
+    residual fell by less than STALL_FALL over STALL_STEPS steps, in a fraction of the MAXITER
+    steps each took before, and the same orbit cases that converge converge to the same bits."""
+    data = reference("hb_fold_unfound_truth.json")
+    m = from_dict(data["material"])
+    model = model_for("accurate")
+    pos = _relaxed(m, model)
+    items = [(c, 20.0) for c in CASES]
+    fast = orbit.items_orbits(m, model, pos, items, orbit.START_HARMONICS, True)
+    orbit._CACHE.clear()
+    monkeypatch.setattr(harmonic, "STALL_FALL", np.inf)  # never stalled: every attempt to MAXITER
+    slow = orbit.items_orbits(m, model, pos, items, orbit.START_HARMONICS, True)
+    i = CASES.index(data["case"])
+    assert not fast[i].converged and not slow[i].converged
+    assert fast[i].iterations <= slow[i].iterations / 2
+    for j, (a, b) in enumerate(zip(fast, slow)):
+        if j != i:
+            assert a.converged and b.converged and a.iterations == b.iterations
+            assert np.array_equal(a.coefficients, b.coefficients)
+
+
+def test_a_shortened_newton_step_is_tried_on_its_forces_alone(flip, monkeypatch):
+    """held4 #3 at omega 20 (tests/data/hb_flip_truth.json): case 11's Newton takes 13 steps
+    through the kink, most of them halved two or three times. A halved step is tried without
+    tangents and the step taken gets them (two tangent evaluations a halved step, where each
+    trial cost one before); the orbits are those of every evaluation with its tangents, to the
+    bit."""
+    data, m, model, pos, scene, i = flip
+    items = [(c, 20.0) for c in CASES]
+    real = harmonic._Forces.at
+    tangents = {"lean": 0, "full": 0}
+
+    def counted(self, q, keep=None, hessian=True, mode="lean"):
+        tangents[mode] += len(q) if hessian or mode == "full" else 0
+        return real(self, q, keep, hessian or mode == "full")
+    monkeypatch.setattr(harmonic._Forces, "at", counted)
+    lean = orbit.items_orbits(m, model, pos, items, orbit.START_HARMONICS, True)
+    assert lean[i].converged and lean[i].iterations >= 10
+    orbit._CACHE.clear()
+    monkeypatch.setattr(harmonic._Forces, "at", lambda self, q, keep=None, hessian=True:
+                        counted(self, q, keep, hessian, "full"))
+    full = orbit.items_orbits(m, model, pos, items, orbit.START_HARMONICS, True)
+    assert tangents["lean"] < 0.7 * tangents["full"]
+    for a, b in zip(lean, full):
+        assert a.converged and a.iterations == b.iterations and np.array_equal(a.coefficients, b.coefficients)
+        assert np.array_equal(a.forces, b.forces)

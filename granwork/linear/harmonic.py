@@ -53,6 +53,15 @@ HARMONICS = 8  # default H: measured enough for 1e-4 on the opening materials (R
 # attempts that converged took at most 13 steps (all but one at most 7); one still off after
 # MAXITER is past a fold or trapped at the kink, where more steps were wasted (30 before)
 MAXITER = 15
+# an attempt whose residual fell by less than STALL_FALL over its last STALL_STEPS steps is given
+# up as stalled (past a fold, or trapped at the kink) before MAXITER: on the accuracy study's 41
+# materials and 130 random ones (omega 10 and 20, 521 attempts that converged) no converging
+# attempt's residual fell by less than 0.6 over any three steps (the slowest: held4 #3 at omega
+# 20, 13 steps through the kink, 0.595; the random ones' at most 0.001), while the 13 that
+# failed (held2's folds) each ran all 15 steps, their residual flat from the second or the fifth
+# on; with the rule they stop after 4-8 (docs/studies/harmonic_balance/newton_stall.py)
+STALL_STEPS = 3
+STALL_FALL = 0.9
 
 
 @dataclass
@@ -228,7 +237,8 @@ def solve_cases(pos, k, diameter, lx, ly, ports, port_amplitudes, port_phases, o
             Where that stalls part way up (a fold), Newton at the full drive from the linear
             start scaled by each of ``JUMP_SCALES`` (:func:`_jump`; the orbit is ``restarted``).
     Returns one :class:`Orbit` per case (``converged`` False when Newton did not get below
-    ``tol`` in ``maxiter`` steps, continuation and restarts included), each with its forces and tangent. The
+    ``tol`` in ``maxiter`` steps or stalled before (``STALL_STEPS``), continuation and restarts
+    included), each with its forces and tangent. The
     cases are independent Newton iterations whose force evaluations share calls (one stack of
     all their samples) and whose linear solves share one call of :func:`gmres_cases`.
     """
@@ -643,6 +653,7 @@ class _System:
                 state[ci] = s
         err = [np.inf] * nc
         its = [0] * nc
+        seen = [[] for _ in range(nc)]  # err after each step, for the stall rule
         done = [False] * nc
         active = list(range(nc))
         for _ in range(maxiter):
@@ -662,11 +673,14 @@ class _System:
             last = {ci: now[ci] <= math.sqrt(tol) for ci in active}
             alpha = {ci: 1.0 for ci in active}
             trial = list(active)
-            # backtracking on the residual norm, the cases still searching evaluated together
+            # backtracking on the residual norm, the cases still searching evaluated together;
+            # a shortened step is tried on its forces alone, and the one taken gets its tangent
+            # below (the same bits as evaluated with it: a stalled attempt halved its step up to
+            # ten times a Newton step, each with the tangents)
             while trial:
                 res = {}
                 for forces_only in (False, True):
-                    part = [ci for ci in trial if last[ci] == forces_only]
+                    part = [ci for ci in trial if (last[ci] or alpha[ci] < 1.0) == forces_only]
                     if part:
                         res.update(zip(part, self.evaluate(q_ports[part], D[part],
                                                            [X[ci] + alpha[ci] * steps[ci] for ci in part],
@@ -681,17 +695,20 @@ class _System:
                         alpha[ci] *= 0.5
                         again.append(ci)
                 trial = again
+            shortened = {ci for ci in active if alpha[ci] < 1.0 and not last[ci]}
             still = []
             for ci in active:
                 its[ci] += 1
                 err[ci] = self.size(state[ci][0], state[ci][1], tol)
+                seen[ci].append(err[ci])
                 if err[ci] < tol and np.all(np.isfinite(X[ci])):
                     done[ci] = True
-                    if state[ci][3] is None:
+                    if state[ci][3] is None and ci not in shortened:
                         state[ci] = state[ci][:3] + (before[ci],)
-                else:
+                elif not (len(seen[ci]) > STALL_STEPS and err[ci] > STALL_FALL * seen[ci][-1 - STALL_STEPS]):
                     still.append(ci)
-            short = [ci for ci in still if state[ci][3] is None]  # predicted last, and not: evaluated again
+            # predicted last, and not, or taken shortened (done or going on): evaluated again
+            short = [ci for ci in active if state[ci][3] is None and (ci in still or (done[ci] and ci in shortened))]
             if short:
                 for ci, st in zip(short, self.evaluate(q_ports[short], D[short], [X[ci] for ci in short])):
                     state[ci] = st
