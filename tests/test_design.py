@@ -145,6 +145,45 @@ def test_starts_and_hops_are_seeded_and_in_bounds(material):
     assert 0.3 < np.std(h - material.k) < 2.5  # scales between 0.5 and 2
 
 
+def test_redraw_hop_moves_a_few_disks_within_the_box():
+    k = np.full(30, 5.0)
+    for s in range(40):
+        h = MS.redraw_hop(k, np.random.default_rng(s))
+        moved = np.flatnonzero(h != k)
+        assert 1 <= len(moved) <= MS.REDRAW[1] and h.min() >= 1 and h.max() <= 10
+    np.testing.assert_array_equal(MS.redraw_hop(k, np.random.default_rng(4)), MS.redraw_hop(k, np.random.default_rng(4)))
+
+
+def test_split_hop_redraws_at_most_half_of_the_disks_tied_at_the_bound():
+    k = np.full(30, 3.0)
+    top = [0, 1, 2, 6, 7, 8, 12, 13]  # a tied group of eight at the bound
+    k[top] = 10.0
+    for s in range(40):
+        h = MS.split_hop(k, 1.0, np.random.default_rng(s))
+        moved = np.flatnonzero(h != k)
+        assert set(moved) <= set(top) and 1 <= len(moved) <= 4  # only tied disks, never the whole group
+        assert h.min() >= 1 and h.max() <= 10
+    # fewer than two disks at the bound: the default hop (the same draws)
+    one = np.full(30, 3.0)
+    one[5] = 10.0
+    np.testing.assert_array_equal(MS.split_hop(one, 1.0, np.random.default_rng(9)),
+                                  MS.hop(one, 1.0, np.random.default_rng(9)))
+
+
+def test_hop_kind_alternates_with_the_default_hop(material):
+    """``hop_kind``: the 2nd, 4th, ... hop is the other kind; the default is every hop perturbed (the
+    trace's kinds), and an unknown kind is refused."""
+    objs = parse_objectives("nand@10,nand@20")
+    kw = dict(starts=2, hops=6, seed=3, md_engine=LinearEngine(), max_seconds=60, rounds=0)
+    plain = MS.polish_multistart(material, model_for(), objs, **kw)
+    assert [r["kind"] for r in plain.trace[2:]] == ["hop"] * 6
+    res = MS.polish_multistart(material, model_for(), objs, hop_kind="redraw", **kw)
+    assert [r["kind"] for r in res.trace[2:]] == ["hop", "redraw"] * 3
+    assert res.after["md"].key <= res.before["md"].key
+    with pytest.raises(ValueError, match="hop_kind"):
+        MS.polish_multistart(material, model_for(), objs, hop_kind="jump", **kw)
+
+
 @pytest.mark.parametrize("n", [2, 30, 500])
 def test_untied_bounds_keep_every_pair_distinct(n):
     lo, hi = MS.untied_bounds(n)

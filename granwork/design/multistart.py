@@ -58,6 +58,8 @@ HOP_SIGMA = 1.0  # scale of the perturbed restarts (polycomputation from publish
 STOP = 0.004  # a linear worst error below this rounds to F = 0.00 with room for the MD offset
 STALL_GAIN = 0.002  # with ``stall``: a chain's MD-confirmed gain smaller than this does not count as progress
 UNTIE = 1e-6  # ``untie``: disk i's box is [1 + i UNTIE, 10 - i UNTIE] (distinct bounds, see untied_bounds)
+HOP_KINDS = ("perturb", "redraw", "split")  # ``hop_kind``: every second hop is redraw_hop / split_hop
+REDRAW = (2, 8)  # redraw_hop redraws between 2 and 8 stiffnesses
 ABANDON = (8, 2.0)  # a restart still above 2x the best V after 8 SLP iterations is given up (one
 # recorded polycomputation search, 204 descents: 37 % of the iterations, no MD-confirmed improvement lost)
 
@@ -228,6 +230,35 @@ def hop(k: np.ndarray, sigma: float, rng: np.random.Generator, lo=K_MIN, hi=K_MA
     return np.clip(k + rng.normal(0.0, scale, size=len(k)), lo, hi)
 
 
+def redraw_hop(k: np.ndarray, rng: np.random.Generator, lo=K_MIN, hi=K_MAX) -> np.ndarray:
+    """A restart of ``k`` ``[n]`` that redraws m stiffnesses (m uniform in REDRAW, the disks chosen
+    uniformly) from U[1, 10], clipped to [lo, hi], and keeps the others: a few large moves where the
+    default hop makes many small ones (README issue 10: three or eight disks redrawn left the
+    corner in the linear model 4 and 2 times in 40, the default hop 2)."""
+    m = min(len(k), int(rng.integers(REDRAW[0], REDRAW[1] + 1)))
+    pick = rng.choice(len(k), size=m, replace=False)
+    out = np.array(k, float)
+    out[pick] = rng.uniform(K_MIN, K_MAX, size=m)
+    return np.clip(out, lo, hi)
+
+
+def split_hop(k: np.ndarray, sigma: float, rng: np.random.Generator, lo=K_MIN, hi=K_MAX) -> np.ndarray:
+    """A restart of ``k`` ``[n]`` that splits the disks tied at the upper bound: of the t disks
+    within 1e-9 of ``hi`` (t >= 2), m (uniform in [1, t // 2]) chosen uniformly are redrawn from
+    U[1, 10] (clipped to [lo, hi]), the others kept. Why: the search's corners are groups of equal
+    touching disks at 10, where under the published mixing law moving one disk jumps its contacts
+    from k to about k/2, so no descent leaves them (README issue 10). With fewer than two disks at
+    the bound it is :func:`hop`."""
+    top = np.flatnonzero(np.asarray(k) >= np.asarray(hi) - 1e-9)
+    if len(top) < 2:
+        return hop(k, sigma, rng, lo, hi)
+    m = int(rng.integers(1, len(top) // 2 + 1))
+    pick = rng.choice(top, size=m, replace=False)
+    out = np.array(k, float)
+    out[pick] = rng.uniform(K_MIN, K_MAX, size=m)
+    return np.clip(out, lo, hi)
+
+
 def _offset(p: _Problem, k: np.ndarray, md) -> np.ndarray:
     lin = p.linear_gains(k, False)[0]
     return np.zeros_like(lin) if md is None else md - lin
@@ -285,7 +316,7 @@ def polish_multistart(material: Material, model: Model, objectives, starts: int 
                       stop: float = STOP, grid: float | None = None, max_seconds: float = 120.0,
                       md_engine=None, linear_engine=None, log=None, guard: bool = False,
                       abandon: bool = False, least_squares: int = 0, stall: int = 0,
-                      untie: bool = False) -> MultistartResult:
+                      untie: bool = False, hop_kind: str = "perturb") -> MultistartResult:
     """Multistart polish with perturbed restarts of ``material`` for ``objectives`` (module docstring).
 
     ``starts`` linear descents (the material, then random), then up to ``hops`` perturbed restarts
@@ -302,7 +333,11 @@ def polish_multistart(material: Material, model: Model, objectives, starts: int 
     ``untie``: every clip and bound of the search (LP boxes, starts, hops, restarts, least squares,
     refinement, robust samples) is :func:`untied_bounds` instead of [1, 10], so no two disks become
     exactly equal at a bound; the result is the material as found (the grid search is unchanged).
+    ``hop_kind``: ``"perturb"`` every hop is :func:`hop`; ``"redraw"`` / ``"split"``: every second
+    hop (the 2nd, 4th, ...) is :func:`redraw_hop` / :func:`split_hop` instead, the others :func:`hop`.
     """
+    if hop_kind not in HOP_KINDS:
+        raise ValueError(f"hop_kind must be one of {HOP_KINDS}, got {hop_kind!r}")
     t_start = time.perf_counter()
     rng = np.random.default_rng(seed)
     p = _Problem(material, model, objectives, md_engine, linear_engine)
@@ -373,7 +408,7 @@ def polish_multistart(material: Material, model: Model, objectives, starts: int 
             break
         run(kind, k0, idx, off0 if kind == "material" else zero)
     chain["since"] = 0
-    for _ in range(hops):
+    for h in range(hops):
         if not searching():
             break
         if stall and chain["since"] >= stall:  # this chain's corner holds: a fresh random start
@@ -383,7 +418,12 @@ def polish_multistart(material: Material, model: Model, objectives, starts: int 
         if chain["k"] is None:  # the restart's MD run failed: another
             chain["since"] = stall
             continue
-        run("hop", hop(chain["k"], perturb, rng, *box), len(trace), chain["off"])
+        if hop_kind == "perturb" or h % 2 == 0:
+            run("hop", hop(chain["k"], perturb, rng, *box), len(trace), chain["off"])
+        elif hop_kind == "redraw":
+            run("redraw", redraw_hop(chain["k"], rng, *box), len(trace), chain["off"])
+        else:
+            run("split", split_hop(chain["k"], perturb, rng, *box), len(trace), chain["off"])
     refined = []
     if best[0] is not k_orig:
         got = refine(p, best[0], deltas, rounds, steps, t_start, max_seconds, history, "search", is_robust, log)
