@@ -114,9 +114,10 @@ def test_cli_default_is_the_multistart_search(capsys, monkeypatch):
 
 
 @pytest.mark.parametrize("argv, want", [
-    ([], {"least_squares": None, "stall": None, "hops": None, "untie": None}),  # the function's defaults: the search as before
+    ([], {"least_squares": None, "stall": None, "hops": None, "untie": None, "hop_kind": None}),  # the function's defaults: the search as before
     (["--least-squares", "50", "--stall", "30", "--hops", "2000"], {"least_squares": 50, "stall": 30, "hops": 2000}),
     (["--untie"], {"untie": True}),
+    (["--hop-kind", "split"], {"hop_kind": "split"}),
 ])
 def test_cli_search_options_reach_the_multistart(argv, want, capsys, monkeypatch):
     from pathlib import Path

@@ -77,6 +77,9 @@ def add_parser(sub):
     ms.add_argument("--untie", action="store_true",
                     help="give disk i the bounds [1 + i 1e-6, 10 - i 1e-6] in the search, so no two disks become "
                          "exactly equal at a bound (published mixing: equal touching disks jump the contact stiffness)")
+    ms.add_argument("--hop-kind", choices=("perturb", "redraw", "split"),
+                    help="every second hop redraws 2-8 stiffnesses (redraw) or at most half of the disks tied at "
+                         "10 (split) instead of perturbing all (default perturb; measured no better yet, README)")
     p.add_argument("--out", metavar="FILE", help="write the polished material JSON")
     p.add_argument("--json", action="store_true", help="one JSON object: before and after, MD first")
     p.add_argument("--plot", metavar="FILE",
@@ -158,7 +161,7 @@ def run(args) -> int:
              "robust": args.robust, "samples": args.samples, "max_seconds": args.max_seconds,
              "guard": True if args.guard else None, "abandon": True if args.abandon else None,
              "least_squares": args.least_squares, "stall": args.stall,
-             "untie": True if args.untie else None}
+             "untie": True if args.untie else None, "hop_kind": args.hop_kind}
     given = {key: v for key, v in extra.items() if v is not None}
     if args.local and (given or args.ports is not None):
         flag = "--ports" if args.ports is not None else "--" + next(iter(given)).replace("_", "-")
