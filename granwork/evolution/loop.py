@@ -39,7 +39,7 @@ from granwork.evolution.experiment import Experiment
 from granwork.system.material import Material, from_dict
 from granwork.evolution.parallel import Task
 from granwork.measure.errors import LINEAR_TRUST  # auto: a linear result estimated above it goes to MD
-from granwork.evolution.runstore import Durability, RunFolder, append_generations, dumps, init_results, rebuild_results
+from granwork.evolution.runstore import Durability, RunFolder, append_columns, dumps, init_results, rebuild_results
 
 CONFIRM_ENGINE = "lammps"
 SCREEN_ENGINE = "linear"
@@ -123,11 +123,7 @@ class Individual:
 
     def record_json(self) -> str:
         """``dumps(self.record())``, the same text, from the fragments."""
-        fixed = self._fixed_json or self._fixed()
-        return (f'{fixed[0]},"age":{int(self.age)},{fixed[1]},"selected":{_JSON_BOOL[self.selected]},'
-                f'"rank":{int(self.rank)},"pareto":{_JSON_BOOL[self.pareto]},'
-                f'"evaluated":{_JSON_BOOL[self.evaluated]},{self._json_tail()},'
-                f'"seconds":{float.__repr__(round(float(self.seconds), 6))}}}')
+        return _record_text(self)
 
     def state(self) -> dict:
         """What the checkpoint keeps of a population member."""
@@ -140,6 +136,20 @@ class Individual:
             self._state_tail = (self.result, dumps(result_to_json(self.result)))
         lineage, _, material = self._fixed()[:3]
         return f'{lineage},"age":{int(self.age)},"material":{material},"result":{self._state_tail[1]}}}'
+
+
+def _record_text(i: Individual) -> str:
+    """``Individual.record_json``: a function, so the journal line calls one per member (the
+    line is the master's largest text; two method calls a member were a fifth of it)."""
+    fixed = i._fixed_json or i._fixed()
+    t = i._tail
+    tail = t[3] if t is not None and t[0] is i.result and t[1] is i.objectives and t[2] is i.gains else i._json_tail()
+    s = i.seconds
+    # most members were not evaluated this generation: 0.0 without the round and repr (-0.0 keeps its sign)
+    sec = "0.0" if s == 0.0 and math.copysign(1.0, s) > 0 else float.__repr__(round(float(s), 6))
+    b = _JSON_BOOL
+    return (f'{fixed[0]},"age":{int(i.age)},{fixed[1]},"selected":{b[i.selected]},"rank":{int(i.rank)},'
+            f'"pareto":{b[i.pareto]},"evaluated":{b[i.evaluated]},{tail},"seconds":{sec}}}')
 
 
 def _tail_text(r: dict, objectives: np.ndarray, gains: np.ndarray) -> str:
@@ -397,7 +407,9 @@ class Evolution:
 
     # --- evaluation --------------------------------------------------------------------------
     def _cache_put(self, key: str, result: dict) -> None:
-        self.cache.setdefault(key, {})[result["engine"]] = {k: v for k, v in result.items() if k != "seconds"}
+        kept = dict(result)  # the same entries in the same order as a comprehension, at a third of its cost
+        kept.pop("seconds", None)
+        self.cache.setdefault(key, {})[result["engine"]] = kept
 
     def _cached(self, key: str, engines: tuple[str, ...]) -> dict | None:
         entry = self.cache.get(key, {})
@@ -556,8 +568,8 @@ class Evolution:
 
     def _finish_generation(self, pool: list[Individual], t0: float) -> None:
         sel = self._select(pool)
-        for i, ind in enumerate(pool):
-            ind.rank = int(sel.rank[i])
+        for ind, rank in zip(pool, sel.rank.tolist()):
+            ind.rank = rank
             ind.selected = False
             ind.pareto = False
         survivors = [pool[i] for i in sel.keep]
@@ -574,7 +586,8 @@ class Evolution:
                     if not todo:
                         break
                     self._confirm(todo)
-        front = afpo.pareto_front(np.array([i.objectives for i in survivors]), np.array([i.id for i in survivors]))
+        objectives = np.array([i.objectives for i in survivors])
+        front = afpo.pareto_front(objectives, np.array([i.id for i in survivors]))
         for i in front:
             survivors[i].pareto = True
         self.population = survivors
@@ -586,60 +599,75 @@ class Evolution:
             # journal fsync and checkpoint in a thread, overlapping the next generation (runstore.Durability)
             self._durability.submit(self.state_json(), self.generation)
         self._session_gens += 1
-        self._progress(gen)
+        self._progress(gen, objectives.min(axis=0).tolist())
 
     def _journal_line(self, pool: list[Individual], gen: dict) -> bytes:
         """``dumps(gen | {"pool": records})`` (generation, pool, seconds, counters) and a newline,
         made from each member's JSON fragments."""
         rest = dumps({k: v for k, v in gen.items() if k != "generation"})
-        return f'{{"generation":{gen["generation"]},"pool":[{",".join(i.record_json() for i in pool)}],{rest[1:]}\n'.encode()
+        records = ",".join([_record_text(i) for i in pool])
+        return f'{{"generation":{gen["generation"]},"pool":[{records}],{rest[1:]}\n'.encode()
 
     def _append_results(self, pool: list[Individual], gen: dict, last: bool = False) -> None:
-        """The generation's rows (columns made here; ``rebuild_results`` makes the same from the
-        journal's records: tests check both agree) to run.h5, several generations per append
-        where generations are quick (``H5_BATCH_ROWS``, ``H5_BATCH_SECONDS``): the file's cost is
-        per dataset written, ~45 datasets, most of a small generation's master time. The journal
-        is the record: a kill leaves run.h5 behind the checkpoint at most that much, and
-        ``--resume`` rebuilds run.h5 from the journal anyway."""
-        self._h5_pending.append((gen, *self._columns(pool)))
+        """The generation's rows to run.h5, several generations per append where generations
+        are quick (``H5_BATCH_ROWS``, ``H5_BATCH_SECONDS``): the file's cost is per dataset
+        written, ~45 datasets, most of a small generation's master time. The journal is the
+        record: a kill leaves run.h5 behind the checkpoint at most that much, and ``--resume``
+        rebuilds run.h5 from the journal anyway. Here only what a member can change later is
+        noted (``_snapshot``); the columns are made at the append, for all its rows at once."""
+        self._h5_pending.append((gen, pool, self._snapshot(pool)))
         self._h5_rows += len(pool)
         if last or self._h5_rows >= H5_BATCH_ROWS or time.perf_counter() - self._h5_written >= H5_BATCH_SECONDS:
             self._write_results()
 
+    @staticmethod
+    def _snapshot(pool: list[Individual]) -> list[tuple]:
+        """What run.h5 records of each member that may change after this generation (its age,
+        flags, rank, timing; ``auto`` replaces results): the rest (lineage, material) is fixed."""
+        return [(i.age, i.selected, i.rank, i.pareto, i.evaluated, i.seconds, i.result, i.objectives, i.gains)
+                for i in pool]
+
     def _write_results(self) -> None:
         if self._h5_pending:
-            append_generations(self.folder.results_path, self._h5_pending, self.k, self.folder.on_event)
+            gens = [gen for gen, _, _ in self._h5_pending]
+            counts = [len(pool) for _, pool, _ in self._h5_pending]
+            cols, seconds = self._columns([i for _, pool, _ in self._h5_pending for i in pool],
+                                          [r for _, _, snap in self._h5_pending for r in snap],
+                                          [gen["generation"] for gen in gens], counts)
+            append_columns(self.folder.results_path, gens, counts, cols, seconds, self.k, self.folder.on_event)
         self._h5_pending, self._h5_rows, self._h5_written = [], 0, time.perf_counter()
 
-    def _columns(self, pool: list[Individual]) -> tuple[dict[str, np.ndarray], np.ndarray]:
-        """run.h5's columns of one generation's rows (``runstore._columns`` of its journal
-        record: the same names, dtypes and values) and the rows' seconds."""
-        m = len(pool)
-        mats = [i.material for i in pool]
-        res = [i.result for i in pool]
+    def _columns(self, inds: list[Individual], snap: list[tuple], generations: list[int],
+                 counts: list[int]) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """run.h5's columns of the rows ``inds`` with their ``_snapshot`` (``counts[j]`` rows of
+        generation ``generations[j]``, in order): ``runstore._columns`` of their journal records,
+        the same names, dtypes and values, and the rows' seconds."""
+        m = len(inds)
+        mats = [i.material for i in inds]
+        age, selected, rank, pareto, evaluated, seconds, res, objectives, gains = zip(*snap)
         cols = {
-            "generation": np.full(m, self.generation, dtype=np.int32),
-            "id": np.array([i.id for i in pool], dtype=np.int64),
-            "parent": np.array([i.parent for i in pool], dtype=np.int64),
-            "clade": np.array([i.clade for i in pool], dtype=np.int64),
-            "age": np.array([i.age for i in pool], dtype=np.int32),
-            "selected": np.array([i.selected for i in pool], dtype=np.uint8),
-            "rank": np.array([i.rank for i in pool], dtype=np.int32),
-            "pareto": np.array([i.pareto for i in pool], dtype=np.uint8),
-            "evaluated": np.array([i.evaluated for i in pool], dtype=np.uint8),
+            "generation": np.repeat(np.array(generations, dtype=np.int32), counts),
+            "id": np.array([i.id for i in inds], dtype=np.int64),
+            "parent": np.array([i.parent for i in inds], dtype=np.int64),
+            "clade": np.array([i.clade for i in inds], dtype=np.int64),
+            "age": np.array(age, dtype=np.int32),
+            "selected": np.array(selected, dtype=np.uint8),
+            "rank": np.array(rank, dtype=np.int32),
+            "pareto": np.array(pareto, dtype=np.uint8),
+            "evaluated": np.array(evaluated, dtype=np.uint8),
             "failed": np.array([r["status"] != "ok" for r in res], dtype=np.uint8),
             "engine": np.array([r["engine"] for r in res], dtype=object),
             "stiffness": np.array([x.stiffness for x in mats], dtype=float).reshape(m, self.n),
             "input1": np.array([x.input1 for x in mats], dtype=np.int32),
             "input2": np.array([x.input2 for x in mats], dtype=np.int32),
-            "output": np.array([i.output_index() for i in pool], dtype=np.int32),
+            "output": np.array([i.output_index() for i in inds], dtype=np.int32),
             "omega": np.array([x.omega for x in mats], dtype=float).reshape(m),
             "phase": np.array([x.phase for x in mats], dtype=float).reshape(m),
-            "objectives": np.array([i.objectives for i in pool], dtype=float).reshape(m, self.k),
-            "gains": np.array([i.gains for i in pool], dtype=float).reshape(m, self.k, 4),
+            "objectives": np.array(objectives, dtype=float).reshape(m, self.k),
+            "gains": np.array(gains, dtype=float).reshape(m, self.k, 4),
             "error_estimate": np.array([r.get("error_estimate") for r in res], dtype=float).reshape(m),
         }
-        return cols, np.array([round(i.seconds, 6) for i in pool], dtype=float)
+        return cols, np.array([round(s, 6) for s in seconds], dtype=float)
 
     @functools.cached_property
     def _experiment_dict(self) -> dict:
@@ -668,8 +696,11 @@ class Evolution:
         return f'{dumps(head)[:-1]},"population":[{members}]{"}" if after == "{}" else "," + after[1:]}'
 
     # --- progress ----------------------------------------------------------------------------
-    def _progress(self, record: dict) -> None:
-        best = [min(i.objectives[j] for i in self.population) for j in range(self.k)]
+    def _progress(self, record: dict, best: list[float] | None = None) -> None:
+        """The log's line (and the terminal's); ``best``: each objective's lowest value in the
+        population, if the caller has it."""
+        if best is None:
+            best = [min(i.objectives[j] for i in self.population) for j in range(self.k)]
         elapsed = time.perf_counter() - self._session_start
         rate = self._session_evals / elapsed if elapsed > 0 else float("nan")
         left = self.exp.generations - self.generation

@@ -50,6 +50,7 @@ from __future__ import annotations
 
 import errno
 import json
+import locale
 import math
 import os
 import tempfile
@@ -379,17 +380,21 @@ class RunFolder:
 
     def append_journal_line(self, line: bytes, generation: int, sync: bool = True) -> int:
         """``append_journal`` of a record already in JSON (``dumps``, newline-terminated);
-        ``sync`` False: not fsynced (``sync_journal`` does it, before the checkpoint naming it)."""
-        with open(self.journal_path, "ab") as f:
+        ``sync`` False: not fsynced (``sync_journal`` does it, before the checkpoint naming it).
+        Written through the descriptor (a file object costs more syscalls and objects than the
+        write, every generation)."""
+        fd = os.open(self.journal_path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
+        try:
             half = len(line) // 2
-            f.write(line[:half])
-            f.flush()
+            data = memoryview(line)
+            _write_all(fd, data[:half])
             self.on_event("journal", generation)
-            f.write(line[half:])
-            f.flush()
+            _write_all(fd, data[half:])
             if sync:
-                os.fsync(f.fileno())
-            return f.tell()
+                os.fsync(fd)
+            return os.lseek(fd, 0, os.SEEK_CUR)
+        finally:
+            os.close(fd)
 
     def sync_journal(self) -> None:
         fd = os.open(self.journal_path, os.O_RDONLY)
@@ -408,8 +413,20 @@ class RunFolder:
         return [json.loads(line) for line in data.splitlines() if line.strip()]
 
     def log(self, text: str) -> None:
-        with open(self.log_path, "a") as f:
-            f.write(time.strftime("%Y-%m-%d %H:%M:%S ") + text + "\n")
+        """One line, time-stamped, appended (through the descriptor, as the journal: the bytes
+        ``open(..., "a")`` writes, in its encoding)."""
+        line = (time.strftime("%Y-%m-%d %H:%M:%S ") + text + "\n").encode(locale.getpreferredencoding(False))
+        fd = os.open(self.log_path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
+        try:
+            _write_all(fd, memoryview(line))
+        finally:
+            os.close(fd)
+
+
+def _write_all(fd: int, data: memoryview) -> None:
+    """``os.write`` until all of ``data`` is written (a write may take part of it)."""
+    while len(data):
+        data = data[os.write(fd, data):]
 
 
 class Durability:
@@ -614,20 +631,33 @@ def append_generations(path: Path, items: list[tuple[dict, dict, np.ndarray]], k
     ``append_results`` with columns (consecutive generations, in order): one write per dataset
     however many generations (the file's cost is mostly per dataset written: ``rebuild_results``
     writes many generations at a time)."""
-    import h5py
     if not items:
         return
-    steps = np.array([gen["generation"] for gen, _, _ in items], dtype=np.int32)
-    counts = np.array([len(cols["id"]) for _, cols, _ in items], dtype=np.int64)
-    stats = []
-    for _, cols, _ in items:
-        sel = cols["selected"] == 1
-        stats.append(_stats(cols["objectives"][sel], cols["failed"][sel] == 0, k))
     first = items[0][1]
     if len(items) == 1:
-        cols = first
+        cols, seconds = first, np.asarray(items[0][2], dtype=float)
     else:
         cols = {name: np.concatenate([c[name] for _, c, _ in items]) for name in first}
+        seconds = np.concatenate([np.asarray(r, dtype=float) for _, _, r in items])
+    append_columns(path, [gen for gen, _, _ in items], [len(c["id"]) for _, c, _ in items], cols, seconds, k, on_event)
+
+
+def append_columns(path: Path, gens: list[dict], counts: list[int], cols: dict[str, np.ndarray],
+                   row_seconds: np.ndarray, k: int, on_event=no_event) -> None:
+    """``append_generations`` of rows already joined: ``cols`` (``_columns``' names) and
+    ``row_seconds`` hold the rows of the generations ``gens`` (journal records without their
+    pool, consecutive, in order), ``counts[i]`` rows of ``gens[i]`` after those before it."""
+    import h5py
+    if not gens:
+        return
+    steps = np.array([gen["generation"] for gen in gens], dtype=np.int32)
+    counts = np.array(counts, dtype=np.int64)
+    ends = np.cumsum(counts).tolist()
+    stats = []
+    selected, objectives, failed = cols["selected"], cols["objectives"], cols["failed"]
+    for lo, hi in zip([0] + ends[:-1], ends):
+        sel = selected[lo:hi] == 1
+        stats.append(_stats(objectives[lo:hi][sel], failed[lo:hi][sel] == 0, k))
     with h5py.File(path, "a") as f:
         ind = f.require_group("individuals")
         offset = None
@@ -637,23 +667,23 @@ def append_generations(path: Path, items: list[tuple[dict, dict, np.ndarray]], k
             if name == "id":
                 for g in steps.tolist():
                     on_event("h5", g)
-        gens = f.require_group("generations")
-        _append(gens, "step", steps)
-        _append(gens, "offset", offset + np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64))
-        _append(gens, "count", counts)
+        grp_gens = f.require_group("generations")
+        _append(grp_gens, "step", steps)
+        _append(grp_gens, "offset", offset + np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64))
+        _append(grp_gens, "count", counts)
         obs = f.require_group("observables")
-        values = [("best_objectives", np.array([b for b, _ in stats]).reshape(len(items), k)),
-                  ("mean_objectives", np.array([m for _, m in stats]).reshape(len(items), k))]
+        values = [("best_objectives", np.array([b for b, _ in stats]).reshape(len(gens), k)),
+                  ("mean_objectives", np.array([m for _, m in stats]).reshape(len(gens), k))]
         for name in ("evaluations", "failures", "cache_hits", "polish_evaluations"):
-            if name in items[0][0]:  # polish_evaluations: memetic runs (memetic.py)
-                values.append((name, np.array([gen[name] for gen, _, _ in items], dtype=np.int64)))
+            if name in gens[0]:  # polish_evaluations: memetic runs (memetic.py)
+                values.append((name, np.array([gen[name] for gen in gens], dtype=np.int64)))
         for name, value in values:
             grp = obs.require_group(name)
             _append(grp, "step", steps)
             _append(grp, "value", value)
         t = f.require_group("timing")
-        _append(t, "generation_seconds", np.array([gen["seconds"] for gen, _, _ in items], dtype=float))
-        _append(t, "seconds", np.concatenate([np.asarray(r, dtype=float) for _, _, r in items]))
+        _append(t, "generation_seconds", np.array([gen["seconds"] for gen in gens], dtype=float))
+        _append(t, "seconds", np.asarray(row_seconds, dtype=float))
 
 
 REBUILD_ROWS = 20000  # rows of run.h5 rebuilt per write (memory: ~7 MB of columns for 5 x 6 disks)
