@@ -392,3 +392,23 @@ def test_a_tasks_material_object_stays_in_the_master_and_changes_nothing():
     assert pickle.loads(pickle.dumps(built)).built is None  # a worker makes its own from the dict
     a, b = evaluate_tasks([plain, plain]), evaluate_tasks([built, built])
     assert [r["gains"] for r in a] == [r["gains"] for r in b] and a[0]["status"] == "ok"
+
+
+def test_a_task_made_from_its_material_alone_sends_the_dictionary_and_changes_nothing():
+    # the loop hands a serial runner only the Material (no dictionary); another process gets the
+    # dictionary made from it, the one the loop made before
+    import pickle
+
+    from granwork.evolution.parallel import evaluate_tasks, material_dict
+    from granwork.system.material import from_dict
+    from granwork.system.model import model_for
+    d = {"stiffness": [1.0 + 0.3 * i for i in range(30)], "input1": 7, "input2": 20, "rows": 5, "cols": 6}
+    m = from_dict(d)
+    model = model_for("accurate").to_dict()
+    lone = Task(None, model, (10.0, 20.0), "linear", m)
+    assert lone.material_dict() == d == material_dict(m) and list(material_dict(m)) == list(d)
+    sent = pickle.loads(pickle.dumps(lone))
+    assert sent.material == d and sent.built is None and sent == Task(d, model, (10.0, 20.0), "linear")
+    a, b = evaluate_tasks([Task(d, model, (10.0, 20.0), "linear")] * 2), evaluate_tasks([lone, lone])
+    assert [r["gains"] for r in a] == [r["gains"] for r in b] == [r["gains"] for r in evaluate_tasks([sent] * 2)]
+    assert a[0]["status"] == "ok"

@@ -257,10 +257,11 @@ class SyntheticRunner:
         t0 = time.perf_counter()
         out = []
         for t in tasks:
-            k = (np.asarray(t.material["stiffness"]) - 5.5) / 4.5
+            d = t.material_dict()
+            k = (np.asarray(d["stiffness"]) - 5.5) / 4.5
             gains = {}
             for s, w in enumerate(t.omegas):
-                x = self._w[s % 8] @ k + self._ports[s % 8][:, t.material["input1"]] - self._ports[s % 8][:, t.material["input2"]]
+                x = self._w[s % 8] @ k + self._ports[s % 8][:, d["input1"]] - self._ports[s % 8][:, d["input2"]]
                 gains[w] = (0.6 + 0.5 * np.tanh(x)).tolist()
             out.append({"status": "ok", "reason": None, "gains": gains, "seconds": 0.0, "engine": "linear"})
         self.seconds_in_map += time.perf_counter() - t0
@@ -433,7 +434,7 @@ def run_vs_batch(generations: int = 200, population: int = 50, seed: int = 1, ex
         evo.start()
         evo.run()
         run_wall, run_cpu = time.perf_counter() - t0, time.process_time() - c0
-    mats = [from_dict(t.material) for t in runner.tasks]
+    mats = [from_dict(t.material_dict()) for t in runner.tasks]
     model, omegas = evo.model, [list(t.omegas) for t in runner.tasks]
     engine = LinearEngine()
     t0, c0 = time.perf_counter(), time.process_time()

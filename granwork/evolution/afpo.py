@@ -343,7 +343,7 @@ def _front_index(vectors: np.ndarray, ids: np.ndarray, tiebreak: np.ndarray | No
 
 
 def _check(vectors: np.ndarray, ids: np.ndarray) -> None:
-    if len(np.unique(ids)) != len(ids):
+    if len(set(ids.tolist())) != len(ids):  # (np.unique sorts: 3 times the cost at a population of 100)
         raise ValueError("ids must be distinct")
     if not np.all(np.isfinite(vectors)):
         raise ValueError("the vectors must be finite (a failure scores a large finite value)")
@@ -456,9 +456,11 @@ def select(ages: np.ndarray, objectives: np.ndarray, ids: np.ndarray, size: int,
     if tiebreak is not None:
         tiebreak = np.asarray(tiebreak, dtype=float).reshape(len(ids), -1)
     fs = fronts(vectors, ids, tiebreak)
-    rank = np.empty(len(ids), dtype=int)
+    ranks = [0] * len(ids)  # in Python: one numpy assignment per front cost more at small populations
     for r, f in enumerate(fs):
-        rank[f] = r
+        for i in f:
+            ranks[i] = r
+    rank = np.array(ranks, dtype=int)
     keep: list[int] = []
     if fill == "fronts":
         _fill(fs, vectors, ids, size, keep)

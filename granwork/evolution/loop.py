@@ -37,7 +37,7 @@ from granwork.evolution import afpo, memetic
 from granwork.measure import objectives as objmod
 from granwork.evolution.experiment import Experiment
 from granwork.system.material import Material, from_dict
-from granwork.evolution.parallel import Task
+from granwork.evolution.parallel import Task, material_dict
 from granwork.measure.errors import LINEAR_TRUST  # auto: a linear result estimated above it goes to MD
 from granwork.evolution.runstore import Durability, RunFolder, append_columns, dumps, init_results, rebuild_results
 
@@ -79,10 +79,7 @@ class Individual:
         """``material.to_dict()`` plus rows and cols, made once (the material never changes).
         Callers must not modify it."""
         if self._material_dict is None:
-            m = self.material
-            d = m.to_dict()  # a new dict: rows and cols set in place, as ``|`` orders them
-            d["rows"], d["cols"] = m.rows, m.cols
-            self._material_dict = d
+            self._material_dict = material_dict(self.material)
         return self._material_dict
 
     def _fixed(self) -> tuple:
@@ -476,7 +473,7 @@ class Evolution:
                 w_m = ind.material.omega
                 if w_m not in drives:
                     drives[w_m] = tuple(objmod.drive_frequencies(self.objectives, w_m, self.model.omega))
-                todo[key] = Task(ind.material_dict(), model, drives[w_m], engine, ind.material)
+                todo[key] = Task(None, model, drives[w_m], engine, ind.material)  # the dict only if pickled
         fresh = {}
         if todo:
             self.folder.on_event("evaluating", self.generation)
@@ -688,12 +685,19 @@ class Evolution:
         head, tail = self._state_parts()
         return head | {"population": [i.state() for i in self.population]} | tail
 
+    @functools.cached_property
+    def _experiment_json(self) -> str:
+        return dumps(self._experiment_dict)
+
     def state_json(self) -> str:
-        """``dumps(self.state())``, the same text, with the members' from their fragments."""
+        """``dumps(self.state())``, the same text, with the members' from their fragments and
+        the experiment's text made once (json writes an object as its entries' texts joined)."""
         head, tail = self._state_parts()
-        members = ",".join(i.state_json() for i in self.population)
+        entries = ",".join(f"{dumps(key)}:{self._experiment_json if key == 'experiment' else dumps(value)}"
+                           for key, value in head.items())
+        members = ",".join([i.state_json() for i in self.population])
         after = dumps(tail)
-        return f'{dumps(head)[:-1]},"population":[{members}]{"}" if after == "{}" else "," + after[1:]}'
+        return f'{{{entries},"population":[{members}]{"}" if after == "{}" else "," + after[1:]}'
 
     # --- progress ----------------------------------------------------------------------------
     def _progress(self, record: dict, best: list[float] | None = None) -> None:

@@ -42,19 +42,33 @@ def _engine(name: str):
     return _ENGINES[name]
 
 
+def material_dict(m) -> dict:
+    """A task's material dictionary: ``m.to_dict()`` plus rows and cols (in that order)."""
+    d = m.to_dict()  # a new dict: rows and cols set in place, as ``|`` orders them
+    d["rows"], d["cols"] = m.rows, m.cols
+    return d
+
+
 @dataclass(frozen=True)
 class Task:
-    material: dict  # Material.to_dict() plus rows/cols
+    material: dict | None  # Material.to_dict() plus rows/cols (``material_dict``); None: made from ``built``
     model: dict  # Model.to_dict()
     omegas: tuple[float, ...]
     engine: str  # "lammps" | "linear"
     # the Material the master already holds (the loop's own, valid), so a serial run does not
-    # validate it again from the dictionary (35 us, 5% of a linear evaluation); not sent to
-    # other processes, which make it from ``material``
+    # validate it again from the dictionary (35 us, 5% of a linear evaluation) nor make the
+    # dictionary at all (the loop passes ``material`` None); not sent to other processes, which
+    # get the dictionary (made here if need be) and make the Material from it
     built: object = field(default=None, compare=False, repr=False)
 
+    def material_dict(self) -> dict:
+        """``material``, or the dictionary of ``built`` where the task was made without it."""
+        return self.material if self.material is not None else material_dict(self.built)
+
     def __getstate__(self) -> dict:
-        return {k: v for k, v in self.__dict__.items() if k != "built"}
+        state = {k: v for k, v in self.__dict__.items() if k != "built"}
+        state["material"] = self.material_dict()
+        return state
 
 
 @functools.lru_cache(maxsize=1)
@@ -81,7 +95,7 @@ def evaluate_task(task: Task, engine=None, material=None, model=None) -> dict:
     t0 = time.perf_counter()
     try:
         eng = engine if engine is not None else _engine(task.engine)
-        m = material if material is not None else task.built if task.built is not None else from_dict(task.material)
+        m = material if material is not None else task.built if task.built is not None else from_dict(task.material_dict())
         ev = evaluate(m, Model(**task.model) if model is None else model, list(task.omegas), engine=eng)
         name = getattr(ev, "engine", None) or getattr(eng, "name", task.engine)
         gains = None
