@@ -195,3 +195,29 @@ def test_remembered_stiffness_texts_keep_types_and_signs_apart():
     for values in ([2.0] * 30, [2] * 30, [0.0] * 15 + [-0.0] * 15, [-0.0] * 15 + [0.0] * 15, [2.0] * 29 + [2]):
         m = Material(tuple(values), 0, 1)
         assert material_texts(m) == plain_texts(m)
+
+
+def test_rows_waiting_for_run_h5_keep_the_values_of_their_generation(tmp_path, monkeypatch):
+    # run.h5's columns are made at the append, generations after their rows were journaled: a
+    # member's age, flags and (auto's MD confirmation) result change meanwhile, and its rows
+    # must still say what the journal says
+    from granwork.evolution import loop
+    monkeypatch.setattr(loop, "H5_BATCH_SECONDS", float("inf"))
+    evo, folder = small_run(tmp_path, generations=6)
+    evo.start()
+    for g in range(6):
+        evo.step()
+        ind = evo.population[g % len(evo.population)]
+        ind.result = dict(ind.result, engine="lammps", error_estimate=0.25)  # as _confirm replaces it
+        evo._score_all([ind])
+        ind.objectives = ind.objectives + 0.5
+    evo.flush()
+    assert len(evo._h5_pending) == 0
+    rebuilt = tmp_path / "rebuilt.h5"
+    runstore.rebuild_results(rebuilt, evo.header(), folder.read_journal(evo.journal_bytes), evo.k, evo.n)
+    a, b = content(folder.results_path), content(rebuilt)
+    assert a.keys() == b.keys()
+    for key in a:
+        if not key.startswith("timing"):
+            assert np.array_equal(a[key], b[key], equal_nan=a[key].dtype.kind == "f"), key
+    assert np.array_equal(a["timing/seconds"], b["timing/seconds"])

@@ -39,7 +39,7 @@ from granwork.evolution.experiment import Experiment
 from granwork.system.material import Material, from_dict
 from granwork.evolution.parallel import Task, material_dict
 from granwork.measure.errors import LINEAR_TRUST  # auto: a linear result estimated above it goes to MD
-from granwork.evolution.runstore import Durability, RunFolder, append_columns, dumps, init_results, rebuild_results
+from granwork.evolution.runstore import Durability, RunFolder, append_generations, dumps, init_results, rebuild_results
 
 CONFIRM_ENGINE = "lammps"
 SCREEN_ENGINE = "linear"
@@ -606,65 +606,51 @@ class Evolution:
         return f'{{"generation":{gen["generation"]},"pool":[{records}],{rest[1:]}\n'.encode()
 
     def _append_results(self, pool: list[Individual], gen: dict, last: bool = False) -> None:
-        """The generation's rows to run.h5, several generations per append where generations
-        are quick (``H5_BATCH_ROWS``, ``H5_BATCH_SECONDS``): the file's cost is per dataset
-        written, ~45 datasets, most of a small generation's master time. The journal is the
-        record: a kill leaves run.h5 behind the checkpoint at most that much, and ``--resume``
-        rebuilds run.h5 from the journal anyway. Here only what a member can change later is
-        noted (``_snapshot``); the columns are made at the append, for all its rows at once."""
-        self._h5_pending.append((gen, pool, self._snapshot(pool)))
+        """The generation's rows (columns made here; ``rebuild_results`` makes the same from the
+        journal's records: tests check both agree) to run.h5, several generations per append
+        where generations are quick (``H5_BATCH_ROWS``, ``H5_BATCH_SECONDS``): the file's cost is
+        per dataset written, ~45 datasets, most of a small generation's master time. The journal
+        is the record: a kill leaves run.h5 behind the checkpoint at most that much, and
+        ``--resume`` rebuilds run.h5 from the journal anyway."""
+        self._h5_pending.append((gen, *self._columns(pool)))
         self._h5_rows += len(pool)
         if last or self._h5_rows >= H5_BATCH_ROWS or time.perf_counter() - self._h5_written >= H5_BATCH_SECONDS:
             self._write_results()
 
-    @staticmethod
-    def _snapshot(pool: list[Individual]) -> list[tuple]:
-        """What run.h5 records of each member that may change after this generation (its age,
-        flags, rank, timing; ``auto`` replaces results): the rest (lineage, material) is fixed."""
-        return [(i.age, i.selected, i.rank, i.pareto, i.evaluated, i.seconds, i.result, i.objectives, i.gains)
-                for i in pool]
-
     def _write_results(self) -> None:
         if self._h5_pending:
-            gens = [gen for gen, _, _ in self._h5_pending]
-            counts = [len(pool) for _, pool, _ in self._h5_pending]
-            cols, seconds = self._columns([i for _, pool, _ in self._h5_pending for i in pool],
-                                          [r for _, _, snap in self._h5_pending for r in snap],
-                                          [gen["generation"] for gen in gens], counts)
-            append_columns(self.folder.results_path, gens, counts, cols, seconds, self.k, self.folder.on_event)
+            append_generations(self.folder.results_path, self._h5_pending, self.k, self.folder.on_event)
         self._h5_pending, self._h5_rows, self._h5_written = [], 0, time.perf_counter()
 
-    def _columns(self, inds: list[Individual], snap: list[tuple], generations: list[int],
-                 counts: list[int]) -> tuple[dict[str, np.ndarray], np.ndarray]:
-        """run.h5's columns of the rows ``inds`` with their ``_snapshot`` (``counts[j]`` rows of
-        generation ``generations[j]``, in order): ``runstore._columns`` of their journal records,
-        the same names, dtypes and values, and the rows' seconds."""
-        m = len(inds)
-        mats = [i.material for i in inds]
-        age, selected, rank, pareto, evaluated, seconds, res, objectives, gains = zip(*snap)
+    def _columns(self, pool: list[Individual]) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """run.h5's columns of one generation's rows (``runstore._columns`` of its journal
+        record: the same names, dtypes and values) and the rows' seconds."""
+        m = len(pool)
+        mats = [i.material for i in pool]
+        res = [i.result for i in pool]
         cols = {
-            "generation": np.repeat(np.array(generations, dtype=np.int32), counts),
-            "id": np.array([i.id for i in inds], dtype=np.int64),
-            "parent": np.array([i.parent for i in inds], dtype=np.int64),
-            "clade": np.array([i.clade for i in inds], dtype=np.int64),
-            "age": np.array(age, dtype=np.int32),
-            "selected": np.array(selected, dtype=np.uint8),
-            "rank": np.array(rank, dtype=np.int32),
-            "pareto": np.array(pareto, dtype=np.uint8),
-            "evaluated": np.array(evaluated, dtype=np.uint8),
+            "generation": np.full(m, self.generation, dtype=np.int32),
+            "id": np.array([i.id for i in pool], dtype=np.int64),
+            "parent": np.array([i.parent for i in pool], dtype=np.int64),
+            "clade": np.array([i.clade for i in pool], dtype=np.int64),
+            "age": np.array([i.age for i in pool], dtype=np.int32),
+            "selected": np.array([i.selected for i in pool], dtype=np.uint8),
+            "rank": np.array([i.rank for i in pool], dtype=np.int32),
+            "pareto": np.array([i.pareto for i in pool], dtype=np.uint8),
+            "evaluated": np.array([i.evaluated for i in pool], dtype=np.uint8),
             "failed": np.array([r["status"] != "ok" for r in res], dtype=np.uint8),
             "engine": np.array([r["engine"] for r in res], dtype=object),
             "stiffness": np.array([x.stiffness for x in mats], dtype=float).reshape(m, self.n),
             "input1": np.array([x.input1 for x in mats], dtype=np.int32),
             "input2": np.array([x.input2 for x in mats], dtype=np.int32),
-            "output": np.array([i.output_index() for i in inds], dtype=np.int32),
+            "output": np.array([i.output_index() for i in pool], dtype=np.int32),
             "omega": np.array([x.omega for x in mats], dtype=float).reshape(m),
             "phase": np.array([x.phase for x in mats], dtype=float).reshape(m),
-            "objectives": np.array(objectives, dtype=float).reshape(m, self.k),
-            "gains": np.array(gains, dtype=float).reshape(m, self.k, 4),
+            "objectives": np.array([i.objectives for i in pool], dtype=float).reshape(m, self.k),
+            "gains": np.array([i.gains for i in pool], dtype=float).reshape(m, self.k, 4),
             "error_estimate": np.array([r.get("error_estimate") for r in res], dtype=float).reshape(m),
         }
-        return cols, np.array([round(s, 6) for s in seconds], dtype=float)
+        return cols, np.array([round(i.seconds, 6) for i in pool], dtype=float)
 
     @functools.cached_property
     def _experiment_dict(self) -> dict:

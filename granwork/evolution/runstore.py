@@ -631,33 +631,20 @@ def append_generations(path: Path, items: list[tuple[dict, dict, np.ndarray]], k
     ``append_results`` with columns (consecutive generations, in order): one write per dataset
     however many generations (the file's cost is mostly per dataset written: ``rebuild_results``
     writes many generations at a time)."""
+    import h5py
     if not items:
         return
+    steps = np.array([gen["generation"] for gen, _, _ in items], dtype=np.int32)
+    counts = np.array([len(cols["id"]) for _, cols, _ in items], dtype=np.int64)
+    stats = []
+    for _, cols, _ in items:
+        sel = cols["selected"] == 1
+        stats.append(_stats(cols["objectives"][sel], cols["failed"][sel] == 0, k))
     first = items[0][1]
     if len(items) == 1:
-        cols, seconds = first, np.asarray(items[0][2], dtype=float)
+        cols = first
     else:
         cols = {name: np.concatenate([c[name] for _, c, _ in items]) for name in first}
-        seconds = np.concatenate([np.asarray(r, dtype=float) for _, _, r in items])
-    append_columns(path, [gen for gen, _, _ in items], [len(c["id"]) for _, c, _ in items], cols, seconds, k, on_event)
-
-
-def append_columns(path: Path, gens: list[dict], counts: list[int], cols: dict[str, np.ndarray],
-                   row_seconds: np.ndarray, k: int, on_event=no_event) -> None:
-    """``append_generations`` of rows already joined: ``cols`` (``_columns``' names) and
-    ``row_seconds`` hold the rows of the generations ``gens`` (journal records without their
-    pool, consecutive, in order), ``counts[i]`` rows of ``gens[i]`` after those before it."""
-    import h5py
-    if not gens:
-        return
-    steps = np.array([gen["generation"] for gen in gens], dtype=np.int32)
-    counts = np.array(counts, dtype=np.int64)
-    ends = np.cumsum(counts).tolist()
-    stats = []
-    selected, objectives, failed = cols["selected"], cols["objectives"], cols["failed"]
-    for lo, hi in zip([0] + ends[:-1], ends):
-        sel = selected[lo:hi] == 1
-        stats.append(_stats(objectives[lo:hi][sel], failed[lo:hi][sel] == 0, k))
     with h5py.File(path, "a") as f:
         ind = f.require_group("individuals")
         offset = None
@@ -667,23 +654,23 @@ def append_columns(path: Path, gens: list[dict], counts: list[int], cols: dict[s
             if name == "id":
                 for g in steps.tolist():
                     on_event("h5", g)
-        grp_gens = f.require_group("generations")
-        _append(grp_gens, "step", steps)
-        _append(grp_gens, "offset", offset + np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64))
-        _append(grp_gens, "count", counts)
+        gens = f.require_group("generations")
+        _append(gens, "step", steps)
+        _append(gens, "offset", offset + np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64))
+        _append(gens, "count", counts)
         obs = f.require_group("observables")
-        values = [("best_objectives", np.array([b for b, _ in stats]).reshape(len(gens), k)),
-                  ("mean_objectives", np.array([m for _, m in stats]).reshape(len(gens), k))]
+        values = [("best_objectives", np.array([b for b, _ in stats]).reshape(len(items), k)),
+                  ("mean_objectives", np.array([m for _, m in stats]).reshape(len(items), k))]
         for name in ("evaluations", "failures", "cache_hits", "polish_evaluations"):
-            if name in gens[0]:  # polish_evaluations: memetic runs (memetic.py)
-                values.append((name, np.array([gen[name] for gen in gens], dtype=np.int64)))
+            if name in items[0][0]:  # polish_evaluations: memetic runs (memetic.py)
+                values.append((name, np.array([gen[name] for gen, _, _ in items], dtype=np.int64)))
         for name, value in values:
             grp = obs.require_group(name)
             _append(grp, "step", steps)
             _append(grp, "value", value)
         t = f.require_group("timing")
-        _append(t, "generation_seconds", np.array([gen["seconds"] for gen in gens], dtype=float))
-        _append(t, "seconds", np.asarray(row_seconds, dtype=float))
+        _append(t, "generation_seconds", np.array([gen["seconds"] for gen, _, _ in items], dtype=float))
+        _append(t, "seconds", np.concatenate([np.asarray(r, dtype=float) for _, _, r in items]))
 
 
 REBUILD_ROWS = 20000  # rows of run.h5 rebuilt per write (memory: ~7 MB of columns for 5 x 6 disks)
