@@ -137,7 +137,7 @@ class Individual:
 
 def _record_text(i: Individual) -> str:
     """``Individual.record_json``: a function, so the journal line calls one per member (the
-    line is the master's largest text; two method calls a member were a fifth of it)."""
+    line is the master's largest text; two method calls a member were a fifth of it, warm)."""
     fixed = i._fixed_json or i._fixed()
     t = i._tail
     tail = t[3] if t is not None and t[0] is i.result and t[1] is i.objectives and t[2] is i.gains else i._json_tail()
@@ -404,7 +404,7 @@ class Evolution:
 
     # --- evaluation --------------------------------------------------------------------------
     def _cache_put(self, key: str, result: dict) -> None:
-        kept = dict(result)  # the same entries in the same order as a comprehension, at a third of its cost
+        kept = dict(result)  # the same entries in the same order as a comprehension, at a seventh of its cost
         kept.pop("seconds", None)
         self.cache.setdefault(key, {})[result["engine"]] = kept
 
