@@ -37,7 +37,7 @@ from granwork.evolution import afpo, memetic
 from granwork.measure import objectives as objmod
 from granwork.evolution.experiment import Experiment
 from granwork.system.material import Material, from_dict
-from granwork.evolution.parallel import Task
+from granwork.evolution.parallel import Task, material_dict
 from granwork.measure.errors import LINEAR_TRUST  # auto: a linear result estimated above it goes to MD
 from granwork.evolution.runstore import Durability, RunFolder, append_generations, dumps, init_results, rebuild_results
 
@@ -79,10 +79,7 @@ class Individual:
         """``material.to_dict()`` plus rows and cols, made once (the material never changes).
         Callers must not modify it."""
         if self._material_dict is None:
-            m = self.material
-            d = m.to_dict()  # a new dict: rows and cols set in place, as ``|`` orders them
-            d["rows"], d["cols"] = m.rows, m.cols
-            self._material_dict = d
+            self._material_dict = material_dict(self.material)
         return self._material_dict
 
     def _fixed(self) -> tuple:
@@ -123,11 +120,7 @@ class Individual:
 
     def record_json(self) -> str:
         """``dumps(self.record())``, the same text, from the fragments."""
-        fixed = self._fixed_json or self._fixed()
-        return (f'{fixed[0]},"age":{int(self.age)},{fixed[1]},"selected":{_JSON_BOOL[self.selected]},'
-                f'"rank":{int(self.rank)},"pareto":{_JSON_BOOL[self.pareto]},'
-                f'"evaluated":{_JSON_BOOL[self.evaluated]},{self._json_tail()},'
-                f'"seconds":{float.__repr__(round(float(self.seconds), 6))}}}')
+        return _record_text(self)
 
     def state(self) -> dict:
         """What the checkpoint keeps of a population member."""
@@ -140,6 +133,20 @@ class Individual:
             self._state_tail = (self.result, dumps(result_to_json(self.result)))
         lineage, _, material = self._fixed()[:3]
         return f'{lineage},"age":{int(self.age)},"material":{material},"result":{self._state_tail[1]}}}'
+
+
+def _record_text(i: Individual) -> str:
+    """``Individual.record_json``: a function, so the journal line calls one per member (the
+    line is the master's largest text; two method calls a member were a fifth of it, warm)."""
+    fixed = i._fixed_json or i._fixed()
+    t = i._tail
+    tail = t[3] if t is not None and t[0] is i.result and t[1] is i.objectives and t[2] is i.gains else i._json_tail()
+    s = i.seconds
+    # most members were not evaluated this generation: 0.0 without the round and repr (-0.0 keeps its sign)
+    sec = "0.0" if s == 0.0 and math.copysign(1.0, s) > 0 else float.__repr__(round(float(s), 6))
+    b = _JSON_BOOL
+    return (f'{fixed[0]},"age":{int(i.age)},{fixed[1]},"selected":{b[i.selected]},"rank":{int(i.rank)},'
+            f'"pareto":{b[i.pareto]},"evaluated":{b[i.evaluated]},{tail},"seconds":{sec}}}')
 
 
 def _tail_text(r: dict, objectives: np.ndarray, gains: np.ndarray) -> str:
@@ -397,7 +404,9 @@ class Evolution:
 
     # --- evaluation --------------------------------------------------------------------------
     def _cache_put(self, key: str, result: dict) -> None:
-        self.cache.setdefault(key, {})[result["engine"]] = {k: v for k, v in result.items() if k != "seconds"}
+        kept = dict(result)  # the same entries in the same order as a comprehension, at a seventh of its cost
+        kept.pop("seconds", None)
+        self.cache.setdefault(key, {})[result["engine"]] = kept
 
     def _cached(self, key: str, engines: tuple[str, ...]) -> dict | None:
         entry = self.cache.get(key, {})
@@ -464,7 +473,7 @@ class Evolution:
                 w_m = ind.material.omega
                 if w_m not in drives:
                     drives[w_m] = tuple(objmod.drive_frequencies(self.objectives, w_m, self.model.omega))
-                todo[key] = Task(ind.material_dict(), model, drives[w_m], engine, ind.material)
+                todo[key] = Task(None, model, drives[w_m], engine, ind.material)  # the dict only if pickled
         fresh = {}
         if todo:
             self.folder.on_event("evaluating", self.generation)
@@ -556,8 +565,8 @@ class Evolution:
 
     def _finish_generation(self, pool: list[Individual], t0: float) -> None:
         sel = self._select(pool)
-        for i, ind in enumerate(pool):
-            ind.rank = int(sel.rank[i])
+        for ind, rank in zip(pool, sel.rank.tolist()):
+            ind.rank = rank
             ind.selected = False
             ind.pareto = False
         survivors = [pool[i] for i in sel.keep]
@@ -574,7 +583,8 @@ class Evolution:
                     if not todo:
                         break
                     self._confirm(todo)
-        front = afpo.pareto_front(np.array([i.objectives for i in survivors]), np.array([i.id for i in survivors]))
+        objectives = np.array([i.objectives for i in survivors])
+        front = afpo.pareto_front(objectives, np.array([i.id for i in survivors]))
         for i in front:
             survivors[i].pareto = True
         self.population = survivors
@@ -586,13 +596,14 @@ class Evolution:
             # journal fsync and checkpoint in a thread, overlapping the next generation (runstore.Durability)
             self._durability.submit(self.state_json(), self.generation)
         self._session_gens += 1
-        self._progress(gen)
+        self._progress(gen, objectives.min(axis=0).tolist())
 
     def _journal_line(self, pool: list[Individual], gen: dict) -> bytes:
         """``dumps(gen | {"pool": records})`` (generation, pool, seconds, counters) and a newline,
         made from each member's JSON fragments."""
         rest = dumps({k: v for k, v in gen.items() if k != "generation"})
-        return f'{{"generation":{gen["generation"]},"pool":[{",".join(i.record_json() for i in pool)}],{rest[1:]}\n'.encode()
+        records = ",".join([_record_text(i) for i in pool])
+        return f'{{"generation":{gen["generation"]},"pool":[{records}],{rest[1:]}\n'.encode()
 
     def _append_results(self, pool: list[Individual], gen: dict, last: bool = False) -> None:
         """The generation's rows (columns made here; ``rebuild_results`` makes the same from the
@@ -660,16 +671,26 @@ class Evolution:
         head, tail = self._state_parts()
         return head | {"population": [i.state() for i in self.population]} | tail
 
+    @functools.cached_property
+    def _experiment_json(self) -> str:
+        return dumps(self._experiment_dict)
+
     def state_json(self) -> str:
-        """``dumps(self.state())``, the same text, with the members' from their fragments."""
+        """``dumps(self.state())``, the same text, with the members' from their fragments and
+        the experiment's text made once (json writes an object as its entries' texts joined)."""
         head, tail = self._state_parts()
-        members = ",".join(i.state_json() for i in self.population)
+        entries = ",".join(f"{dumps(key)}:{self._experiment_json if key == 'experiment' else dumps(value)}"
+                           for key, value in head.items())
+        members = ",".join([i.state_json() for i in self.population])
         after = dumps(tail)
-        return f'{dumps(head)[:-1]},"population":[{members}]{"}" if after == "{}" else "," + after[1:]}'
+        return f'{{{entries},"population":[{members}]{"}" if after == "{}" else "," + after[1:]}'
 
     # --- progress ----------------------------------------------------------------------------
-    def _progress(self, record: dict) -> None:
-        best = [min(i.objectives[j] for i in self.population) for j in range(self.k)]
+    def _progress(self, record: dict, best: list[float] | None = None) -> None:
+        """The log's line (and the terminal's); ``best``: each objective's lowest value in the
+        population, if the caller has it."""
+        if best is None:
+            best = [min(i.objectives[j] for i in self.population) for j in range(self.k)]
         elapsed = time.perf_counter() - self._session_start
         rate = self._session_evals / elapsed if elapsed > 0 else float("nan")
         left = self.exp.generations - self.generation

@@ -50,6 +50,7 @@ from __future__ import annotations
 
 import errno
 import json
+import locale
 import math
 import os
 import tempfile
@@ -379,17 +380,21 @@ class RunFolder:
 
     def append_journal_line(self, line: bytes, generation: int, sync: bool = True) -> int:
         """``append_journal`` of a record already in JSON (``dumps``, newline-terminated);
-        ``sync`` False: not fsynced (``sync_journal`` does it, before the checkpoint naming it)."""
-        with open(self.journal_path, "ab") as f:
+        ``sync`` False: not fsynced (``sync_journal`` does it, before the checkpoint naming it).
+        Written through the descriptor (a file object costs more syscalls and objects than the
+        write, every generation)."""
+        fd = os.open(self.journal_path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
+        try:
             half = len(line) // 2
-            f.write(line[:half])
-            f.flush()
+            data = memoryview(line)
+            _write_all(fd, data[:half])
             self.on_event("journal", generation)
-            f.write(line[half:])
-            f.flush()
+            _write_all(fd, data[half:])
             if sync:
-                os.fsync(f.fileno())
-            return f.tell()
+                os.fsync(fd)
+            return os.lseek(fd, 0, os.SEEK_CUR)
+        finally:
+            os.close(fd)
 
     def sync_journal(self) -> None:
         fd = os.open(self.journal_path, os.O_RDONLY)
@@ -408,8 +413,20 @@ class RunFolder:
         return [json.loads(line) for line in data.splitlines() if line.strip()]
 
     def log(self, text: str) -> None:
-        with open(self.log_path, "a") as f:
-            f.write(time.strftime("%Y-%m-%d %H:%M:%S ") + text + "\n")
+        """One line, time-stamped, appended (through the descriptor, as the journal: the bytes
+        ``open(..., "a")`` writes, in its encoding)."""
+        line = (time.strftime("%Y-%m-%d %H:%M:%S ") + text + "\n").encode(locale.getpreferredencoding(False))
+        fd = os.open(self.log_path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
+        try:
+            _write_all(fd, memoryview(line))
+        finally:
+            os.close(fd)
+
+
+def _write_all(fd: int, data: memoryview) -> None:
+    """``os.write`` until all of ``data`` is written (a write may take part of it)."""
+    while len(data):
+        data = data[os.write(fd, data):]
 
 
 class Durability:
