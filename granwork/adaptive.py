@@ -94,7 +94,7 @@ def _halves(m: Material, run: Run, omegas) -> dict:
     def read(a: int, b: int, ws) -> None:
         part = Run(run.packing, run.scene, run.tracked,
                    [Trace(x=t.x[:, :b], discrete=False) for t in run.traces], replace(model, steps=b, discard=a / b))
-        raw, _ = gains_mod.gain_parts(m, part, ws)
+        raw, _ = gains_mod.gain_parts(m, part, ws, partial=True)
         for w in ws:
             out[w].append(raw[w][:, 0])
 
@@ -146,13 +146,22 @@ def _windows(m: Material, run: Run, omegas) -> dict:
             part = Run(run.packing, run.scene, run.tracked,
                        [Trace(x=t.x[:, :b], discrete=False) for t in run.traces],
                        replace(model, steps=b, discard=(b - n) / b))
-            rows.append(gains_mod.gain_parts(m, part, [w])[0][w][:, 0])
+            rows.append(gains_mod.gain_parts(m, part, [w], partial=True)[0][w][:, 0])
         out[w] = (np.array(rows), n * dt)
     return out
 
 
 def md_estimates(m: Material, run: Run, raw: dict, corr: dict | None, lin: Linear) -> dict:
     """{omega: error estimate} of an MD run (``raw``, ``corr``: ``gain_parts``, [4, k] per omega)."""
+    terms = case_terms(m, run, raw, corr, lin)
+    return {w: group_estimate(t, np.ones(len(CASES), bool)) for w, t in terms.items()}
+
+
+def case_terms(m: Material, run: Run, raw: dict, corr: dict | None, lin: Linear) -> dict:
+    """{omega: the terms of the estimate case by case}: ``dev``, ``drift``, ``gap``,
+    ``linear_part``, ``tail``, ``orbit_part`` [4] each (nan for a case the run did not drive: a
+    re-run of some cases, ``gain_parts(partial=True)``) and the run's ``settle``, ``rate``,
+    ``omega``, ``dt``, ``corrected``, ``scheme`` (``group_estimate`` sums them)."""
     model = run.model
     lat = m.lattice
     dt = model.timestep(lat)
@@ -182,37 +191,52 @@ def md_estimates(m: Material, run: Run, raw: dict, corr: dict | None, lin: Linea
     out = {}
     for w in ws:
         g = raw[w][:, 0] + (corr[w][:, 0] if corr else 0.0)
+        sc = errors.scale(g)
         # the steady state the run started on: the discrete orbit where it started there
         ref = lin.discrete[w] if orb is None else np.where(orb[1][w], orb[2][w][:, 0], lin.discrete[w])
         # the correction of those: the nonlinear part's truncation (orbit.START_HARMONICS of the orbit)
-        orbit_part = 0.0 if orb is None else float(np.max(
-            np.where(orb[1][w], np.abs(corr[w][:, 0] - orb[3][w][:, 0]), 0.0) / errors.scale(g)))
+        orbit_part = (np.zeros(len(g)) if orb is None else
+                      np.where(orb[1][w], np.abs(corr[w][:, 0] - orb[3][w][:, 0]), 0.0) / sc)
         if model.warm_start:
-            dev = errors.relative(raw[w][:, 0], ref, g)
+            dev = np.abs(raw[w][:, 0] - ref) / sc
         else:  # from rest the whole response is transient at t = 0
-            dev = float(np.max(np.abs(g) / errors.scale(g)))
+            dev = np.abs(g) / sc
         # unknown drift (no two windows to compare) is taken as large as the transient itself
-        drift = errors.relative(halves[w][0], halves[w][1], g) if halves else dev
-        gap = 0.0
+        drift = np.abs(halves[w][0] - halves[w][1]) / sc if halves else dev
+        gap = np.zeros(len(g))
         if model.spectral == "fft":
-            proj = gains_mod.gain_parts(m, replace(run, model=replace(model, spectral="projection")), [w])[0]
-            gap = errors.relative(raw[w][:, 0], proj[w][:, 0], g)
-        linear_part = float(np.max(lin.linear_part[w] / errors.scale(g)))
-        tail = 0.0
+            proj = gains_mod.gain_parts(m, replace(run, model=replace(model, spectral="projection")), [w],
+                                        partial=True)[0]
+            gap = np.abs(raw[w][:, 0] - proj[w][:, 0]) / sc
+        linear_part = lin.linear_part[w] / sc
+        tail = np.zeros(len(g))
         if wins and model.warm_start:
-            dev_c = np.abs(raw[w][:, 0] - ref) / errors.scale(g)
-            tail = float(np.max(errors.window_tail(wins[w][0], wins[w][1], lin.rate, g, dev_c, settle,
-                                                   lin.opening_ratio[w])))
+            dev_c = np.abs(raw[w][:, 0] - ref) / sc
+            tail = errors.window_tail(wins[w][0], wins[w][1], lin.rate, g, dev_c, settle, lin.opening_ratio[w])
         if w in refused:  # their transient taken as undecayed (rate 0), at least as far as the
             # unstable orbit is from the linear state: the run may not have left the latter yet
             cs = refused[w]
             dev_u = np.fmax(np.abs(raw[w][cs, 0] - lin.discrete[w][cs]),  # fmax: a nan orbit gain is no bound
-                               np.abs(_unstable_gains(m, run, w, cs) - lin.discrete[w][cs]))
-            tail = max(tail, errors.transient(float(np.max(dev_u / errors.scale(g[cs]))), settle, 0.0))
-        out[w] = errors.md_estimate(dev, drift, settle, lin.rate, w, dt, corrected=corr is not None,
-                                    linear_part=linear_part, scheme=model.damping_scheme, spectral_gap=gap,
-                                    tail=tail) + errors.ORBIT_CORRECTION_FACTOR * orbit_part
+                            np.abs(_unstable_gains(m, run, w, cs) - lin.discrete[w][cs]))
+            # (one number over the refused cases, as the whole frequency's transient was: each of them gets it)
+            t_u = errors.transient(float(np.max(dev_u / sc[cs])), settle, 0.0)
+            tail = np.array(tail, float)
+            tail[cs] = np.fmax(tail[cs], t_u)
+        out[w] = dict(dev=dev, drift=drift, gap=gap, linear_part=linear_part, tail=tail, orbit_part=orbit_part,
+                      settle=settle, rate=lin.rate, omega=w, dt=dt, corrected=corr is not None,
+                      scheme=model.damping_scheme)
     return out
+
+
+def group_estimate(t: dict, cases: np.ndarray) -> float:
+    """The estimate of the cases ``cases`` ([4] bool) of one omega's ``case_terms`` ``t``: each
+    term's worst over those cases, summed (of all four: the frequency's estimate as it always was)."""
+    def worst(a):
+        return float(np.max(np.asarray(a)[cases]))
+    return (errors.md_estimate(worst(t["dev"]), worst(t["drift"]), t["settle"], t["rate"], t["omega"], t["dt"],
+                               corrected=t["corrected"], linear_part=worst(t["linear_part"]), scheme=t["scheme"],
+                               spectral_gap=worst(t["gap"]), tail=worst(t["tail"]))
+            + errors.ORBIT_CORRECTION_FACTOR * worst(t["orbit_part"]))
 
 
 def _unstable_gains(m: Material, run: Run, omega: float, cases: list[int]) -> np.ndarray:
@@ -272,13 +296,29 @@ def run_scene(engine, m: Material, model: Model, scene: Scene, tracked: list[int
     return engine.drive(m, model, packing, scene, tracked)
 
 
+def rerun_cases(t: dict, tolerance: float) -> np.ndarray:
+    """[4] bool: the cases of one omega's ``case_terms`` ``t`` to run again, those whose own
+    estimate exceeds ``tolerance``; all four where the others together (``group_estimate``) would
+    still exceed it, or where no case alone does (the frequency's estimate sums the worst of each
+    term over different cases)."""
+    n = len(CASES)
+    own = np.array([group_estimate(t, np.arange(n) == c) for c in range(n)])
+    sel = own > tolerance
+    if not sel.any() or (not sel.all() and group_estimate(t, ~sel) > tolerance):
+        return np.ones(n, bool)
+    return sel
+
+
 def measure(engine, m: Material, model: Model, scene, tracked=None, packing=None):
     """(run, raw gains, correction or None, {omega: estimate}, passes, reruns): ``scene`` driven from one
     relaxation, the estimate of every omega, and (``model.adaptive``) the frequencies whose estimate
     exceeds ``model.tolerance`` driven again with a longer settle and a finer step where that helps;
     without adaptive, only those whose first estimate exceeds ``model.rerun_above`` are.
-    The gains and corrections of a re-run frequency replace the first run's; ``reruns`` maps each
-    re-run frequency to the model its gains now come from (in time units, as chosen)."""
+    Of a scene of plain (case, omega) copies only the cases ``rerun_cases`` picks are driven again
+    (one copy at D/160 costs 0.3-0.45 of four); the gains and corrections of a re-run case replace
+    the first run's, and the frequency's estimate is the larger of its re-run cases' and its kept
+    cases' (each ``group_estimate`` of its own run). ``reruns`` maps each re-run frequency to
+    (the model its re-run cases' gains now come from, in time units as chosen; those cases [4] bool)."""
     run = run_scene(engine, m, model, scene, tracked, packing)
     raw, corr = gains_mod.gain_parts(m, run)
     discrete_run = any(t.x is not None and t.discrete for t in run.traces)
@@ -288,8 +328,11 @@ def measure(engine, m: Material, model: Model, scene, tracked=None, packing=None
         ratio = run.meta.get("opening_ratio") or analyse(m, model, run.relaxed, list(raw)).opening_ratio
         return run, raw, corr, {w: errors.linear_estimate(ratio[w]) for w in raw}, 1, {}
     lin = analyse(m, run.model, run.relaxed, list(raw))
-    est = md_estimates(m, run, raw, corr, lin)
+    first = case_terms(m, run, raw, corr, lin)  # the terms of the first run, which the kept cases keep
+    every = np.ones(len(CASES), bool)
+    est = {w: group_estimate(t, every) for w, t in first.items()}
     passes, reruns = 1, {}
+    chosen: dict = {}  # omega -> [4] bool: the cases re-run (the same ones on every later pass)
     simultaneous = len(scene) != len(CASES) * len(scene_omegas(scene))
     current = run.model
     # without adaptive, only the frequencies flagged above rerun_above get its runs (to tolerance)
@@ -297,7 +340,13 @@ def measure(engine, m: Material, model: Model, scene, tracked=None, packing=None
                                                 and est[w] > model.rerun_above}
     while flagged and passes < MAX_PASSES and max(est[w] for w in flagged) > model.tolerance:
         todo = [w for w in est if w in flagged and est[w] > model.tolerance]
-        devs = {w: errors.relative(raw[w][:, 0], lin.discrete[w], raw[w][:, 0]) for w in todo}
+        for w in todo:
+            if w not in chosen:
+                chosen[w] = every if simultaneous else rerun_cases(first[w], model.tolerance)
+        # the departure from the linear state sizes the run: of all four cases before a first re-run
+        # (as when all four were re-run), after it of the re-run cases (their gains come from it)
+        devs = {w: errors.relative(raw[w][on, 0], lin.discrete[w][on], raw[w][on, 0])
+                for w in todo for on in [chosen[w] if w in reruns else every]}
         worst = max(todo, key=lambda w: est[w])
         nxt = _next_model(m, current, lin, devs[worst], est[worst], max(todo))
         if nxt is None or (passes > 1 and not _worth_again(m, current, nxt, lin)):
@@ -306,17 +355,22 @@ def measure(engine, m: Material, model: Model, scene, tracked=None, packing=None
         if nxt.timestep(lat) >= stability_limit(lat, nxt.mixing, nxt.contact, nxt.mass, nxt.damping,
                                                 nxt.damping_scheme):
             break
-        sub = scene if simultaneous else full_scene(todo)
+        sub = scene if simultaneous else tuple(item for item in full_scene(todo)
+                                                  if chosen[item[1]][CASES.index(item[0])])
         rerun = run_scene(engine, m, nxt, sub, tracked, run.packing)
-        r2, c2 = gains_mod.gain_parts(m, rerun)
+        r2, c2 = gains_mod.gain_parts(m, rerun, partial=True)
         lin2 = analyse(m, rerun.model, rerun.relaxed, list(r2))
-        e2 = md_estimates(m, rerun, r2, c2, lin2)
+        t2 = case_terms(m, rerun, r2, c2, lin2)
         passes += 1
         current = rerun.model
         for w in r2:
-            raw[w], est[w], reruns[w] = r2[w], e2[w], nxt
+            sel = chosen.get(w, every)
+            est[w] = group_estimate(t2[w], sel)
+            if not sel.all():
+                est[w] = max(est[w], group_estimate(first[w], ~sel))
+            raw[w] = np.where(sel[:, None], r2[w], raw[w])
             if corr is not None and c2 is not None:
-                corr[w] = c2[w]
-        lin.discrete.update(lin2.discrete)
+                corr[w] = np.where(sel[:, None], c2[w], corr[w])
+            lin.discrete[w] = np.where(sel, lin2.discrete[w], lin.discrete[w])
+            reruns[w] = (nxt, sel)
     return run, raw, corr, est, passes, reruns
-

@@ -40,8 +40,9 @@ class Evaluation:
     # unstable)"; Model.orbit_start, orbit.initial_states)
     start: dict[float, dict[str, str]] | None = None
     # omega -> {"settle", "record", "dt_ratio"} of the run its gains come from, where it was run again
-    # (Model.adaptive, Model.rerun_above): render with these to reproduce them
-    reruns: dict[float, dict[str, float]] | None = None
+    # (Model.adaptive, Model.rerun_above): render with these to reproduce them; "cases": the cases
+    # whose gains come from it (the others' from the first run: adaptive.rerun_cases)
+    reruns: dict[float, dict] | None = None
 
     @property
     def ok(self) -> bool:
@@ -87,8 +88,9 @@ def _checked(m: Material, engine, model: Model, omegas, scene: Scene) -> Evaluat
     return Evaluation("ok", None, gains, time.perf_counter() - t0, run.relaxed, correction,
                       {w: float(estimate[w]) for w in omegas}, passes, run.meta.get("engine", getattr(engine, "name", None)),
                       _starts(run, omegas),
-                      {w: {"settle": r.settle, "record": r.record, "dt_ratio": r.dt_ratio}
-                       for w, r in reruns.items() if w in omegas} or None)
+                      {w: {"settle": r.settle, "record": r.record, "dt_ratio": r.dt_ratio,
+                           "cases": [c for c, s in zip(CASES, sel) if s]}
+                       for w, (r, sel) in reruns.items() if w in omegas} or None)
 
 
 def _starts(run, omegas) -> dict | None:

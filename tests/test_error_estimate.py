@@ -120,13 +120,19 @@ def test_default_runs_a_flagged_frequency_again_past_an_unfound_fold():
     assert one.passes == 1 and err(one) > 0.4 and one.error_estimate[20.0] > 1.0
     assert ev.passes > 1 and err(ev) <= 1e-3 <= ev.error_estimate[20.0] * 10
     assert err(ev) <= ev.error_estimate[20.0]
-    # the JSON row says which run the gains come from, and that run alone gives them again
+    # the JSON row says which run the gains come from and of which cases: only the two whose own
+    # estimates were above the tolerance (01 past the fold, 11) were run again
     from granwork.evaluation import evaluation_record
     rerun = evaluation_record(ev, 20.0)["rerun"]
-    assert rerun == ev.reruns[20.0] and rerun["settle"] > 4.0
-    again = evaluate(m, replace(model_for("accurate", **rerun), rerun_above=None), [20.0], eng)
+    assert rerun == ev.reruns[20.0] and rerun["settle"] > 4.0 and rerun["cases"] == ["01", "11"]
+    # the kept cases' gains are the first run's, bit for bit; that run alone gives the others again
+    kept, again_cases = [0, 2], [1, 3]
+    assert np.array_equal(ev.gains[20.0][kept], one.gains[20.0][kept])
+    settings = {k: rerun[k] for k in ("settle", "record", "dt_ratio")}
+    again = evaluate(m, replace(model_for("accurate", **settings), rerun_above=None), [20.0], eng)
     # (to 1e-5, not bit for bit: its orbit starts are solved, to their tolerance, from other first guesses)
-    assert again.passes == 1 and np.allclose(again.gains[20.0], ev.gains[20.0], rtol=1e-5, atol=0)
+    assert again.passes == 1 and np.allclose(again.gains[20.0][again_cases], ev.gains[20.0][again_cases],
+                                             rtol=1e-5, atol=0)
 
 
 def test_a_further_run_must_cut_the_transient_or_refine_the_step():
@@ -147,3 +153,57 @@ def test_a_further_run_must_cut_the_transient_or_refine_the_step():
     assert not adaptive._worth_again(m, current, replace(fine, settle=enough - 0.01), lin)
     coarse = model_for("accurate", settle=21.86, record=2.0)
     assert adaptive._worth_again(m, coarse.resolve(m.lattice), replace(coarse, dt_ratio=80.0), lin)
+
+
+def _terms(**per_case):
+    """One omega's ``adaptive.case_terms``: every term 0 but those given ([4] each)."""
+    t = {k: np.zeros(4) for k in ("dev", "drift", "gap", "linear_part", "tail", "orbit_part")}
+    t.update({k: np.asarray(v, float) for k, v in per_case.items()})
+    t.update(settle=4.0, rate=0.5, omega=20.0, dt=0.01, corrected=True, scheme="second-order")
+    return t
+
+
+def test_only_the_cases_over_the_tolerance_are_run_again():
+    """adaptive.rerun_cases: the cases whose own estimate exceeds the tolerance; all four where
+    the kept ones together (each term's worst over them, summed) would exceed it, or where no case
+    alone does (the frequency's estimate sums the worst of each term over different cases)."""
+    from granwork import adaptive
+    tol = 1e-3
+    one = _terms(tail=[2e-2, 1e-5, 1e-5, 3e-3])
+    assert adaptive.rerun_cases(one, tol).tolist() == [True, False, False, True]
+    assert adaptive.group_estimate(one, np.array([False, True, True, False])) <= tol
+    assert adaptive.group_estimate(one, np.ones(4, bool)) == pytest.approx(
+        errors.md_estimate(0.0, 0.0, 4.0, 0.5, 20.0, 0.01, tail=2e-2))
+    # cases 1 and 2 each under the tolerance, together over it (a tail in one, a drift in the other)
+    drift = 0.6e-3 / errors.DRIFT_FACTOR
+    apart = _terms(tail=[2e-2, 0.6e-3, 0.0, 0.0], drift=[0.0, 0.0, drift, 0.0])
+    assert all(adaptive.group_estimate(apart, np.arange(4) == c) <= tol for c in (1, 2, 3))
+    assert adaptive.group_estimate(apart, np.array([False, True, True, True])) > tol
+    assert adaptive.rerun_cases(apart, tol).all()
+    # no case alone over the tolerance, the frequency over it
+    spread = _terms(tail=[0.6e-3, 0, 0, 0], drift=[0, drift, 0, 0])
+    assert adaptive.group_estimate(spread, np.ones(4, bool)) > tol
+    assert adaptive.rerun_cases(spread, tol).all()
+
+
+def test_gain_parts_of_a_run_of_some_cases():
+    """gain_parts(partial=True): the cases a re-run did not drive are nan, the others as read from a
+    run of all four; without partial a missing case is an error naming it."""
+    from granwork.measure import gains as gains_mod
+    from granwork.system.drive import full_scene
+    from granwork.system.state import Packing, Run, Trace
+    from granwork.system.material import from_dict
+    from granwork.system.model import model_for
+    m = from_dict(reference("hb_fold_unfound_truth.json")["material"])
+    model = model_for("accurate").resolve(m.lattice)
+    rng = np.random.default_rng(3)
+    scene = full_scene([20.0])
+    traces = [Trace(x=rng.normal(size=(1, model.steps)), discrete=False) for _ in scene]
+    packing = Packing(rng.normal(size=(m.n, 2)))
+    whole = Run(packing, scene, [m.output_index], traces, model)
+    some = Run(packing, scene[1::2], [m.output_index], traces[1::2], model)
+    g_all = gains_mod.gain_parts(m, whole)[0][20.0]
+    g_some = gains_mod.gain_parts(m, some, partial=True)[0][20.0]
+    assert np.isnan(g_some[[0, 2]]).all() and np.array_equal(g_some[[1, 3]], g_all[[1, 3]])
+    with pytest.raises(ValueError, match="case 00 at omega 20"):
+        gains_mod.gain_parts(m, some)

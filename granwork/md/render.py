@@ -497,9 +497,10 @@ def _header(m: Material, model: Model, what: str) -> str:
                      "the dumps show (--json prints md_gains and correction apart)")
     if model.adaptive or model.rerun_above is not None:
         above = "tolerance" if model.adaptive else "rerun_above"
-        lines.append(f"# Where a frequency's own error estimate exceeds {above}, granwork reports the gains of a "
-                     "later run instead, whose settle, record and dt_ratio evaluate --json prints as \"rerun\": "
-                     "render with those (and --rerun-above none) to reproduce them")
+        lines.append(f"# Where a frequency's own error estimate exceeds {above}, granwork reports, for the cases whose "
+                     "own estimates do, the gains of a later run instead, whose settle, record and dt_ratio evaluate "
+                     "--json prints as \"rerun\" (its \"cases\" those cases): render with those (and --rerun-above "
+                     "none) to reproduce them")
     if model.orbit_warm_start:
         lines.append("# The driven run starts on the periodic orbit of the discrete equations (harmonic balance, "
                      f"orbit_start {model.orbit_start}; the linear steady state where not asked for or unconverged)"

@@ -68,10 +68,12 @@ def gains(m: Material, run: Run, omegas=None) -> dict[float, np.ndarray]:
     return {w: raw[w] + correction[w] if correction else raw[w] for w in raw}
 
 
-def gain_parts(m: Material, run: Run, omegas=None) -> tuple[dict[float, np.ndarray], dict | None]:
+def gain_parts(m: Material, run: Run, omegas=None, partial: bool = False) -> tuple[dict[float, np.ndarray], dict | None]:
     """(the gains as the run shows them ``{omega: [4, k]}``, the linear time-step correction to add
     ``{omega: [4, k]}`` or None where the model applies none). Case ab at omega is read from the
-    first copy of the scene that drives case ab at omega (alone or with other frequencies)."""
+    first copy of the scene that drives case ab at omega (alone or with other frequencies).
+    A case no copy drives raises ValueError, or with ``partial`` (a re-run of some of the cases,
+    ``granwork.adaptive.measure``) gets nan gains; the correction is given for all four."""
     model = run.model
     ws = scene_omegas(run.scene) if omegas is None else [float(w) for w in omegas]
     first = _first_items(run.scene)
@@ -79,16 +81,19 @@ def gain_parts(m: Material, run: Run, omegas=None) -> tuple[dict[float, np.ndarr
     out, corrected = {}, False
     for w in ws:
         copies = [first.get((c, w)) for c in CASES]
-        if None in copies:
+        if None in copies and not partial:
             c = CASES[copies.index(None)]
             raise ValueError(f"the run has no copy driving case {c} at omega {w:g}")
-        traces = [run.traces[r] for r in copies]
-        if all(t.phasors is not None and not extras(run.scene[r])[1] for r, t in zip(copies, traces)):
+        traces = [None if r is None else run.traces[r] for r in copies]
+        if None not in copies and all(t.phasors is not None and not extras(run.scene[r])[1] for r, t in zip(copies, traces)):
             # exact phasors: each gain its modulus over the case's drive (element-wise, as case by case)
             out[w] = np.abs(np.array([t.phasors[w] for t in traces])) / _drive_sums(model.amplitude)
             continue
         rows = []
         for c, r, trace in zip(CASES, copies, traces):
+            if r is None:  # partial: a case this run did not drive
+                rows.append(np.full(len(run.tracked), np.nan))
+                continue
             item = run.scene[r]
             if trace.phasors is not None and not extras(item)[1]:
                 rows.append(np.abs(trace.phasors[w]) / _drive_sum(c, model.amplitude))
