@@ -178,7 +178,8 @@ def case_terms(m: Material, run: Run, raw: dict, corr: dict | None, lin: Linear)
     orb = None
     if model.orbit_warm_start and corr is not None and run.meta.get("orbit_start"):
         from granwork.linear import orbit
-        orb = orbit.correction(m, model, run.relaxed, ws, [m.output_index])  # the orbits are cached
+        orb = orbit.correction(m, model, run.relaxed, ws, [m.output_index],  # the orbits are cached
+                               items=gains_mod.driven_items(run.scene, ws))
     # the cases whose orbit start was refused as unstable (orbit.initial_states): they start on the
     # linear state and settle on a steady state nothing here computed, at a rate nothing computed
     # (held4 #3 at omega 20, case 11: a flip multiplier, -1.07; from the linear start the run is

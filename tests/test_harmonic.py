@@ -621,3 +621,32 @@ def test_a_shortened_newton_step_is_tried_on_its_forces_alone(flip, monkeypatch)
     for a, b in zip(lean, full):
         assert a.converged and a.iterations == b.iterations and np.array_equal(a.coefficients, b.coefficients)
         assert np.array_equal(a.forces, b.forces)
+
+
+def test_correction_of_a_run_of_some_cases_solves_only_their_orbits(monkeypatch):
+    # a re-run of some of the cases (adaptive.measure): the correction solves no orbit at the
+    # re-run's model for the others, which keep the linear correction (their gains are the
+    # first run's); the driven ones' corrections are the full call's to Newton's tolerance
+    m = from_dict(reference("hb_opening_truth.json")["material"])
+    model = model_for("accurate")
+    pos = _relaxed(m, model)
+    orbit._CACHE.clear()
+    full, used_full = orbit.correction(m, model, pos, [20.0], [m.output_index])[:2]
+    on = [c for c in CASES if used_full[20.0][CASES.index(c)]]
+    assert len(on) >= 2
+    orbit._CACHE.clear()
+    solved = []
+    real = harmonic.solve_cases
+
+    def counted(*a, **kw):
+        solved.append(len(a[6]))  # port_amplitudes: one row per case
+        return real(*a, **kw)
+    monkeypatch.setattr(harmonic, "solve_cases", counted)
+    items = [(c, 20.0) for c in on[1:]]
+    corr, used, gd, lin = orbit.correction(m, model, pos, [20.0], [m.output_index], items=items)
+    i0 = CASES.index(on[0])
+    assert sum(solved) == len(items) and not used[20.0][i0] and np.isnan(gd[20.0][i0]).all()
+    assert corr[20.0][i0, 0] == lin[20.0][i0, 0]
+    rest = [CASES.index(c) for c in on[1:]]
+    assert used[20.0][rest].all() and np.allclose(corr[20.0][rest], full[20.0][rest], rtol=0, atol=1e-8)
+    orbit._CACHE.clear()

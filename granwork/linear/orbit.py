@@ -335,7 +335,7 @@ def initial_states(m: Material, model: Model, positions: np.ndarray, scene: Scen
 
 
 def correction(m: Material, model: Model, positions: np.ndarray, omegas, tracked: list[int],
-               harmonics: int | None = None) -> tuple[dict, dict, dict, dict]:
+               harmonics: int | None = None, items=None) -> tuple[dict, dict, dict, dict]:
     """({omega: [4, k]} to add to MD gains, {omega: [4] bool: the case's correction is the
     orbit's}, {omega: [4, k] gains of the discrete orbits (nan where not used)}, {omega: [4, k]
     the linear correction}): ``discrete.correction`` (G_linear - G_linear,discrete), with every case that
@@ -343,8 +343,11 @@ def correction(m: Material, model: Model, positions: np.ndarray, omegas, tracked
     the nonlinear G_orbit - G_orbit,discrete instead: where contacts open the time-step error is
     mostly nonlinear, and the MD run, started on the discrete orbit, shows that orbit's gain. A
     case whose discrete orbit is unstable (:func:`unstable`) started on the linear state and gets
-    the linear correction."""
+    the linear correction. ``items``: the (case, omega) pairs a run drove, where not all (a re-run
+    of some cases, ``granwork.adaptive.measure``): the others get the linear correction, with no
+    orbit solved at this model for them."""
     harmonics = START_HARMONICS if harmonics is None else harmonics
+    driven = None if items is None else {(c, float(w)) for c, w in items}
     lin = discrete.correction(m, model, positions, omegas, tracked)
     out = {w: v.copy() for w, v in lin.items()}
     used, gd = {}, {}
@@ -353,7 +356,8 @@ def correction(m: Material, model: Model, positions: np.ndarray, omegas, tracked
     for w in omegas:
         w = float(w)
         scene = tuple((c, w) for c in CASES)
-        want[w] = [c for c, ok in zip(CASES, on_orbit(m, model, positions, scene, model.orbit_start)) if ok]
+        want[w] = [c for c, ok in zip(CASES, on_orbit(m, model, positions, scene, model.orbit_start))
+                   if ok and (driven is None or (c, w) in driven)]
         used[w] = np.zeros(len(CASES), bool)
         gd[w] = np.full((len(CASES), len(tracked)), np.nan)
     items = [(c, w) for w, cs in want.items() for c in cs]

@@ -35,6 +35,14 @@ def gains_from_signals(out: np.ndarray, ports: np.ndarray, model: Model, dt: flo
     return amplitude(out, model, dt, omega, start) / amplitude(ports, model, dt, omega, start).sum()
 
 
+def driven_items(scene, omegas) -> list | None:
+    """The (case, omega) pairs of ``omegas`` that ``scene`` drives, None where it drives all four
+    cases at each of them."""
+    first = _first_items(scene)
+    items = [(c, float(w)) for w in omegas for c in CASES if (c, float(w)) in first]
+    return None if len(items) == len(CASES) * len(omegas) else items
+
+
 def _first_items(scene) -> dict:
     """{(case, omega): the first copy of ``scene`` driving that case at that omega (alone or with
     other frequencies)}."""
@@ -73,7 +81,7 @@ def gain_parts(m: Material, run: Run, omegas=None, partial: bool = False) -> tup
     ``{omega: [4, k]}`` or None where the model applies none). Case ab at omega is read from the
     first copy of the scene that drives case ab at omega (alone or with other frequencies).
     A case no copy drives raises ValueError, or with ``partial`` (a re-run of some of the cases,
-    ``granwork.adaptive.measure``) gets nan gains; the correction is given for all four."""
+    ``granwork.adaptive.measure``) gets nan gains and the linear correction."""
     model = run.model
     ws = scene_omegas(run.scene) if omegas is None else [float(w) for w in omegas]
     first = _first_items(run.scene)
@@ -110,8 +118,9 @@ def gain_parts(m: Material, run: Run, omegas=None, partial: bool = False) -> tup
     if not (model.linear_correction and corrected):
         return out, None
     if model.orbit_warm_start and not any(any(extras(item)) for item in run.scene):
-        # the copies started on their nonlinear orbit get its nonlinear correction
+        # the copies started on their nonlinear orbit get its nonlinear correction (of a run of
+        # some cases, those cases': no orbit is solved for the others)
         from granwork.linear import orbit
-        return out, orbit.correction(m, model, run.relaxed, ws, run.tracked)[0]
+        return out, orbit.correction(m, model, run.relaxed, ws, run.tracked, items=driven_items(run.scene, ws))[0]
     # linear in the drive: by superposition the separate-drive correction applies to every copy
     return out, discrete.correction(m, model, run.relaxed, ws, run.tracked)
