@@ -35,6 +35,14 @@ def gains_from_signals(out: np.ndarray, ports: np.ndarray, model: Model, dt: flo
     return amplitude(out, model, dt, omega, start) / amplitude(ports, model, dt, omega, start).sum()
 
 
+def driven_items(scene, omegas) -> list | None:
+    """The (case, omega) pairs of ``omegas`` that ``scene`` drives, None where it drives all four
+    cases at each of them."""
+    first = _first_items(scene)
+    items = [(c, float(w)) for w in omegas for c in CASES if (c, float(w)) in first]
+    return None if len(items) == len(CASES) * len(omegas) else items
+
+
 def _first_items(scene) -> dict:
     """{(case, omega): the first copy of ``scene`` driving that case at that omega (alone or with
     other frequencies)}."""
@@ -68,10 +76,12 @@ def gains(m: Material, run: Run, omegas=None) -> dict[float, np.ndarray]:
     return {w: raw[w] + correction[w] if correction else raw[w] for w in raw}
 
 
-def gain_parts(m: Material, run: Run, omegas=None) -> tuple[dict[float, np.ndarray], dict | None]:
+def gain_parts(m: Material, run: Run, omegas=None, partial: bool = False) -> tuple[dict[float, np.ndarray], dict | None]:
     """(the gains as the run shows them ``{omega: [4, k]}``, the linear time-step correction to add
     ``{omega: [4, k]}`` or None where the model applies none). Case ab at omega is read from the
-    first copy of the scene that drives case ab at omega (alone or with other frequencies)."""
+    first copy of the scene that drives case ab at omega (alone or with other frequencies).
+    A case no copy drives raises ValueError, or with ``partial`` (a re-run of some of the cases,
+    ``granwork.adaptive.measure``) gets nan gains and the linear correction."""
     model = run.model
     ws = scene_omegas(run.scene) if omegas is None else [float(w) for w in omegas]
     first = _first_items(run.scene)
@@ -79,16 +89,19 @@ def gain_parts(m: Material, run: Run, omegas=None) -> tuple[dict[float, np.ndarr
     out, corrected = {}, False
     for w in ws:
         copies = [first.get((c, w)) for c in CASES]
-        if None in copies:
+        if None in copies and not partial:
             c = CASES[copies.index(None)]
             raise ValueError(f"the run has no copy driving case {c} at omega {w:g}")
-        traces = [run.traces[r] for r in copies]
-        if all(t.phasors is not None and not extras(run.scene[r])[1] for r, t in zip(copies, traces)):
+        traces = [None if r is None else run.traces[r] for r in copies]
+        if None not in copies and all(t.phasors is not None and not extras(run.scene[r])[1] for r, t in zip(copies, traces)):
             # exact phasors: each gain its modulus over the case's drive (element-wise, as case by case)
             out[w] = np.abs(np.array([t.phasors[w] for t in traces])) / _drive_sums(model.amplitude)
             continue
         rows = []
         for c, r, trace in zip(CASES, copies, traces):
+            if r is None:  # partial: a case this run did not drive
+                rows.append(np.full(len(run.tracked), np.nan))
+                continue
             item = run.scene[r]
             if trace.phasors is not None and not extras(item)[1]:
                 rows.append(np.abs(trace.phasors[w]) / _drive_sum(c, model.amplitude))
@@ -105,8 +118,9 @@ def gain_parts(m: Material, run: Run, omegas=None) -> tuple[dict[float, np.ndarr
     if not (model.linear_correction and corrected):
         return out, None
     if model.orbit_warm_start and not any(any(extras(item)) for item in run.scene):
-        # the copies started on their nonlinear orbit get its nonlinear correction
+        # the copies started on their nonlinear orbit get its nonlinear correction (of a run of
+        # some cases, those cases': no orbit is solved for the others)
         from granwork.linear import orbit
-        return out, orbit.correction(m, model, run.relaxed, ws, run.tracked)[0]
+        return out, orbit.correction(m, model, run.relaxed, ws, run.tracked, items=driven_items(run.scene, ws))[0]
     # linear in the drive: by superposition the separate-drive correction applies to every copy
     return out, discrete.correction(m, model, run.relaxed, ws, run.tracked)
