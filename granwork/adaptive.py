@@ -151,12 +151,6 @@ def _windows(m: Material, run: Run, omegas) -> dict:
     return out
 
 
-def md_estimates(m: Material, run: Run, raw: dict, corr: dict | None, lin: Linear) -> dict:
-    """{omega: error estimate} of an MD run (``raw``, ``corr``: ``gain_parts``, [4, k] per omega)."""
-    terms = case_terms(m, run, raw, corr, lin)
-    return {w: group_estimate(t, np.ones(len(CASES), bool)) for w, t in terms.items()}
-
-
 def case_terms(m: Material, run: Run, raw: dict, corr: dict | None, lin: Linear) -> dict:
     """{omega: the terms of the estimate case by case}: ``dev``, ``drift``, ``gap``,
     ``linear_part``, ``tail``, ``orbit_part`` [4] each (nan for a case the run did not drive: a

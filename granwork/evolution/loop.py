@@ -120,7 +120,11 @@ class Individual:
 
     def record_json(self) -> str:
         """``dumps(self.record())``, the same text, from the fragments."""
-        return _record_text(self)
+        fixed = self._fixed_json or self._fixed()
+        return (f'{fixed[0]},"age":{int(self.age)},{fixed[1]},"selected":{_JSON_BOOL[self.selected]},'
+                f'"rank":{int(self.rank)},"pareto":{_JSON_BOOL[self.pareto]},'
+                f'"evaluated":{_JSON_BOOL[self.evaluated]},{self._json_tail()},'
+                f'"seconds":{float.__repr__(round(float(self.seconds), 6))}}}')
 
     def state(self) -> dict:
         """What the checkpoint keeps of a population member."""
@@ -133,20 +137,6 @@ class Individual:
             self._state_tail = (self.result, dumps(result_to_json(self.result)))
         lineage, _, material = self._fixed()[:3]
         return f'{lineage},"age":{int(self.age)},"material":{material},"result":{self._state_tail[1]}}}'
-
-
-def _record_text(i: Individual) -> str:
-    """``Individual.record_json``: a function, so the journal line calls one per member (the
-    line is the master's largest text; two method calls a member were a fifth of it, warm)."""
-    fixed = i._fixed_json or i._fixed()
-    t = i._tail
-    tail = t[3] if t is not None and t[0] is i.result and t[1] is i.objectives and t[2] is i.gains else i._json_tail()
-    s = i.seconds
-    # most members were not evaluated this generation: 0.0 without the round and repr (-0.0 keeps its sign)
-    sec = "0.0" if s == 0.0 and math.copysign(1.0, s) > 0 else float.__repr__(round(float(s), 6))
-    b = _JSON_BOOL
-    return (f'{fixed[0]},"age":{int(i.age)},{fixed[1]},"selected":{b[i.selected]},"rank":{int(i.rank)},'
-            f'"pareto":{b[i.pareto]},"evaluated":{b[i.evaluated]},{tail},"seconds":{sec}}}')
 
 
 def _tail_text(r: dict, objectives: np.ndarray, gains: np.ndarray) -> str:
@@ -602,7 +592,7 @@ class Evolution:
         """``dumps(gen | {"pool": records})`` (generation, pool, seconds, counters) and a newline,
         made from each member's JSON fragments."""
         rest = dumps({k: v for k, v in gen.items() if k != "generation"})
-        records = ",".join([_record_text(i) for i in pool])
+        records = ",".join([i.record_json() for i in pool])
         return f'{{"generation":{gen["generation"]},"pool":[{records}],{rest[1:]}\n'.encode()
 
     def _append_results(self, pool: list[Individual], gen: dict, last: bool = False) -> None:

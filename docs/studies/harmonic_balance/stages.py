@@ -46,7 +46,7 @@ wrap(orbit, "_checked", "    stability check (_checked)")
 wrap(orbit, "correction", "orbit correction")
 wrap(harmonic, "step_cases", "  continuous step (step_cases)")
 wrap(adaptive, "analyse", "linear analysis (adaptive.analyse)")
-wrap(adaptive, "md_estimates", "error estimate (md_estimates)")
+wrap(adaptive, "case_terms", "error estimate (case_terms)")
 eng = make_engine("lammps")
 model = model_for("accurate")
 evaluate(from_dict(db["published"][0]["material"]), model, OM, eng)  # warm-up
