@@ -50,7 +50,6 @@ from __future__ import annotations
 
 import errno
 import json
-import locale
 import math
 import os
 import tempfile
@@ -413,14 +412,8 @@ class RunFolder:
         return [json.loads(line) for line in data.splitlines() if line.strip()]
 
     def log(self, text: str) -> None:
-        """One line, time-stamped, appended (through the descriptor, as the journal: the bytes
-        ``open(..., "a")`` writes, in its encoding)."""
-        line = (time.strftime("%Y-%m-%d %H:%M:%S ") + text + "\n").encode(locale.getpreferredencoding(False))
-        fd = os.open(self.log_path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
-        try:
-            _write_all(fd, memoryview(line))
-        finally:
-            os.close(fd)
+        with open(self.log_path, "a") as f:
+            f.write(time.strftime("%Y-%m-%d %H:%M:%S ") + text + "\n")
 
 
 def _write_all(fd: int, data: memoryview) -> None:
