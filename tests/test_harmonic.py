@@ -124,7 +124,7 @@ def test_opening_start_is_the_linear_start_in_the_linear_regime(best_seed1):
 @pytest.mark.lammps
 def test_md_started_on_the_orbit_against_converged_md():
     # the default fidelity on the opening material: the copies whose linear response comes near
-    # opening start on their discrete orbit and get its time-step correction (README, Accuracy:
+    # opening start on their discrete orbit and get its time-step correction (docs/history/accuracy.md:
     # measured 3.9e-4 here; 2.0e-2 with the linear start)
     from granwork.evaluation import evaluate, make_engine
     data = reference("hb_opening_truth.json")
@@ -650,3 +650,101 @@ def test_correction_of_a_run_of_some_cases_solves_only_their_orbits(monkeypatch)
     rest = [CASES.index(c) for c in on[1:]]
     assert used[20.0][rest].all() and np.allclose(corr[20.0][rest], full[20.0][rest], rtol=0, atol=1e-8)
     orbit._CACHE.clear()
+
+
+def test_a_case_past_a_fold_starts_from_the_superposed_orbits_of_the_others(fresh_orbits, monkeypatch):
+    """held2 #2 at omega 20 (tests/data/hb_fold_truth.json): case 11's Newton, continuation and
+    both JUMP_SCALES restarts stall (on the discrete orbit of the default's D/40, as the MD start
+    solves it); from X_01 + X_10 - X_00 (its drive is the sum of theirs less 00's: the linear
+    start's own superposition) Newton converges to the orbit of the truth's gain. Without that
+    start the case stays unconverged; the other cases' orbits are the same to the bit."""
+    data = reference("hb_fold_truth.json")
+    m = from_dict(data["material"])
+    model = model_for("accurate")
+    pos = _relaxed(m, model)
+    items = [(c, 20.0) for c in CASES]
+    i = CASES.index("11")
+    t = np.array(data["truth"]["20.0"])
+    got = orbit.items_orbits(m, model, pos, items, orbit.START_HARMONICS, True)
+    assert all(o.converged for o in got) and got[i].restarted
+    g = harmonic.orbit_gains(got, m.output_index, got[0].free, model.amplitude, CASES)
+    assert abs(g[i] - t[i]) / max(t[i], 0.1) < data["hb_tolerance"]
+    orbit._CACHE.clear()
+    monkeypatch.setattr(harmonic, "_superpose", lambda *a, **k: False)
+    without = orbit.items_orbits(m, model, pos, items, orbit.START_HARMONICS, True)
+    assert not without[i].converged
+    for j in range(len(CASES)):
+        if j != i:
+            assert np.array_equal(without[j].coefficients, got[j].coefficients)
+
+
+def test_superposition_partners_are_the_cases_whose_drives_sum_to_the_case():
+    """11 = 01 + 10 - 00 and each case's partners likewise; none across omegas or operators."""
+    a = 0.01
+    amps = np.array([port_amplitudes(c, a) for c in CASES])
+    om = np.full(4, 20.0)
+    cs = np.ones((4, 3), complex)
+    assert harmonic._partners(amps, om, cs, 3) == (1, 2, 0)
+    assert harmonic._partners(amps, om, cs, 1) == (0, 3, 2)
+    assert harmonic._partners(amps, om, cs, 0) == (1, 2, 3)
+    om2 = om.copy()
+    om2[0] = 10.0
+    assert harmonic._partners(amps, om2, cs, 3) is None
+    cs2 = cs.copy()
+    cs2[2, 1] = 2.0
+    assert harmonic._partners(amps, om, cs2, 3) is None
+    assert harmonic._partners(amps[:3], om[:3], cs[:3], 0) is None
+
+
+def test_a_case_whose_partner_was_restarted_tries_the_superposed_start_first(fresh_orbits, monkeypatch):
+    """held2 #2 at omega 20: case 01 is restarted past its fold (JUMP_SCALES), so case 11, whose
+    superposition 01 + 10 - 00 carries that branch, is started from it before any continuation or
+    restart of its own (which all stall there, ~90 ms); a case whose partners all converged from
+    their first Newton is rescued first (held2 #0's case 01)."""
+    data = reference("hb_fold_truth.json")
+    m = from_dict(data["material"])
+    model = model_for("accurate")
+    pos = _relaxed(m, model)
+    rescued = []
+    real = harmonic._rescue
+    monkeypatch.setattr(harmonic, "_rescue", lambda *a, **k: rescued.append(a[6]) or real(*a, **k))
+    got = orbit.items_orbits(m, model, pos, [(c, 20.0) for c in CASES], orbit.START_HARMONICS, True)
+    assert rescued == [CASES.index("01")]
+    assert got[CASES.index("01")].restarted and got[CASES.index("11")].restarted
+    assert all(o.converged for o in got)
+
+
+def test_force_stacks_anchored_on_the_packing_select_their_pairs_once():
+    """harmonic._Forces with the relaxed packing as anchor: configurations near it, in calls whose
+    rows hold different configurations each time, keep one pair selection per stack (no
+    dense.within_reach after the first), with the same bits as stacks that follow each row."""
+    from granwork.linear import dense
+    m = _random_material()
+    model = model_for("accurate")
+    pos = _relaxed(m, model)
+    lat = m.lattice
+    q0 = pos.ravel()
+    rng = np.random.default_rng(0)
+    args = (m.k, lat.diameter, lat.lx, lat.ly, model.mixing, contact_law(model))
+    anchored, plain = harmonic._Forces(*args, anchor=q0), harmonic._Forces(*args)
+    calls = []
+    real = dense.within_reach
+    dense.within_reach = lambda *a, **k: calls.append(1) or real(*a, **k)
+    try:
+        moved = 0
+        for t in range(6):
+            # rows 0.06 D to either side of the packing in turn (a row's first configuration
+            # 0.12 D from its next), plus small noise
+            q = q0 + rng.normal(0, 1e-3 * lat.diameter, (64, len(q0)))
+            q[:, 0::2] += (-1) ** t * 0.06 * lat.diameter
+            calls.clear()
+            fa, ha = anchored.at(q)
+            na = len(calls)
+            calls.clear()
+            fp, hp = plain.at(q)
+            moved += len(calls) > 0
+            assert np.array_equal(fa, fp) and np.array_equal(ha, hp)
+            assert na == (1 if t == 0 else 0)  # once, as the stack is made
+        assert moved == 6  # the unanchored stack selected its pairs again at every call
+    finally:
+        dense.within_reach = real

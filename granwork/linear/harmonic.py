@@ -48,7 +48,7 @@ GMRES_CYCLES = 2
 # the one Newton step of step_cases, solved to this fraction of its residual: its result enters
 # only through the correction (~1e-3 of the gain), of which 1e-4 is ~1e-7 of the gain
 STEP_RTOL = 1e-4
-HARMONICS = 8  # default H: measured enough for 1e-4 on the opening materials (README, Accuracy)
+HARMONICS = 8  # default H: measured enough for 1e-4 on the opening materials (docs/history/accuracy.md)
 # Newton steps per attempt: on the accuracy study's 41 materials (omega 10 and 20, H = 8) the 209
 # attempts that converged took at most 13 steps (all but one at most 7); one still off after
 # MAXITER is past a fold or trapped at the kink, where more steps were wasted (30 before)
@@ -162,11 +162,18 @@ class _Forces:
     batched small-packing kernel (``granwork.linear.batch``) for harmonic contacts, else the
     general ``granwork.linear.packing`` one configuration at a time."""
 
-    def __init__(self, k, diameter, lx, ly, mixing, contact):
+    def __init__(self, k, diameter, lx, ly, mixing, contact, anchor: np.ndarray | None = None):
         self.args = (np.asarray(k, float), diameter, lx, ly, mixing, contact)
         self.n = len(self.args[0])
         self._stacks: dict = {}  # by batch size: a stack keeps its pair selection (dense.DRIFT)
         self._batched = (contact == "harmonic" and self.n <= linear._ALL_PAIRS_MAX_N and ly >= diameter)
+        # ``anchor`` [2n]: the relaxed packing, every row's first reference of its pair selection.
+        # An orbit's samples stay within dense.DRIFT of it, so a stack selects its pairs once; with
+        # each row's reference its first configuration, a row that held another case's sample in an
+        # earlier call (the cases still iterating vary call by call) was taken as drifted, and the
+        # selection, its bins and kept map were made again (18 of 37 calls of held2 #2's first
+        # Newton). Which superset of the contacts is evaluated changes no bit (dense.DRIFT).
+        self.anchor = None if anchor is None else np.asarray(anchor, float).ravel()
 
     def at(self, q: np.ndarray, keep: np.ndarray | None = None, hessian: bool = True):
         """(forces [N, 2n], Hessians [N, 2n, 2n], or with ``keep`` only those DOFs' rows and
@@ -176,7 +183,9 @@ class _Forces:
         N = len(q)
         if self._batched:
             if N not in self._stacks:
-                self._stacks[N] = batch._Stack(np.tile(k, (N, 1)), diameter, lx, ly, mixing)
+                st = self._stacks[N] = batch._Stack(np.tile(k, (N, 1)), diameter, lx, ly, mixing)
+                if self.anchor is not None:
+                    st._reach(np.arange(N), np.tile(self.anchor, (N, 1)))
             _, g, hess, _ = self._stacks[N].at(np.arange(N), q, lift=False, keep=keep, hessian=hessian)
             return -g, hess
         f = np.empty((N, 2 * self.n))
@@ -235,7 +244,9 @@ def solve_cases(pos, k, diameter, lx, ly, ports, port_amplitudes, port_phases, o
             amplitude, in this many equal steps, each starting from the last orbit scaled (the
             kink at touching can trap Newton far from the orbit of a strongly opening drive).
             Where that stalls part way up (a fold), Newton at the full drive from the linear
-            start scaled by each of ``JUMP_SCALES`` (:func:`_jump`; the orbit is ``restarted``).
+            start scaled by each of ``JUMP_SCALES`` (:func:`_jump`; the orbit is ``restarted``);
+            where those fail too, from the superposition of the orbits of the cases whose drives
+            sum to its own (:func:`_superpose`, also ``restarted``).
     Returns one :class:`Orbit` per case (``converged`` False when Newton did not get below
     ``tol`` in ``maxiter`` steps or stalled before (``STALL_STEPS``), continuation and restarts
     included), each with its forces and tangent. The
@@ -246,29 +257,89 @@ def solve_cases(pos, k, diameter, lx, ly, ports, port_amplitudes, port_phases, o
     omegas, cs = _per_case(omega, c, len(amps))
     sys_ = _System(pos, k, diameter, lx, ly, ports, port_phases, cs.shape[1] - 1, mixing, contact, samples)
     out = sys_.newton(amps, omegas, cs, tol, maxiter, starts)
-    for ci, o in enumerate(out):
-        if o.converged or continuation < 2:
-            continue
-        X, its = None, 0
-        for f in np.arange(1, continuation + 1) / continuation:
-            start = None if X is None else X * (f / (f - 1 / continuation))
-            o = sys_.newton(f * amps[ci][None], omegas[ci:ci + 1], cs[ci:ci + 1], tol, maxiter, [start])[0]
-            its += o.iterations
-            if not o.converged:
-                break
-            X = o.coefficients
-        if not o.converged and X is not None:  # the continuation stalled part way up: a fold
-            o, its = _jump(sys_, amps[ci], omegas[ci], cs[ci], tol, maxiter, o, its)
-        o.iterations = its
-        out[ci] = o
+    if continuation < 2:
+        return out
+    # the superposed start (_superpose) first where a partner was restarted past a fold: it then
+    # carries that branch, far from the linear start; of partners all converged from their own
+    # first Newton it is about the linear start this case's Newton just failed from, and is tried
+    # last (past every rescue; tried first on the opening materials of rng 9012 it failed in 4 of
+    # 5 cases, each a Newton attempt to the stall rule; held2 #0 +60 ms)
+    partners = {ci: _partners(amps, omegas, cs, ci) for ci, o in enumerate(out) if not o.converged}
+    tried = set()
+    for ci, pa in partners.items():
+        if pa is not None and any(out[j].restarted for j in pa):
+            tried.add(ci)
+            if _superpose(sys_, amps, omegas, cs, tol, maxiter, out, ci, pa):
+                continue
+        out[ci] = _rescue(sys_, amps, omegas, cs, tol, maxiter, ci, continuation)
+    for ci, pa in partners.items():
+        if not out[ci].converged and ci not in tried:
+            _superpose(sys_, amps, omegas, cs, tol, maxiter, out, ci, pa)
     return out
+
+
+def _rescue(sys_, amps, omegas, cs, tol, maxiter, ci, continuation) -> "Orbit":
+    """Case ``ci`` after its Newton failed: the continuation along the drive amplitude, then
+    where it stalls part way up the restarts of :func:`_jump` (``solve_cases``)."""
+    X, its = None, 0
+    for f in np.arange(1, continuation + 1) / continuation:
+        start = None if X is None else X * (f / (f - 1 / continuation))
+        o = sys_.newton(f * amps[ci][None], omegas[ci:ci + 1], cs[ci:ci + 1], tol, maxiter, [start])[0]
+        its += o.iterations
+        if not o.converged:
+            break
+        X = o.coefficients
+    if not o.converged and X is not None:  # the continuation stalled part way up: a fold
+        o, its = _jump(sys_, amps[ci], omegas[ci], cs[ci], tol, maxiter, o, its)
+    o.iterations = its
+    return o
+
+
+def _partners(amps: np.ndarray, omegas: np.ndarray, cs: np.ndarray, ci: int) -> tuple[int, int, int] | None:
+    """(a, b, d): three other cases of the same omega and operator whose drives superpose to
+    case ``ci``'s, amps[a] + amps[b] - amps[d] = amps[ci] (case 11 = 01 + 10 - 00: the source
+    is driven in every case), or None."""
+    same = [j for j in range(len(amps)) if j != ci and omegas[j] == omegas[ci] and np.array_equal(cs[j], cs[ci])]
+    for a in same:
+        for b in same:
+            for d in same:
+                if a < b and d not in (a, b) and np.allclose(amps[a] + amps[b] - amps[d], amps[ci],
+                                                             rtol=1e-12, atol=0.0):
+                    return a, b, d
+    return None
+
+
+def _superpose(sys_, amps, omegas, cs, tol, maxiter, out, ci, pa) -> bool:
+    """Whether case ``ci`` (whose Newton failed) converged from the superposition X_a + X_b - X_d
+    of the converged orbits of the three cases ``pa`` = (a, b, d) whose drives superpose to its
+    own (:func:`_partners`; None: there are none): one Newton (``maxiter`` steps), the orbit put in ``out`` (``restarted``)
+    where it converges; False where the partners are not all converged. Where the response is
+    linear that start is exact (the linear start of Newton is the same superposition of the
+    partners' linear starts); past a fold it carries the partners' nonlinear response, from the
+    branch they are on. held2 #2 at omega 20 (tests/data/hb_fold_truth.json), case 11: the
+    continuation and both JUMP_SCALES stall, the superposed start converges in 4 steps to the
+    orbit of gain 0.2099, the truth's 0.2097; the copy started on the linear state instead
+    (0.56 from that orbit), and the default ran it again at D/160 with a settle of 22 time units
+    (docs/studies/harmonic_balance/README.md, 2026-12-22)."""
+    if pa is None or not all(out[j].converged for j in pa):
+        return False
+    a, b, d = pa
+    start = out[a].coefficients + out[b].coefficients - out[d].coefficients
+    r = sys_.newton(amps[ci][None], omegas[ci:ci + 1], cs[ci:ci + 1], tol, maxiter, [start])[0]
+    r.iterations += out[ci].iterations
+    if r.converged:
+        r.restarted = True
+        out[ci] = r
+    else:
+        out[ci].iterations = r.iterations
+    return bool(r.converged)
 
 
 # Past a fold of the response (a drive beyond the amplitude where the low branch of an opening
 # material ends) neither Newton nor continuation in the amplitude can reach the orbit the packing
 # jumps to: the continuation stalls at the fold. That orbit responds more strongly than the low
 # branch did; Newton from the linear response at rest scaled up by these factors finds it
-# (measured on the materials of rng seed 4012 of the accuracy study, README Accuracy).
+# (measured on the materials of rng seed 4012 of the accuracy study, docs/history/accuracy.md).
 JUMP_SCALES = (2.0, 3.0)
 
 
@@ -361,7 +432,7 @@ def step_cases(pos, k, diameter, lx, ly, ports, port_phases, omega, c, starts, m
     whose residual is then at most ``accept`` is done, the others go on with Newton to ``tol``
     (evaluated again, with their tangents). The step's error is second order in the change:
     from the discrete orbit to the continuous one (a change of ~1e-3) it usually leaves ~1e-7 of
-    residual; where a contact's switching moves, more (measured, README Accuracy). ``samples``
+    residual; where a contact's switching moves, more (measured, docs/history/accuracy.md). ``samples``
     as in :func:`solve_cases` (where no start has its tangent). No forces or tangent are kept
     on the orbits returned."""
     starts = list(starts)
@@ -530,7 +601,7 @@ class _System:
         key = (self.q0.tobytes(), np.asarray(k, float).tobytes(), diameter, lx, ly, mixing, contact,
                self.free.tobytes())
         if key not in _PACKINGS:
-            _PACKINGS[key] = [_Forces(k, diameter, lx, ly, mixing, contact), None, None]
+            _PACKINGS[key] = [_Forces(k, diameter, lx, ly, mixing, contact, self.q0), None, None]
             if len(_PACKINGS) > 2:  # the start and the correction are of the same packing
                 _PACKINGS.popitem(last=False)
         self._packing = _PACKINGS[key]

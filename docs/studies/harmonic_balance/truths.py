@@ -2,8 +2,8 @@
 Sets: 'published' (the 5 of bench accuracy), 'tune' (rng seed 2012), 'held' (rng seed 3012), and three
 drawn later to check the default on materials nobody had looked at: 'held2' (rng seed 4012), 'held3'
 (5012), 'held4' (6012); held2 and held3 were then used to choose the fold restarts and the 8-harmonic
-start (README, Accuracy), so only held4 is still held out; 'held5' (7012, 8 materials) was drawn to check
-the per-material cost cuts of branch `cost` (README, Accuracy), after they were made:
+start (docs/history/accuracy.md), so only held4 is still held out; 'held5' (7012, 8 materials) was drawn to check
+the per-material cost cuts of branch `cost` (docs/history/accuracy.md), after they were made; 'held6' (8012, 8 materials) drawn before the cuts of branch `fold` to check them:
 random 5x6 materials (bench.speed.random_materials) whose linear opening ratio >= 1.2 at omega 10
 or 20, kept when the linear engine is >1% off the checked truth."""
 import json, sys, time, os
@@ -37,9 +37,26 @@ if which == "published":
     for i, m in enumerate(shared[len(db["published"]):], start=len(db["published"])):
         row = truth_of(m); row["index"] = i; db["published"].append(row); save()
         print("published", i, f"lin err {row['linear_error']:.2e} {row['seconds']:.1f}s", row["check"], flush=True)
+elif which == "fold9012":
+    # the 12 materials of bench.speed.random_materials(3000, default_rng(9012)) with a linear opening
+    # ratio >= 1.2 whose default harmonic balance needed a rescue (a case's first Newton failed;
+    # found by the per-material cost branch `fold`, README issue 12), kept whatever
+    # the linear engine's error: drawn after harmonic._superpose was designed (on held2 #2), to check it
+    FOLD9012 = [590, 601, 711, 826, 1135, 1242, 1360, 1397, 1856, 1933, 2521, 2822]
+    db.setdefault(which, [])
+    mats = bench.random_materials(3000, np.random.default_rng(9012))
+    done = {r["index"] for r in db[which]} | {r["index"] for r in db["rejected"] if r.get("set") == which}
+    for i in FOLD9012:
+        if i in done: continue
+        row = truth_of(mats[i]); row["index"] = i; row["set"] = which
+        # a truth the check could not settle (2822 at omega 20: 0.11 apart after 160 time units,
+        # no periodic steady state) is no reference: kept among the rejected, said so
+        (db[which] if all(c["settled"] for c in row["check"].values()) else db["rejected"]).append(row)
+        save()
+        print(which, i, f"lin err {row['linear_error']:.2e} {row['seconds']:.1f}s", row["check"], flush=True)
 else:
     seed, want = {"tune": (2012, 4), "held": (3012, 8), "held2": (4012, 8), "held3": (5012, 8), "held4": (6012, 8),
-                  "held5": (7012, 8)}[which]
+                  "held5": (7012, 8), "held6": (8012, 8)}[which]
     db.setdefault(which, [])
     mats = bench.random_materials(300, np.random.default_rng(seed))
     done = {r["index"] for r in db[which]} | {r["index"] for r in db["rejected"] if r["set"] == which}
