@@ -133,6 +133,30 @@ def test_stall_restarts_the_chain_and_keeps_the_best(material):
     assert res.after["md"].key <= res.before["md"].key
 
 
+
+def test_chains_run_independent_searches_and_refine_the_best(material):
+    """``chains = 2``: chain 0 is the one-chain search of the same seed (the same descents and best),
+    chain 1 another (its own generator, in a child process); the result is the better chain's,
+    refined, and the runs of both are counted; the same seed gives the same result again."""
+    objs = parse_objectives("nand@10,nand@20")
+    kw = dict(starts=2, hops=6, seed=3, md_engine=LinearEngine(), max_seconds=120, rounds=0)
+    one = MS.polish_multistart(material, model_for(), objs, **kw)
+    two = MS.polish_multistart(material, model_for(), objs, chains=2, **kw)
+    again = MS.polish_multistart(material, model_for(), objs, chains=2, **kw)
+    assert [c["chain"] for c in two.chains] == [0, 1] and two.chains[1]["seed"] == [3, 1]
+    c0, c1 = two.chains
+    assert c0["descents"] == len(one.trace) == 8 and c1["descents"] == 8
+    assert c0["best"] == one.trace[-1]["best"] and c0["md_runs"] == one.md_runs - 2  # less the start and refine-start
+    assert c1["best"] != c0["best"]  # another chain, not a copy
+    assert two.after["md"].key == min((c0["best_F"], c0["best"]), (c1["best_F"], c1["best"]))
+    assert two.md_runs == one.md_runs + c1["md_runs"]  # the start, both chains, the refinement's start
+    winner = 0 if (c0["best_F"], c0["best"]) <= (c1["best_F"], c1["best"]) else 1
+    assert all(r["chain"] == winner for r in two.improvements)
+    assert two.after["md"].key == again.after["md"].key and list(two.material.k) == list(again.material.k)
+    with pytest.raises(ValueError, match="chains"):
+        MS.polish_multistart(material, model_for(), objs, chains=0, **kw)
+
+
 def test_starts_and_hops_are_seeded_and_in_bounds(material):
     a = MS.make_starts(material.k, 5, np.random.default_rng(3))
     b = MS.make_starts(material.k, 5, np.random.default_rng(3))

@@ -70,6 +70,8 @@ def test_snap():
     ([SEED1, "--engine", "linear"], "--engine"),
     ([SEED1, "--index", "50"], "--index"),
     ([SEED1, "--grid", "20"], "--grid"),
+    ([SEED1, "--local", "--chains", "2"], "--chains"),
+    ([SEED1, "--chains", "65"], "--chains"),
     ([SEED1, "--out", "/nonexistent/dir/x.json"], "--out"),
     ([SEED1, "--plot", "convergence.txt"], "--plot"),
     (["/nonexistent.json"], "/nonexistent.json"),
@@ -106,11 +108,27 @@ def test_cli_default_is_the_multistart_search(capsys, monkeypatch):
     # the single local descent stops in the minimax corner (published seed 1 for NAND at 10 and 20:
     # MD F 0.42, against 0.04-0.12 from the multistart): the command's default is the search
     from pathlib import Path
+    from granwork.commands import polish as command
     monkeypatch.chdir(Path(__file__).resolve().parents[1])
+    monkeypatch.setattr(command, "_cores", lambda: 2)
     assert cli.main(["polish", SEED1, "--max-seconds", "3", "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
     assert d["trace"] and d["trace"][0]["kind"] == "material"
     assert d["md"]["after"]["F"] <= d["md"]["before"]["F"]
+    assert [c["chain"] for c in d["chains"]] == [0, 1]  # two independent chains by default
+
+
+def test_human_output_names_each_chain():
+    import io
+    from granwork.commands import polish as cmd
+    ok = {"status": "ok", "F": 0.1, "objectives": {"nand@10": {"F": 0.1, "minimax": 0.1}}}
+    summary = {"md": {"before": ok, "after": ok}, "linear": {"before": ok, "after": ok}, "seconds": 1.0,
+               "md_runs": 3, "linear_runs": 9,
+               "chains": [{"chain": 0, "best_F": 0.12, "best": 0.1181, "descents": 204},
+                          {"chain": 1, "best_F": 0.02, "best": 0.0196, "descents": 150}]}
+    out = io.StringIO()
+    cmd._print_human(summary, ["nand@10"], out)
+    assert "chains 0: F=0.12 (0.1181) after 204 descents, 1: F=0.02 (0.0196) after 150 descents" in out.getvalue()
 
 
 @pytest.mark.parametrize("argv, want", [
@@ -118,11 +136,23 @@ def test_cli_default_is_the_multistart_search(capsys, monkeypatch):
     (["--least-squares", "50", "--stall", "30", "--hops", "2000"], {"least_squares": 50, "stall": 30, "hops": 2000}),
     (["--untie"], {"untie": True}),
     (["--hop-kind", "split"], {"hop_kind": "split"}),
+    (["--chains", "3"], {"chains": 3}),
+    ([], {"chains": 2}),  # the command's default: two independent chains
+    (["under mpiexec"], {"chains": 1}),
+    (["on one core"], {"chains": 1}),
 ])
 def test_cli_search_options_reach_the_multistart(argv, want, capsys, monkeypatch):
     from pathlib import Path
     from granwork.design import multistart as MS
     monkeypatch.chdir(Path(__file__).resolve().parents[1])
+    if argv == ["under mpiexec"]:  # a chain's spawned process dies in MPI_Init there: one chain
+        monkeypatch.setenv("PMI_SIZE", "1")
+        argv = []
+    from granwork.commands import polish as command
+    monkeypatch.setattr(command, "_cores", lambda: 2)  # the machine the default was measured on
+    if argv == ["on one core"]:  # a second chain would only halve the first's time
+        monkeypatch.setattr(command, "_cores", lambda: 1)
+        argv = []
     seen = {}
     real = MS.polish_multistart
 
@@ -132,3 +162,12 @@ def test_cli_search_options_reach_the_multistart(argv, want, capsys, monkeypatch
     monkeypatch.setattr(MS, "polish_multistart", spy)
     assert cli.main(["polish", SEED1, "--max-seconds", "5", "--json", *argv]) == 0
     assert {key: seen.get(key) for key in want} == want
+
+
+def test_more_chains_under_mpiexec_is_a_one_line_error(capsys, monkeypatch):
+    from pathlib import Path
+    monkeypatch.chdir(Path(__file__).resolve().parents[1])
+    monkeypatch.setenv("PMI_SIZE", "1")
+    assert cli.main(["polish", SEED1, "--chains", "2"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--chains: must be 1 under mpiexec" in err

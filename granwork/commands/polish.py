@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -26,6 +27,22 @@ EXAMPLES = """examples:
 
 --out writes the continuous result (with --grid: a {"materials": [continuous, grid]} batch), each
 with its MD fitness (the worst objective's published F) and the objective labels."""
+
+
+# independent chains of the multistart search (multistart.polish_multistart ``chains``): untuned seeds
+# 20-29, polycomputation from the published seed-1 best, --max-seconds 120, load 1.4-3.1: MD F <= 0.05
+# on 3 of 10 with 2 chains against 0 of 10 with one (mean worst error 0.075 against 0.118;
+# docs/studies/polish_corner/README.md, 2026-12-22)
+CHAINS = 2
+MAX_CHAINS = 64
+
+
+def _cores() -> int:
+    """The cores this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
 
 
 def add_parser(sub):
@@ -70,16 +87,19 @@ def add_parser(sub):
                          "(the restarts in about 0.6 of the time; measured no better in F)")
     ms.add_argument("--least-squares", type=positive_int("--least-squares", 0), metavar="N",
                     help="start every descent with N bounded Gauss-Newton evaluations on the sum of squared "
-                         "gain errors (multistart.least_squares_stage; default 0: none; measured no better, README)")
+                         "gain errors (multistart.least_squares_stage; default 0: none; measured no better, docs/history/gradient_design.md)")
     ms.add_argument("--stall", type=positive_int("--stall", 0), metavar="N",
                     help="restart the hop chain from a new random start after N hops without an MD-confirmed "
-                         "gain of 0.002 (the best so far is kept; default 0: one chain; measured no better, README)")
+                         "gain of 0.002 (the best so far is kept; default 0: one chain; measured no better, docs/history/gradient_design.md)")
     ms.add_argument("--untie", action="store_true",
                     help="give disk i the bounds [1 + i 1e-6, 10 - i 1e-6] in the search, so no two disks become "
                          "exactly equal at a bound (published mixing: equal touching disks jump the contact stiffness)")
     ms.add_argument("--hop-kind", choices=("perturb", "redraw", "split"),
                     help="every second hop redraws 2-8 stiffnesses (redraw) or at most half of the disks tied at "
-                         "10 (split) instead of perturbing all (default perturb; measured no better yet, README)")
+                         "10 (split) instead of perturbing all (default perturb; measured no better yet, docs/history/gradient_design.md)")
+    ms.add_argument("--chains", type=positive_int("--chains"),
+                    help="independent chains of starts and hops run at once, each in its own process with the "
+                         f"whole work bound; the best is refined (default {CHAINS}, at most one a core; 1 under mpiexec)")
     p.add_argument("--out", metavar="FILE", help="write the polished material JSON")
     p.add_argument("--json", action="store_true", help="one JSON object: before and after, MD first")
     p.add_argument("--plot", metavar="FILE",
@@ -129,6 +149,9 @@ def _print_human(summary: dict, labels, out=sys.stdout) -> None:
         tried = ", ".join(f"({a}, {b}) F={row['md_F']:.2f}" for row in pr["polished"] for a, b in [row["pair"]])
         print(f"ports  screened {len(pr['screen'])} pairs in {pr['screen_seconds']:.1f} s; polished {tried}; "
               f"winner ({pr['winner'][0]}, {pr['winner'][1]})", file=out)
+    if len(summary.get("chains") or []) > 1:
+        print("chains " + ", ".join(f"{c['chain']}: F={c['best_F']:.2f} ({c['best']:.4f}) after {c['descents']} descents"
+                                    for c in summary["chains"]), file=out)
     print(f"{summary['seconds']:.1f} s, {summary['md_runs']} MD and {summary['linear_runs']} linear evaluations",
           file=out)
 
@@ -161,13 +184,26 @@ def run(args) -> int:
              "robust": args.robust, "samples": args.samples, "max_seconds": args.max_seconds,
              "guard": True if args.guard else None, "abandon": True if args.abandon else None,
              "least_squares": args.least_squares, "stall": args.stall,
-             "untie": True if args.untie else None, "hop_kind": args.hop_kind}
+             "untie": True if args.untie else None, "hop_kind": args.hop_kind,
+             "chains": args.chains}
     given = {key: v for key, v in extra.items() if v is not None}
     if args.local and (given or args.ports is not None):
         flag = "--ports" if args.ports is not None else "--" + next(iter(given)).replace("_", "-")
         raise InputError(flag, "is an option of the multistart search: leave out --local")
     if args.iterations is not None and not args.local:
         raise InputError("--iterations", "is the SLSQP iterations of --local: give --local too")
+    if args.chains is not None and args.chains > MAX_CHAINS:
+        raise InputError("--chains", f"must be in [1, {MAX_CHAINS}] (one process each), got {args.chains}")
+    from granwork.evolution.parallel import launched_by_mpi
+    if launched_by_mpi():
+        # a chain's spawned process inherits the MPI job's environment and dies in MPI_Init
+        if (args.chains or 1) > 1:
+            raise InputError("--chains", f"must be 1 under mpiexec (each further chain is a process of its own; "
+                                         f"run granwork polish without mpiexec), got {args.chains}")
+        given["chains"] = 1
+    # the multistart's (and the port search's) default here, not the library's; a chain a core at most
+    # (on one core a second chain would halve the first's share of the time bound)
+    given.setdefault("chains", min(CHAINS, _cores()))
     if args.samples is not None and args.robust is None:
         raise InputError("--samples", "is the sample count of --robust: give --robust SIGMA too")
     if args.ports is not None:
@@ -184,7 +220,7 @@ def run(args) -> int:
         from granwork.design.multistart import polish_multistart
         res = polish_multistart(m, model, objectives, rounds=args.rounds, grid=args.grid, **given)
     summary = _summary(res, labels)
-    for key in ("improvements", "trace", "robust", "ports"):
+    for key in ("improvements", "trace", "robust", "ports", "chains"):
         if hasattr(res, key):
             summary[key] = getattr(res, key)
     if args.out:

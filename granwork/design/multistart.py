@@ -15,7 +15,7 @@ solve and its adjoint, ~6 ms on 5 x 6), so a global search of local descents cos
    MD-confirmed gain of STALL_GAIN, the search's best kept across chains; ``least_squares = E``:
    every descent first takes E bounded least-squares evaluations, :func:`least_squares_stage`,
    so that a new chain reaches its corner in a few descents; both measured options, not the
-   default: README issue 10);
+   default: docs/history/gradient_design.md);
 3. MD decides: a descent whose linear value beats the best is scored by MD (the caller's engine),
    and kept only if its MD-corrected value V (the offset measured there) is lower. So the search
    never keeps a design the linear model alone likes (measured: linear 0.054 / MD 0.25 and linear
@@ -69,6 +69,7 @@ class MultistartResult(PolishResult):
     improvements: list[dict] = field(default_factory=list)  # the search's MD-confirmed improvements
     trace: list[dict] = field(default_factory=list)  # one row per descent: candidate V, MD V, best so far
     robust: dict | None = None  # {"sigma", "samples", "before", "after"}: V before and after
+    chains: list[dict] = field(default_factory=list)  # one row per independent chain (``chains``): its best
 
 
 def perturbation_samples(n: int, sigma: float, count: int, rng: np.random.Generator) -> np.ndarray:
@@ -82,7 +83,7 @@ def untied_bounds(n: int) -> tuple[np.ndarray, np.ndarray]:
     exactly equal. Why: under the published mixing law two equal touching disks make a contact of
     k, two that differ by 1e-9 one of about k/2; a search whose disks share the bounds [1, 10]
     ends with groups of equal disks at 10, where any step that moves one disk of a group jumps
-    the gains and the trust region collapses (README issue 10). With these bounds the search sees
+    the gains and the trust region collapses (docs/history/gradient_design.md). With these bounds the search sees
     the series law everywhere (smooth)."""
     i = np.arange(n)
     return K_MIN + i * UNTIE, K_MAX - i * UNTIE
@@ -181,7 +182,7 @@ def least_squares_stage(p: _Problem, k0: np.ndarray, deltas: np.ndarray, offset:
     :func:`descend`. Why: from a random start the SLP's LP stops at the first corner of the
     minimax where no linearised step lowers the worst error (polycomputation, ports (29, 2), 8
     random starts: 0.26-0.82), while the smooth sum of squares is followed past those corners
-    (the same starts, 20-50 evaluations and then the SLP: 0.12-0.37; README, issue 10)."""
+    (the same starts, 20-50 evaluations and then the SLP: 0.12-0.37; docs/history/gradient_design.md)."""
     from scipy.optimize import least_squares
 
     def fun(k):
@@ -233,7 +234,7 @@ def hop(k: np.ndarray, sigma: float, rng: np.random.Generator, lo=K_MIN, hi=K_MA
 def redraw_hop(k: np.ndarray, rng: np.random.Generator, lo=K_MIN, hi=K_MAX) -> np.ndarray:
     """A restart of ``k`` ``[n]`` that redraws m stiffnesses (m uniform in REDRAW, the disks chosen
     uniformly) from U[1, 10], clipped to [lo, hi], and keeps the others: a few large moves where the
-    default hop makes many small ones (README issue 10: three or eight disks redrawn left the
+    default hop makes many small ones (docs/history/gradient_design.md: three or eight disks redrawn left the
     corner in the linear model 4 and 2 times in 40, the default hop 2)."""
     m = min(len(k), int(rng.integers(REDRAW[0], REDRAW[1] + 1)))
     pick = rng.choice(len(k), size=m, replace=False)
@@ -247,7 +248,7 @@ def split_hop(k: np.ndarray, sigma: float, rng: np.random.Generator, lo=K_MIN, h
     within 1e-9 of ``hi`` (t >= 2), m (uniform in [1, t // 2]) chosen uniformly are redrawn from
     U[1, 10] (clipped to [lo, hi]), the others kept. Why: the search's corners are groups of equal
     touching disks at 10, where under the published mixing law moving one disk jumps its contacts
-    from k to about k/2, so no descent leaves them (README issue 10). With fewer than two disks at
+    from k to about k/2, so no descent leaves them (docs/history/gradient_design.md). With fewer than two disks at
     the bound it is :func:`hop`."""
     top = np.flatnonzero(np.asarray(k) >= np.asarray(hi) - 1e-9)
     if len(top) < 2:
@@ -316,7 +317,7 @@ def polish_multistart(material: Material, model: Model, objectives, starts: int 
                       stop: float = STOP, grid: float | None = None, max_seconds: float = 120.0,
                       md_engine=None, linear_engine=None, log=None, guard: bool = False,
                       abandon: bool = False, least_squares: int = 0, stall: int = 0,
-                      untie: bool = False, hop_kind: str = "perturb") -> MultistartResult:
+                      untie: bool = False, hop_kind: str = "perturb", chains: int = 1) -> MultistartResult:
     """Multistart polish with perturbed restarts of ``material`` for ``objectives`` (module docstring).
 
     ``starts`` linear descents (the material, then random), then up to ``hops`` perturbed restarts
@@ -325,9 +326,9 @@ def polish_multistart(material: Material, model: Model, objectives, starts: int 
     the hops and (first) the robust samples. ``max_seconds`` bounds the whole polish.
 
     ``abandon``: a hop still above ``ABANDON[1]`` x the best V after ``ABANDON[0]`` SLP iterations
-    stops there (the 200 hops in about 0.6 of the time; measured no better in F, README). ``guard``: every
+    stops there (the 200 hops in about 0.6 of the time; measured no better in F, docs/history/gradient_design.md). ``guard``: every
     descent accepts steps on V plus :func:`opening_penalty` (as polish_linear's guard); measured
-    worse here (README, issue 10): the MD-checked search's best designs have predicted openings of
+    worse here (docs/history/gradient_design.md): the MD-checked search's best designs have predicted openings of
     0.46-1.11 where MD agrees with the offset-corrected gains, and the guard keeps it out of them.
     ``least_squares``, ``stall``: module docstring, step 2 (0: off, the search before issue 10).
     ``untie``: every clip and bound of the search (LP boxes, starts, hops, restarts, least squares,
@@ -335,7 +336,16 @@ def polish_multistart(material: Material, model: Model, objectives, starts: int 
     exactly equal at a bound; the result is the material as found (the grid search is unchanged).
     ``hop_kind``: ``"perturb"`` every hop is :func:`hop`; ``"redraw"`` / ``"split"``: every second
     hop (the 2nd, 4th, ...) is :func:`redraw_hop` / :func:`split_hop` instead, the others :func:`hop`.
+    ``chains``: steps 1-2 run as that many independent chains at once, chain 0 here with ``seed``'s
+    generator (so ``chains = 1`` is the search as before), chain c in a child process with
+    ``default_rng([seed, c])``, each with the whole work bound (``starts``, ``hops``) and the time
+    bound; the chain whose best ranks first (MD F, then V; ties to the lower chain) is refined.
+    Why: a chain leaves the 0.10-0.12 corner only by a rare hop, late (descents 66-135 of 204 in
+    the runs that reached 0.05), and shorter chains (``stall``) did not escape more often, so the
+    chance of a run is that of its best full-length chain: independent chains on the other core.
     """
+    if chains < 1:
+        raise ValueError(f"chains must be at least 1, got {chains}")
     if hop_kind not in HOP_KINDS:
         raise ValueError(f"hop_kind must be one of {HOP_KINDS}, got {hop_kind!r}")
     t_start = time.perf_counter()
@@ -355,18 +365,94 @@ def polish_multistart(material: Material, model: Model, objectives, starts: int 
                             "seconds": round(time.perf_counter() - t_start, 3)}]
     if untie:
         p.k_bounds = untied_bounds(n)  # read by sample_errors and refine
-    box = p.k_bounds
+    opts = dict(starts=starts, hops=hops, perturb=perturb, linear_steps=linear_steps, stop=stop,
+                guard=guard, abandon=abandon, least_squares=least_squares, stall=stall, hop_kind=hop_kind,
+                share=LINEAR_SHARE * max_seconds)
+    jobs, pool = [], None
+    if chains > 1:  # the other chains in their own processes, started before chain 0 runs here
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+        # spawn, not fork: this process holds an MPI/LAMMPS instance; a child makes its own
+        pool = ProcessPoolExecutor(max_workers=chains - 1, mp_context=multiprocessing.get_context("spawn"))
+        child_md = None if getattr(md_engine, "name", None) == "lammps" else md_engine
+        elapsed = time.perf_counter() - t_start
+        jobs = [pool.submit(_chain_worker, dict(material=material, model=model, objectives=tuple(objectives),
+                                                md_engine=child_md, linear_engine=linear_engine,
+                                                k_bounds=p.k_bounds, md0=md0, deltas=deltas, seed=[seed, c],
+                                                opts=opts, elapsed=elapsed))
+                for c in range(1, chains)]
+    try:
+        results = [_chain(p, k_orig, md0, deltas, rng, opts, t_start, log)]
+        results += [j.result() for j in jobs]
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
+    chain_rows = []
+    for c, r in enumerate(results):
+        _, bmd, bv = r["best"]
+        chain_rows.append({"chain": c, "seed": seed if c == 0 else [seed, c], "descents": len(r["trace"]),
+                           "iterations": r["iterations"], "md_runs": r["md_runs"], "linear_runs": r["linear_runs"],
+                           "best": bv, "best_F": bmd.key[0]})
+    # the winner: the command's ranking (MD F, then the worst error; robust: V), ties to the lower chain
+    win = min(range(len(results)), key=lambda c: (_rank(results[c]["best"][1], results[c]["best"][2], is_robust), c))
+    best, rows, trace = results[win]["best"], results[win]["rows"], results[win]["trace"]
+    for r in rows:
+        r["chain"] = win
+    p.md_runs += sum(r["md_runs"] for r in results[1:])
+    p.linear_runs += sum(r["linear_runs"] for r in results[1:])
+    if not results[win]["moved"]:
+        best = (k_orig, before["md"], v_before)
+    refined = []
+    if results[win]["moved"]:
+        got = refine(p, best[0], deltas, rounds, steps, t_start, max_seconds, history, "search", is_robust, log)
+        refined.append(got)
+        if _rank(got[1], got[2], is_robust) < _rank(best[1], best[2], is_robust):
+            best = got
+    k_best, md_best, v_best = best
+    after = {"md": md_best, "linear": p.score(p.linear_gains(k_best, False)[0])}
+    res = MultistartResult(material, p.at(k_best), before, after, history,
+                           improvements=[{a: b for a, b in r.items() if a != "k"} for r in rows], trace=trace,
+                           chains=chain_rows)
+    if is_robust:
+        res.robust = {"sigma": robust, "samples": samples, "before": v_before, "after": v_best}
+    if grid:
+        best_grid = None
+        # the polished point and the search's two previous improvements: a sharp optimum rounds badly
+        for k_cont in [k_best] + [r["k"] for r in rows[-3:-1]]:
+            g = grid_search(p, k_cont, grid, log=log, history=history, t_start=t_start)
+            if best_grid is None or g["after"]["md"].key < best_grid["after"]["md"].key:
+                best_grid = g
+        res.grid = best_grid
+    res.seconds = time.perf_counter() - t_start
+    res.md_runs, res.linear_runs = p.md_runs, p.linear_runs
+    return res
+
+
+def _chain(p: _Problem, k_orig: np.ndarray, md0, deltas: np.ndarray, rng: np.random.Generator, opts: dict,
+           t_start: float, log=None) -> dict:
+    """One chain of the search (module docstring, steps 1-3): the starts, then the hops of the best
+    MD-confirmed point, until ``opts["hops"]`` or ``opts["share"]`` seconds after ``t_start``.
+    Returns {"best": (k, md Score, V), "rows": improvements, "trace", "iterations", "md_runs",
+    "linear_runs"} (the runs this chain made on ``p``)."""
+    md_runs0, linear_runs0 = p.md_runs, p.linear_runs
+    starts, hops, perturb, stop = opts["starts"], opts["hops"], opts["perturb"], opts["stop"]
+    linear_steps, abandon, least_squares = opts["linear_steps"], opts["abandon"], opts["least_squares"]
+    stall, hop_kind = opts["stall"], opts["hop_kind"]
+    n, box = len(k_orig), p.k_bounds
+    before_md = p.score(md0)
+    off0 = _offset(p, k_orig, md0)
+    v_before = value(p, k_orig, deltas, off0) if md0 is not None else math.inf
     rows: list[dict] = []  # every MD-confirmed improvement of the search, in order
     trace: list[dict] = []  # after each descent: the best MD-corrected V so far (the convergence curve)
     iterations = 0
     # the search's state: the best MD-confirmed point, its MD score, its offset and its MD-corrected V
-    best = (k_orig, before["md"], v_before)
+    best = (k_orig, before_md, v_before)
     best_off = off0
-    pen = opening_penalty(p) if guard else None
+    pen = opening_penalty(p) if opts["guard"] else None
 
     # the chain's state (``stall``: a chain that stops improving is restarted from a new random
     # start; the search's best above is kept across chains): its best point, MD score, V, offset
-    chain = {"k": k_orig, "md": before["md"], "v": v_before, "off": off0, "since": 0}
+    chain = {"k": k_orig, "md": before_md, "v": v_before, "off": off0, "since": 0}
 
     def run(kind, k0, idx, offset):
         nonlocal iterations, best, best_off
@@ -400,7 +486,7 @@ def polish_multistart(material: Material, model: Model, objectives, starts: int 
         trace.append(row)
 
     def searching():
-        return time.perf_counter() - t_start < LINEAR_SHARE * max_seconds and best[2] >= stop
+        return time.perf_counter() - t_start < opts["share"] and best[2] >= stop
 
     zero = np.zeros_like(off0)
     for idx, (kind, k0) in enumerate(make_starts(_split_equal_neighbours(p, k_orig), starts, rng, *box)):
@@ -424,29 +510,18 @@ def polish_multistart(material: Material, model: Model, objectives, starts: int 
             run("redraw", redraw_hop(chain["k"], rng, *box), len(trace), chain["off"])
         else:
             run("split", split_hop(chain["k"], perturb, rng, *box), len(trace), chain["off"])
-    refined = []
-    if best[0] is not k_orig:
-        got = refine(p, best[0], deltas, rounds, steps, t_start, max_seconds, history, "search", is_robust, log)
-        refined.append(got)
-        if _rank(got[1], got[2], is_robust) < _rank(best[1], best[2], is_robust):
-            best = got
-    k_best, md_best, v_best = best
-    after = {"md": md_best, "linear": p.score(p.linear_gains(k_best, False)[0])}
-    res = MultistartResult(material, p.at(k_best), before, after, history,
-                           improvements=[{a: b for a, b in r.items() if a != "k"} for r in rows], trace=trace)
-    if is_robust:
-        res.robust = {"sigma": robust, "samples": samples, "before": v_before, "after": v_best}
-    if grid:
-        best_grid = None
-        # the polished point and the search's two previous improvements: a sharp optimum rounds badly
-        for k_cont in [k_best] + [r["k"] for r in rows[-3:-1]]:
-            g = grid_search(p, k_cont, grid, log=log, history=history, t_start=t_start)
-            if best_grid is None or g["after"]["md"].key < best_grid["after"]["md"].key:
-                best_grid = g
-        res.grid = best_grid
-    res.seconds = time.perf_counter() - t_start
-    res.md_runs, res.linear_runs = p.md_runs, p.linear_runs
-    return res
+    return {"best": best, "moved": best[0] is not k_orig, "rows": rows, "trace": trace, "iterations": iterations,
+            "md_runs": p.md_runs - md_runs0, "linear_runs": p.linear_runs - linear_runs0}
+
+
+def _chain_worker(job: dict) -> dict:
+    """:func:`_chain` in a child process (``chains``): its own problem, engines and generator
+    ``default_rng(job["seed"])``; its clock starts ``job["elapsed"]`` seconds in, as the caller's."""
+    t_start = time.perf_counter() - job["elapsed"]
+    p = _Problem(job["material"], job["model"], job["objectives"], job["md_engine"], job["linear_engine"])
+    p.k_bounds = job["k_bounds"]
+    rng = np.random.default_rng(job["seed"])
+    return _chain(p, job["material"].k.copy(), job["md0"], job["deltas"], rng, job["opts"], t_start)
 
 
 def linear_grid_search(p: _Problem, k: np.ndarray, step: float, offset: np.ndarray, passes: int = 10):

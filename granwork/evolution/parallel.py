@@ -264,9 +264,14 @@ class ExecutorRunner:
 _MPI_ENV = ("PMI_SIZE", "PMI_RANK", "OMPI_COMM_WORLD_SIZE", "MPI_LOCALNRANKS", "PMIX_RANK", "MV2_COMM_WORLD_SIZE")
 
 
+def launched_by_mpi() -> bool:
+    """Whether this process was started by mpiexec/srun (its environment says so)."""
+    return any(k in os.environ for k in _MPI_ENV)
+
+
 def mpi_world_size() -> int:
     """Size of MPI_COMM_WORLD when launched by mpiexec/srun, else 1 (mpi4py not even imported)."""
-    if not any(k in os.environ for k in _MPI_ENV):
+    if not launched_by_mpi():
         return 1
     from mpi4py import MPI
     return MPI.COMM_WORLD.Get_size()
