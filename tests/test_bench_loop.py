@@ -21,6 +21,24 @@ def test_loop_rows_for_every_configuration(capsys):
         assert r["disk_wait_s"] >= 0
 
 
+def test_master_cpu_leaves_out_the_evaluations_cpu_not_their_wall_time(monkeypatch):
+    # evaluations that wait (a loaded machine, a worker) take wall time without this process's CPU:
+    # the CPU column once subtracted their wall time, and "other" went negative under load
+    import time
+
+    base = bench.SyntheticRunner.map
+
+    def waiting(self, tasks):
+        out = base(self, tasks)
+        t0 = time.perf_counter()
+        time.sleep(0.05)
+        self.seconds_in_map += time.perf_counter() - t0
+        return out
+    monkeypatch.setattr(bench.SyntheticRunner, "map", waiting)
+    (row,) = bench.loop(populations=(6,), objectives=(1,), generations=2)
+    assert row["cpu_mean_s"] > 0 and row["other_s"] > 0
+
+
 def test_synthetic_runner_is_deterministic_and_gives_gains_for_every_omega():
     from granwork.evolution.parallel import Task
     task = Task({"stiffness": [float(v) for v in np.linspace(1, 10, 30)], "input1": 0, "input2": 1,

@@ -252,9 +252,10 @@ class SyntheticRunner:
         self._w = rng.normal(0.0, 1.0, (8, 4, n)) / np.sqrt(n)  # [omega slot, case, disk]
         self._ports = rng.normal(0.0, 0.3, (8, 4, n))
         self.seconds_in_map = 0.0
+        self.cpu_seconds_in_map = 0.0  # this process's CPU time in map (its wall time is the other)
 
     def map(self, tasks):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = []
         for t in tasks:
             d = t.material_dict()
@@ -265,6 +266,7 @@ class SyntheticRunner:
                 gains[w] = (0.6 + 0.5 * np.tanh(x)).tolist()
             out.append({"status": "ok", "reason": None, "gains": gains, "seconds": 0.0, "engine": "linear"})
         self.seconds_in_map += time.perf_counter() - t0
+        self.cpu_seconds_in_map += time.process_time() - c0
         return out
 
     def close(self, cancel: bool = False):
@@ -338,13 +340,14 @@ def loop(populations=LOOP_POPULATIONS, objectives=LOOP_OBJECTIVES, generations: 
                 evo.start()
                 master, cpu, parts = [], [], []
                 for _ in range(generations):
-                    waited = runner.seconds_in_map
+                    waited, waited_cpu = runner.seconds_in_map, runner.cpu_seconds_in_map
                     evo.parts = dict.fromkeys(evo.parts, 0.0)
                     t0, c0 = time.perf_counter(), time.process_time()
                     evo.step()
-                    inside = runner.seconds_in_map - waited
-                    master.append(time.perf_counter() - t0 - inside)
-                    cpu.append(time.process_time() - c0 - inside)
+                    # wall time from wall, CPU from CPU: on a loaded machine the map's wall time
+                    # exceeds its CPU time, and subtracting it from the CPU left "other" negative
+                    master.append(time.perf_counter() - t0 - (runner.seconds_in_map - waited))
+                    cpu.append(time.process_time() - c0 - (runner.cpu_seconds_in_map - waited_cpu))
                     parts.append(dict(evo.parts))
                 # the run.h5 rows still waiting (loop.H5_BATCH_SECONDS) are the last generation's
                 # cost: a run writes them at its end, so the mean over generations counts them
