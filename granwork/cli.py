@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import sys
 
 from granwork import __version__
@@ -18,7 +19,16 @@ COMMANDS = ["evaluate", "render", "evolve", "summary", "bench", "response", "swe
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # argparse's own errors: same one-line form, exit 2
-        self.exit(2, f"granwork: error: {message}\n")
+        self.exit(2, f"granwork: error: {_named_once(message)}\n")
+
+
+def _named_once(message: str) -> str:
+    """argparse puts "argument --x: " before a type function's message; ours name the field
+    themselves (they are also raised outside argparse), so the prefix would say it twice."""
+    found = re.match(r"argument ([^:]+): ", message)
+    if found and any(message[found.end():].startswith(name) for name in found.group(1).split("/")):
+        return message[found.end():]
+    return message
 
 
 def build_parser() -> argparse.ArgumentParser:

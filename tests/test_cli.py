@@ -66,6 +66,7 @@ def test_bad_options(tmp_path, best_seed1, args, field):
     r = granwork("evaluate", str(f), *args)
     assert r.returncode == 2
     assert len(r.stderr.strip().splitlines()) == 1 and field in r.stderr
+    assert r.stderr.count(field + ":") + r.stderr.count(field + " ") <= 1, r.stderr  # named once
     assert "Traceback" not in r.stderr and r.stdout == ""
 
 
