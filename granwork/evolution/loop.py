@@ -676,11 +676,9 @@ class Evolution:
         return f'{{{entries},"population":[{members}]{"}" if after == "{}" else "," + after[1:]}'
 
     # --- progress ----------------------------------------------------------------------------
-    def _progress(self, record: dict, best: list[float] | None = None) -> None:
+    def _progress(self, record: dict, best: list[float]) -> None:
         """The log's line (and the terminal's); ``best``: each objective's lowest value in the
-        population, if the caller has it."""
-        if best is None:
-            best = [min(i.objectives[j] for i in self.population) for j in range(self.k)]
+        population."""
         elapsed = time.perf_counter() - self._session_start
         rate = self._session_evals / elapsed if elapsed > 0 else float("nan")
         left = self.exp.generations - self.generation
