@@ -31,7 +31,7 @@ from granwork.measure.score import GATES
 from granwork.system.material import K_MAX, K_MIN, Material
 from granwork.system.model import Model
 
-SCREEN_STEPS = 10  # SLP iterations per start in the screen (measured: README, issue 10)
+SCREEN_STEPS = 10  # SLP iterations per start in the screen (measured: docs/history/gradient_design.md)
 
 
 @dataclass(frozen=True)

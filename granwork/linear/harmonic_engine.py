@@ -5,7 +5,7 @@ at its drive frequency taken from the orbit of the continuous model (``granwork.
 in place of the linear response: contacts that open during the drive are in the model. No time
 step, no transient. Its error estimate (``Run.meta["error_estimate"]``) is the change of the
 gains when the series is halved (H/2 harmonics on N/2 samples), measured to bound the error
-against converged MD (README, Accuracy), plus ``FLOOR``.
+against converged MD (docs/history/accuracy.md), plus ``FLOOR``.
 
 One frequency per copy: a copy with extra frequencies or port noise (polycomputation drives, the
 robustness analysis) is refused, and so is a copy whose Newton does not converge (past a fold

@@ -23,12 +23,12 @@ from granwork.system.model import Model, effective_mass
 # harmonics of the MD start (and of its gains' correction). What the start leaves of the truncation
 # decays in the settle, and 4 gave the same MD gains as 8 on the first held-out materials; not on
 # fresher ones (rng seed 5012 of the accuracy study: worst 2.1e-3 at 4, 9.8e-4 at 8), whose
-# orbits near a fold of the response decay slowly (README, Accuracy). 8 costs about 12% more CPU
+# orbits near a fold of the response decay slowly (docs/history/accuracy.md). 8 costs about 12% more CPU
 # per opening material.
 START_HARMONICS = 8
 
 # "opening": a copy whose linear response opens a contact at this fraction of the drive amplitude
-OPENING_THRESHOLD = 0.5  # measured on the tuning materials: 0.75 leaves 2.1e-3 there, 0.5 4.0e-4 (README, Accuracy)
+OPENING_THRESHOLD = 0.5  # measured on the tuning materials: 0.75 leaves 2.1e-3 there, 0.5 4.0e-4 (docs/history/accuracy.md)
 
 
 def _packing(m: Material) -> tuple:
@@ -208,7 +208,7 @@ def _doubled(m: Material, model: Model, pos: np.ndarray, o: harmonic.Orbit, exac
     (``harmonic.period_doubled``, its ``multiplier`` over 2T), or None: where o's leading
     multiplier is not real and negative (an instability other than a flip), or no stable
     period-2 orbit is found. On held4 #3 at omega 20, case 11 (o's multiplier -1.07) the period-2
-    orbit's gain is 1.2e-3 from the truth, o's 2.7e-2 (README, Accuracy)."""
+    orbit's gain is 1.2e-3 from the truth, o's 2.7e-2 (docs/history/accuracy.md)."""
     mu, mode = floquet.leading_mode(o.tangent, o.omega, _mass(m, model, exact), model.damping)
     if not (mu.real < 0 and floquet.is_real(mu)):
         return None
@@ -232,7 +232,7 @@ def continuous_step(m: Material, model: Model, positions: np.ndarray, items, dis
     """The continuous model's orbits of ``items`` from their converged discrete orbits by one
     Newton step, accepted at a residual <= 1e-6, else Newton on to convergence
     (``harmonic.step_cases``; the correction's continuous orbit: the gains move by <= 3e-6 of
-    themselves against Newton's, README Accuracy), cached apart from the Newton-converged ones.
+    themselves against Newton's, docs/history/accuracy.md), cached apart from the Newton-converged ones.
     The discrete orbits' stored state is dropped once used (a later step without it evaluates
     the same state again, to the same bits)."""
     pos = np.ascontiguousarray(positions, float)
@@ -292,7 +292,7 @@ def initial_states(m: Material, model: Model, positions: np.ndarray, scene: Scen
     period doubled)" where that orbit was a restart's), or "linear (orbit unstable)":
     the orbit's largest Floquet multiplier is above 1 (:func:`unstable`) and no such orbit was
     found, the MD would leave it (held-out material held4 #3 at omega 20, case 11: after about 16
-    time units, README Accuracy), and the copy keeps the linear start. ``orbit_positions``: the packing to solve the orbits on (default ``positions``; the
+    time units, docs/history/accuracy.md), and the copy keeps the linear start. ``orbit_positions``: the packing to solve the orbits on (default ``positions``; the
     MD engine passes its unwrapped copy, so its orbits are those its gains' correction uses)."""
     harmonics = START_HARMONICS if harmonics is None else harmonics
     pos = np.asarray(positions, float)
