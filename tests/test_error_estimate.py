@@ -102,10 +102,15 @@ def test_window_tail_of_windows_that_swing_about_the_steady_state_is_under_one_c
 
 
 @pytest.mark.lammps
-def test_default_runs_a_flagged_frequency_again_past_an_unfound_fold():
+def test_default_runs_a_flagged_frequency_again_past_an_unfound_fold(monkeypatch):
     """held2 #3 (tests/data/hb_fold_unfound_truth.json): case 01 at omega 20 is driven past a fold
-    that no orbit start finds; one pass from its linear start is 48% off the converged truth, with
-    an estimate of 2.1. The default runs that frequency again (estimate above rerun_above) to 1e-3."""
+    that no Newton start finds (the pseudo-transient rescue, switched off here, does: the next
+    test); one pass from its linear start is 48% off the converged truth, with an estimate of 2.1.
+    The default runs that frequency again (estimate above rerun_above) to 1e-3."""
+    from collections import OrderedDict
+    from granwork.linear import harmonic, orbit
+    monkeypatch.setattr(harmonic, "PTC_STEPS", 0)
+    monkeypatch.setattr(orbit, "_CACHE", OrderedDict())  # its orbits are not the default's
     from granwork.evaluation import evaluate, make_engine
     from granwork.system.material import from_dict
     from granwork.system.model import model_for
@@ -133,6 +138,24 @@ def test_default_runs_a_flagged_frequency_again_past_an_unfound_fold():
     # (to 1e-5, not bit for bit: its orbit starts are solved, to their tolerance, from other first guesses)
     assert again.passes == 1 and np.allclose(again.gains[20.0][again_cases], ev.gains[20.0][again_cases],
                                              rtol=1e-5, atol=0)
+
+
+@pytest.mark.lammps
+def test_default_starts_on_the_orbit_the_pseudo_transient_rescue_finds_past_the_fold():
+    """The same material with the pseudo-transient rescue: case 01's copy starts on the orbit past
+    the fold (gain 0.4390 at 8 harmonics, the truth 0.4383), so one pass is enough, its estimate
+    bounds the error and no case is run again (measured: error 1.0e-3, estimate 2.2e-3, 0.22 s
+    CPU against 0.64 s with the re-run; what is left is the start's 8-harmonic truncation, 1.5e-3
+    of the gain, which this orbit (multiplier 0.92) sheds slowly)."""
+    from granwork.evaluation import evaluate, make_engine
+    from granwork.system.material import from_dict
+    from granwork.system.model import model_for
+    data = reference("hb_fold_unfound_truth.json")
+    m, truth = from_dict(data["material"]), np.array(data["truth"]["20.0"])
+    ev = evaluate(m, model_for("accurate"), [20.0], make_engine("lammps"))
+    err = float(np.max(np.abs(ev.gains[20.0] - truth) / np.maximum(truth, 0.1)))
+    assert ev.passes == 1 and ev.start[20.0]["01"] == "orbit (restarted past a fold)"
+    assert err <= 1.5e-3 and err <= ev.error_estimate[20.0] <= 10 * max(err, 1e-3)
 
 
 def test_a_further_run_must_cut_the_transient_or_refine_the_step():

@@ -5,7 +5,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from granwork.linear import discrete, harmonic, orbit, packing as linear
+from granwork.linear import discrete, floquet, harmonic, orbit, packing as linear
 from granwork.linear.engine import LinearEngine
 from granwork.system.contact import law as contact_law
 from granwork.system.drive import CASES, full_scene, port_amplitudes, port_phases
@@ -101,6 +101,8 @@ def test_start_falls_back_where_newton_does_not_converge(monkeypatch, best_seed1
         kw["maxiter"] = 1
         return real(*args, **kw)
     monkeypatch.setattr(harmonic, "solve_cases", one_step)
+    monkeypatch.setattr(harmonic, "PTC_STEPS", 0)  # nor the pseudo-transient rescue
+    monkeypatch.setattr(orbit, "_CACHE", OrderedDict())  # (orbits of this setting only)
     states, on = orbit.initial_states(m, model, pos, scene, "always")
     assert on == ["linear (harmonic balance did not converge)"] * 4
     assert np.array_equal(states, discrete.initial_states(m, model, pos, scene))
@@ -150,6 +152,8 @@ def test_md_start_falls_back_and_says_so(monkeypatch):
         kw["maxiter"] = 1
         return real(*args, **kw)
     monkeypatch.setattr(harmonic, "solve_cases", one_step)
+    monkeypatch.setattr(harmonic, "PTC_STEPS", 0)  # nor the pseudo-transient rescue
+    monkeypatch.setattr(orbit, "_CACHE", OrderedDict())  # (orbits of this setting only)
     orbit._CACHE.clear()
     model = model_for("accurate", orbit_start="always")
     run = run_scene(eng, m, model, full_scene([20.0]))
@@ -277,7 +281,7 @@ def test_correction_uses_the_stepped_continuous_orbit(monkeypatch):
     orbit._CACHE.clear()
 
 
-def test_stepped_correction_where_one_step_is_not_enough():
+def test_stepped_correction_where_one_step_is_not_enough(monkeypatch):
     # random material 3 of bench.speed.random_materials(50, default_rng(0)), case 11 at omega 20:
     # one step from its discrete orbit leaves 17% of the change (a contact's switching moves), so
     # the step is not accepted and Newton goes on; the correction is then Newton's (the one step
@@ -287,6 +291,10 @@ def test_stepped_correction_where_one_step_is_not_enough():
     model = model_for("accurate")
     pos = _relaxed(m, model)
     orbit._CACHE.clear()
+    # that period-1 orbit is unstable (multiplier 1.016 on a finer tangent; the default starts past
+    # its flip, test_a_multiplier_near_one_is_confirmed_on_a_finer_tangent): accepted here, so the
+    # stepped correction of the period-1 orbit is what is checked
+    monkeypatch.setattr(orbit, "CONFIRMED_ERROR", 0.05)
     corr, used = orbit.correction(m, model, pos, [20.0], [m.output_index])[:2]
     assert used[20.0][CASES.index("11")]
     items = [(c, 20.0) for c in CASES if used[20.0][CASES.index(c)]]
@@ -389,17 +397,20 @@ def test_opening_ratios_are_the_per_case_opening_amplitudes():
 def test_orbit_past_a_fold_is_found_by_scaled_restarts(monkeypatch):
     # tests/data/hb_fold_truth.json: case 01 at omega 20 is past a fold of the response; without
     # the restarts of harmonic.JUMP_SCALES Newton and the continuation fail and the MD start fell
-    # back to the linear state (gain error 0.13 after the default settle)
+    # back to the linear state (gain error 0.13 after the default settle). (The pseudo-transient
+    # rescue, tried first, finds it too: switched off here, as where it fails.)
     data = reference("hb_fold_truth.json")
     m = from_dict(data["material"])
     model = model_for("accurate")
     pos = _relaxed(m, model)
     t = np.array(data["truth"]["20.0"])[CASES.index(data["case"])]
     orbit._CACHE.clear()
+    monkeypatch.setattr(harmonic, "PTC_STEPS", 0)  # the rescues after the pseudo-transient one
+    monkeypatch.setattr(orbit, "_CACHE", OrderedDict())  # (orbits of this setting only)
     monkeypatch.setattr(harmonic, "JUMP_SCALES", ())
     stalled = orbit.case_orbit(m, model, pos, data["case"], 20.0)
     assert not stalled.converged
-    monkeypatch.undo()
+    monkeypatch.setattr(harmonic, "JUMP_SCALES", (2.0, 3.0))
     orbit._CACHE.clear()
     o = orbit.case_orbit(m, model, pos, data["case"], 20.0)
     assert o.converged
@@ -567,6 +578,7 @@ def test_a_finer_step_starts_from_the_orbit_at_the_other_step(fresh_orbits, monk
     orbit._CACHE.clear()
     with monkeypatch.context() as mp:  # (undo would restore the module's cache as well)
         mp.setattr(harmonic, "JUMP_SCALES", ())
+        mp.setattr(harmonic, "PTC_STEPS", 0)
         failed = orbit.items_orbits(m, model, pos, item, orbit.START_HARMONICS, True)[0]
     assert not failed.converged
     assert orbit.items_orbits(m, fine_model, pos, item, orbit.START_HARMONICS, True)[0] is failed
@@ -574,7 +586,7 @@ def test_a_finer_step_starts_from_the_orbit_at_the_other_step(fresh_orbits, monk
 
 def test_a_stalled_newton_is_given_up_early(fresh_orbits, monkeypatch):
     """held2 #3 (tests/data/hb_fold_unfound_truth.json): case 01 at omega 20 is past a fold that
-    no start finds; every attempt (from the linear start, the continuation's last step, the
+    no Newton start finds (the pseudo-transient rescue does, switched off here); every attempt (from the linear start, the continuation's last step, the
     restarts) sits at a residual of about 4e-2 from its second step on. They are given up once the
     residual fell by less than STALL_FALL over STALL_STEPS steps, in a fraction of the MAXITER
     steps each took before, and the same orbit cases that converge converge to the same bits."""
@@ -583,6 +595,7 @@ def test_a_stalled_newton_is_given_up_early(fresh_orbits, monkeypatch):
     model = model_for("accurate")
     pos = _relaxed(m, model)
     items = [(c, 20.0) for c in CASES]
+    monkeypatch.setattr(harmonic, "PTC_STEPS", 0)  # the attempts after the pseudo-transient rescue (which finds it)
     fast = orbit.items_orbits(m, model, pos, items, orbit.START_HARMONICS, True)
     orbit._CACHE.clear()
     monkeypatch.setattr(harmonic, "STALL_FALL", np.inf)  # never stalled: every attempt to MAXITER
@@ -665,6 +678,7 @@ def test_a_case_past_a_fold_starts_from_the_superposed_orbits_of_the_others(fres
     items = [(c, 20.0) for c in CASES]
     i = CASES.index("11")
     t = np.array(data["truth"]["20.0"])
+    monkeypatch.setattr(harmonic, "PTC_STEPS", 0)  # (which finds both: the rescues where it fails)
     got = orbit.items_orbits(m, model, pos, items, orbit.START_HARMONICS, True)
     assert all(o.converged for o in got) and got[i].restarted
     g = harmonic.orbit_gains(got, m.output_index, got[0].free, model.amplitude, CASES)
@@ -706,6 +720,7 @@ def test_a_case_whose_partner_was_restarted_tries_the_superposed_start_first(fre
     model = model_for("accurate")
     pos = _relaxed(m, model)
     rescued = []
+    monkeypatch.setattr(harmonic, "PTC_STEPS", 0)  # (which finds both: the rescues where it fails)
     real = harmonic._rescue
     monkeypatch.setattr(harmonic, "_rescue", lambda *a, **k: rescued.append(a[6]) or real(*a, **k))
     got = orbit.items_orbits(m, model, pos, [(c, 20.0) for c in CASES], orbit.START_HARMONICS, True)
@@ -748,3 +763,95 @@ def test_force_stacks_anchored_on_the_packing_select_their_pairs_once():
         assert moved == 6  # the unanchored stack selected its pairs again at every call
     finally:
         dense.within_reach = real
+
+
+def test_pseudo_transient_rescue_reaches_the_orbit_no_newton_start_finds(fresh_orbits, monkeypatch):
+    """held2 #3 at omega 20 (tests/data/hb_fold_unfound_truth.json), case 01, continuous model:
+    Newton from the linear start, the continuation, the scaled restarts and the superposed start
+    all stall (a fold), where pseudo-transient continuation from rest reaches the orbit the
+    packing settles on (measured: gain 0.4390 at 8 harmonics against the truth's 0.4383, the
+    truncation; 13 steps). The cases whose Newton converged are not touched (the same bits)."""
+    data = reference("hb_fold_unfound_truth.json")
+    m = from_dict(data["material"])
+    model = model_for("accurate")
+    pos = _relaxed(m, model)
+    items = [(c, 20.0) for c in CASES]
+    i = CASES.index(data["case"])
+    t = np.array(data["truth"]["20.0"])
+    got = orbit.items_orbits(m, model, pos, items)
+    assert got[i].converged and got[i].restarted
+    g = harmonic.orbit_gains(got, m.output_index, got[0].free, model.amplitude, CASES)
+    assert abs(g[i] - t[i]) / max(t[i], 0.1) < 2e-3
+    monkeypatch.setattr(harmonic, "PTC_STEPS", 0)
+    orbit._CACHE.clear()
+    without = orbit.items_orbits(m, model, pos, items)
+    assert not without[i].converged
+    for j in range(len(CASES)):
+        if j != i:
+            assert not got[j].restarted and np.array_equal(without[j].coefficients, got[j].coefficients)
+
+
+def test_slow_flow_is_the_envelope_operator_of_the_continuous_model():
+    # x = Re(z e^{i h w t}), z slow: m x'' + B x' = Re((c_h z + (B + 2 i m h w) z') e^{i h w t})
+    w, mass, damping = 20.0, 1.3, 0.7
+    c = harmonic.continuous_c(w, 4, mass, damping)
+    got = harmonic._slow_flow(np.array([c, 2 * c]), np.array([w, w]))
+    h = np.arange(5)
+    assert np.allclose(got[0], damping + 2j * mass * w * h, rtol=1e-12, atol=0)
+    assert np.allclose(got[1], 2 * got[0], rtol=1e-12, atol=0)
+
+
+def test_a_multiplier_near_one_is_confirmed_on_a_finer_tangent(fresh_orbits):
+    """tests/data/hb_near_one_truth.json (random material rng 0 #3), case 11 at omega 20: the
+    period-1 orbit's multiplier on its own samples is 1.009, within floquet.MULTIPLIER_ERROR of 1
+    (taken as stable before); on CONFIRM_SAMPLES a period it is 1.016, unstable beyond
+    CONFIRMED_ERROR, and the start is the stable period-2 orbit past its flip."""
+    data = reference("hb_near_one_truth.json")
+    m = from_dict(data["material"])
+    model = model_for("accurate")
+    pos = _relaxed(m, model)
+    item = [(data["case"], 20.0)]
+    o = orbit.items_orbits(m, model, pos, item, orbit.START_HARMONICS, True)[0]
+    own = orbit.multiplier(o, model, orbit._mass(m, model, True))
+    assert 1.0 < own <= 1.0 + floquet.MULTIPLIER_ERROR
+    checked = orbit.items_orbits(m, model, pos, item, orbit.START_HARMONICS, True, stability=True)[0]
+    assert checked.period == 2 and checked.multiplier < 1.0
+    on = orbit.initial_states(m, model, pos, full_scene([20.0]), "opening")[1]
+    assert on[CASES.index(data["case"])] == "orbit (period doubled)"
+
+
+@pytest.mark.lammps
+def test_md_started_past_the_confirmed_flip_against_the_truth(fresh_orbits, monkeypatch):
+    """The same material by the default: the copy started past the flip is 2.7e-4 from the
+    converged truth (measured; tolerance 5e-4), the one started on the period-1 orbit (accepted
+    when the finer tangent's 1.016 is taken as within the error, CONFIRMED_ERROR 0.05) 1.6e-3."""
+    from granwork.evaluation import evaluate, make_engine
+    data = reference("hb_near_one_truth.json")
+    m = from_dict(data["material"])
+    t = np.array(data["truth"]["20.0"])
+    i = CASES.index(data["case"])
+    eng = make_engine("lammps")
+
+    def err():
+        orbit._CACHE.clear()
+        ev = evaluate(m, model_for("accurate"), [20.0], eng)
+        return abs(ev.gains[20.0][i] - t[i]) / max(t[i], 0.1), ev.start[20.0][data["case"]]
+    e, start = err()
+    assert start == "orbit (period doubled)" and e < 5e-4
+    monkeypatch.setattr(orbit, "CONFIRMED_ERROR", 0.05)
+    e1, start1 = err()
+    assert start1 == "orbit" and e1 > 1e-3
+
+
+def test_an_unstable_restarted_orbit_is_not_an_md_start(fresh_orbits):
+    """tests/data/hb_unstable_restart_truth.json (fold9012 #8) at omega 20: the orbit the
+    pseudo-transient rescue finds for case 11 past its fold is unstable (multiplier 1.014 on the
+    finer tangent; the packing leaves it: 2.1e-2 off the truth when started there), so that copy
+    starts on the linear state and says so; case 10's restarted orbit (1.005) is a start."""
+    data = reference("hb_unstable_restart_truth.json")
+    m = from_dict(data["material"])
+    model = model_for("accurate")
+    pos = _relaxed(m, model)
+    on = orbit.initial_states(m, model, pos, full_scene([20.0]), "opening")[1]
+    assert on[CASES.index("11")] == "linear (orbit unstable)"
+    assert on[CASES.index("10")] == "orbit (restarted past a fold)"

@@ -29,7 +29,8 @@ import numpy as np
 # the largest |multiplier| from the orbit's own tangent samples (64 a period at 8 harmonics)
 # against 512: at most 0.024 off (3.0% of it) on the 186 orbit starts of the accuracy study's
 # materials at omega 10 and 20, 0.050 on 766 of a random population (one orbit, 0.792 against
-# 0.742; the others within 0.016; docs/history/accuracy.md); an orbit is called unstable above 1 + this
+# 0.742; the others within 0.016; docs/history/accuracy.md); an orbit above 1 - this there is
+# checked on a finer tangent (orbit._confirmed_multiplier)
 MULTIPLIER_ERROR = 0.05
 SQUARINGS = 10  # spectral_radius_bound's k = 1024: sqrt(108) kappa = 1e3 overstates it by 0.7%
 # h sqrt(lambda_max) at most this (lambda_max bounded by Gershgorin over the samples): one step a

@@ -81,8 +81,9 @@ class Orbit:
     # partner orbit is solved)
     forces: np.ndarray | None = field(default=None, repr=False)
     tangent: np.ndarray | None = field(default=None, repr=False)
-    # found by a scaled restart past a fold (JUMP_SCALES), not by following the drive up from rest:
-    # where several orbits coexist it may not be the one the packing reaches from rest
+    # found by a restart after Newton from its start failed (past a fold: pseudo-transient
+    # continuation, JUMP_SCALES, superposition), not by Newton from the start or by following the
+    # drive up from rest: where several orbits coexist it may not be the one the packing reaches
     restarted: bool = False
     # max |Floquet multiplier| of the orbit from above (``granwork.linear.floquet``), None where
     # not checked (``orbit.items_orbits``' ``stability``)
@@ -240,13 +241,16 @@ def solve_cases(pos, k, diameter, lx, ly, ports, port_amplitudes, port_phases, o
             step from zero displacement would give), X ``[2H+1, nf]``, or an :class:`Orbit` of
             the same drive (e.g. of a nearby operator), whose stored forces and tangent then save
             the first evaluation.
-        continuation: a case whose Newton from its start fails is solved again along the drive
-            amplitude, in this many equal steps, each starting from the last orbit scaled (the
-            kink at touching can trap Newton far from the orbit of a strongly opening drive).
-            Where that stalls part way up (a fold), Newton at the full drive from the linear
-            start scaled by each of ``JUMP_SCALES`` (:func:`_jump`; the orbit is ``restarted``);
-            where those fail too, from the superposition of the orbits of the cases whose drives
-            sum to its own (:func:`_superpose`, also ``restarted``).
+        continuation: a case whose Newton from its start fails is first solved by
+            pseudo-transient continuation from rest (:func:`_pseudo_transient`: the drive's
+            slow flow followed to its orbit; the orbit is ``restarted``). Where that fails too,
+            it is solved again along the drive amplitude, in this many equal steps, each
+            starting from the last orbit scaled (the kink at touching can trap Newton far from
+            the orbit of a strongly opening drive). Where that stalls part way up (a fold),
+            Newton at the full drive from the linear start scaled by each of ``JUMP_SCALES``
+            (:func:`_jump`; ``restarted``); where those fail too, from the superposition of the
+            orbits of the cases whose drives sum to its own (:func:`_superpose`, also
+            ``restarted``). Below 2: no rescue at all.
     Returns one :class:`Orbit` per case (``converged`` False when Newton did not get below
     ``tol`` in ``maxiter`` steps or stalled before (``STALL_STEPS``), continuation and restarts
     included), each with its forces and tangent. The
@@ -259,6 +263,13 @@ def solve_cases(pos, k, diameter, lx, ly, ports, port_amplitudes, port_phases, o
     out = sys_.newton(amps, omegas, cs, tol, maxiter, starts)
     if continuation < 2:
         return out
+    failed = [ci for ci, o in enumerate(out) if not o.converged]
+    for ci, o in zip(failed, _pseudo_transient(sys_, amps, omegas, cs, tol, failed)):
+        o.iterations += out[ci].iterations
+        if o.converged:
+            out[ci] = o
+        else:
+            out[ci].iterations = o.iterations
     # the superposed start (_superpose) first where a partner was restarted past a fold: it then
     # carries that branch, far from the linear start; of partners all converged from their own
     # first Newton it is about the linear start this case's Newton just failed from, and is tried
@@ -276,6 +287,73 @@ def solve_cases(pos, k, diameter, lx, ly, ports, port_amplitudes, port_phases, o
         if not out[ci].converged and ci not in tried:
             _superpose(sys_, amps, omegas, cs, tol, maxiter, out, ci, pa)
     return out
+
+
+# Pseudo-transient continuation (Kelley and Keyes, SIAM J. Numer. Anal. 35, 1998) of a case whose
+# Newton failed: from rest, steps (J + G / tau) dX = -R(X), G_h = B + 2 i m h omega the slow-flow
+# operator of harmonic h (x = Re(z e^{i h omega t}) with z varying slowly: m x'' + B x' gives
+# G z' + c_h z), so the first steps follow the drive's envelope from rest as the packing would,
+# and tau grows as the residual falls (switched evolution relaxation) until the steps are
+# Newton's. On the 17 cases of the accuracy study whose first Newton failed (held2 #0, #2, #3 and
+# 10 of fold9012's 11 materials; the restarts had found 2 of them), PTC_TAU 0.3 converged on all 17
+# in 9-16 steps (18-61 ms), to the truth's orbit (within its 8-harmonic truncation, 2e-3) but on
+# fold9012 #8's case 11, an unstable orbit (orbit.CONFIRMED_ERROR); 1 and 3 failed on 9 of the 13
+# fold9012 cases each (docs/studies/harmonic_balance/README.md, 2026-12-22, branch ptc).
+PTC_TAU = 0.3
+PTC_TAU_MAX = 1e12
+PTC_STEPS = 40  # the converging runs took at most 16 steps from rest (34 from the linear start)
+PTC_RTOL = 1e-3  # each step's linear solve: the step is a pseudo-time step, exact only at the end
+
+
+def _slow_flow(cs: np.ndarray, omegas: np.ndarray) -> np.ndarray:
+    """``[b, H+1]``: G_h = B + 2 i m h omega of each case, m and B read off its operator's first
+    harmonic, c_1 = -m omega^2 + i omega B (exact for the continuous operator; the discrete one
+    differs by its time-step error, which changes the pseudo-time path, not the orbit)."""
+    c1 = cs[:, 1]
+    mass, damping = -c1.real / omegas ** 2, c1.imag / omegas
+    h = np.arange(cs.shape[1])
+    return damping[:, None] + 2j * (mass * omegas)[:, None] * h[None, :]
+
+
+def _pseudo_transient(sys_, amps, omegas, cs, tol, cases) -> list["Orbit"]:
+    """One :class:`Orbit` per case of ``cases`` (indices into ``amps`` ``[c, 3]``, ``omegas``,
+    ``cs``): pseudo-transient continuation from rest (the comment above PTC_TAU), at most
+    PTC_STEPS steps, the cases solved together; ``restarted`` where converged, with its forces
+    and tangent."""
+    if not cases:
+        return []
+    cases = list(cases)
+    P = [port_coefficients(amps[ci], sys_.phases, sys_.H) for ci in cases]
+    q_ports = np.array([sys_.E @ p for p in P])
+    c, D, G = cs[cases], _operators(cs[cases]), _slow_flow(cs[cases], omegas[cases])
+    X = [np.zeros((sys_.A, sys_.nf)) for _ in cases]
+    state = sys_.evaluate(q_ports, D, X)
+    norm = [np.linalg.norm(st[0]) for st in state]
+    tau = np.full(len(cases), PTC_TAU)
+    err, its, done = [np.inf] * len(cases), [0] * len(cases), [False] * len(cases)
+    active = list(range(len(cases)))
+    for _ in range(PTC_STEPS):
+        if not active:
+            break
+        shifted = c[active] + G[active] / tau[active, None]
+        steps = sys_.steps([state[a] for a in active], _operators(shifted), shifted, PTC_RTOL)
+        trial = sys_.evaluate(q_ports[active], D[active], [X[a] + s for a, s in zip(active, steps)])
+        still = []
+        for a, s, st in zip(active, steps, trial):
+            X[a], state[a] = X[a] + s, st
+            its[a] += 1
+            now = np.linalg.norm(st[0])
+            # SER, the pseudo-time step shrinking by at most half where the residual grew
+            tau[a] = min(tau[a] * max(norm[a] / max(now, 1e-300), 0.5), PTC_TAU_MAX)
+            norm[a] = now
+            err[a] = sys_.size(st[0], st[1], tol)
+            if err[a] < tol and np.all(np.isfinite(X[a])):
+                done[a] = True
+            elif np.isfinite(err[a]):
+                still.append(a)
+        active = still
+    return [Orbit(X[a], sys_.free, P[a], float(omegas[ci]), done[a], err[a], its[a],
+                  forces=state[a][2], tangent=state[a][3], restarted=done[a]) for a, ci in enumerate(cases)]
 
 
 def _rescue(sys_, amps, omegas, cs, tol, maxiter, ci, continuation) -> "Orbit":

@@ -170,15 +170,23 @@ def _checked(m: Material, model: Model, pos: np.ndarray, o: harmonic.Orbit, exac
     if not o.converged:
         return o
     try:
-        o.multiplier = multiplier(o, model, _mass(m, model, exact))
-        if unstable(o):  # confirmed on a finer tangent: the orbit's own samples can miss a contact's switch
-            fine = harmonic.tangent_samples(pos, *_packing(m), _phases(m, model), o, CONFIRM_SAMPLES * o.period,
-                                            *_law(model))
-            o.multiplier = floquet.largest_multiplier(fine, o.omega, _mass(m, model, exact), model.damping)
+        o.multiplier = _confirmed_multiplier(m, model, pos, o, exact)
     except ValueError:  # a non-finite tangent: nothing to start an MD run on
         o.multiplier = math.inf
         return o
     return (_doubled(m, model, pos, o, exact) or o) if unstable(o) else o
+
+
+def _confirmed_multiplier(m: Material, model: Model, pos: np.ndarray, o: harmonic.Orbit, exact: bool) -> float:
+    """The orbit's :func:`multiplier`, and where that is within its error of 1 or above
+    (``floquet.MULTIPLIER_ERROR``) the multiplier of a finer tangent (CONFIRM_SAMPLES a period) in
+    its place: the orbit's own samples can miss a contact's switch (:func:`unstable`)."""
+    mu = multiplier(o, model, _mass(m, model, exact))
+    if not mu <= 1.0 - floquet.MULTIPLIER_ERROR:
+        fine = harmonic.tangent_samples(pos, *_packing(m), _phases(m, model), o, CONFIRM_SAMPLES * o.period,
+                                        *_law(model))
+        mu = floquet.largest_multiplier(fine, o.omega, _mass(m, model, exact), model.damping)
+    return mu
 
 
 def _mass(m: Material, model: Model, exact: bool) -> float:
@@ -200,6 +208,12 @@ def multiplier(o: harmonic.Orbit, model: Model, mass: float | None = None) -> fl
 # material at amplitude 1e-2 (bench.speed.random_materials, rng 5; omega 10, case 10) had 1.23
 # there and 0.90, 0.897, 0.896, 0.894 at 128, 256, 512, 1024 (held4 #3's flip: 1.075 / 1.067)
 CONFIRM_SAMPLES = 256
+# the error of a multiplier on CONFIRM_SAMPLES (held4 #3's flip: 1.075 at 256, 1.067 at 1024; the
+# bound's own overstatement 0.7%, floquet.SQUARINGS). An orbit above 1 + this there is unstable:
+# fold9012 #8 at omega 20, case 11, a restart's orbit of 1.016 on its own samples and 1.014 at 512
+# and 2048, from which the packing drifts (no periodic state after 80 time units; its start was
+# 2.1e-2 off the truth, unflagged), where the orbits of every other fold case were 0.87-0.97
+CONFIRMED_ERROR = 0.01
 DOUBLING_HARMONICS = 2  # the period-2 orbit's harmonics of omega / 2 per harmonic of the start's orbit
 
 
@@ -217,14 +231,15 @@ def _doubled(m: Material, model: Model, pos: np.ndarray, o: harmonic.Orbit, exac
     if d is None:
         return None
     d.restarted = o.restarted
-    d.multiplier = multiplier(d, model, _mass(m, model, exact))
+    d.multiplier = _confirmed_multiplier(m, model, pos, d, exact)
     return None if unstable(d) else d
 
 
 def unstable(o: harmonic.Orbit) -> bool:
-    """Whether the orbit is unstable beyond the multiplier's measured error
-    (``floquet.MULTIPLIER_ERROR``); False where not checked."""
-    return o.multiplier is not None and not o.multiplier <= 1.0 + floquet.MULTIPLIER_ERROR  # nan: unstable
+    """Whether the orbit is unstable beyond its multiplier's measured error (CONFIRMED_ERROR: a
+    multiplier near 1 or above is one of the finer tangent, :func:`_confirmed_multiplier`); False
+    where not checked."""
+    return o.multiplier is not None and not o.multiplier <= 1.0 + CONFIRMED_ERROR  # nan: unstable
 
 
 def continuous_step(m: Material, model: Model, positions: np.ndarray, items, discrete_orbits,
