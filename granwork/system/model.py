@@ -265,17 +265,20 @@ FIDELITIES: dict[str, dict] = {
     # exactly the published simulator's settings (REFERENCE.md); reproduces its numbers to 1e-6:
     # dt = D/40, 10,000 samples from rest, the first half discarded, on every lattice
     "published": {},
-    # chosen from `granwork bench accuracy` (the README's Accuracy table; its history: docs/history/accuracy.md): worst gain error <= 8e-4 of the
-    # converged model over the linear-regime materials at omega 10 and 20, at a quarter of the
-    # published steps. Second-order damping at the published dt, a start on the discrete linear
-    # steady state, 4 time units settled, 2 fitted over whole periods, the linear part of the
-    # time-step error removed. (On the 5 x 6 lattice: 2275 samples, the first 1516 discarded.)
+    # chosen from `granwork bench accuracy` (the README's Accuracy table; its history:
+    # docs/history/accuracy.md): worst gain error <= 8e-4 of the converged model over the
+    # linear-regime materials at omega 10 and 20, at a quarter of the published steps.
+    # Second-order damping at the published dt, a start on the discrete linear steady state, 4
+    # time units settled, 2 fitted over whole periods, the linear part of the time-step error
+    # removed. (On the 5 x 6 lattice: 2275 samples, the first 1516 discarded.)
     # Where the linear response comes within half the drive of opening a contact, the copy starts
     # on its nonlinear orbit instead, corrected by the orbit's own time-step error (orbit_start;
     # held-out worst 3.6e-2 -> 7.3e-4, docs/history/accuracy.md); elsewhere bit for bit as before.
     # A frequency whose own estimate says 1% or worse (ten tolerances: a copy driven past a fold
-    # that no orbit start found, held2 #3 48% off) is run again as `adaptive` runs it; no random
-    # population material came near (docs/history/accuracy.md), so their cost is unchanged.
+    # that no orbit start found, held2 #3 48% off before the pseudo-transient rescue found its
+    # orbit; fold9012 #8, whose orbit past the fold is unstable) is run again as `adaptive` runs
+    # it; no random population material came near (docs/history/accuracy.md), so their cost is
+    # unchanged.
     "accurate": dict(damping_scheme="second-order", dt_ratio=40.0, warm_start=True, linear_correction=True,
                      steps=None, discard=None, settle=4.0, record=2.0, spectral="projection", min_periods=2.0,
                      orbit_start="opening", rerun_above=1e-2),
