@@ -1,4 +1,4 @@
-import gc, sys, tempfile, time, collections
+import gc, tempfile, time, collections
 from pathlib import Path
 from granwork.evolution import experiment as experiments
 from granwork.evolution.loop import Evolution

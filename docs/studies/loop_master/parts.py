@@ -1,7 +1,7 @@
 # wall/cpu of the master's parts over a 200-generation run (wrappers per call, per generation granularity)
-import sys, tempfile, time, collections
+import tempfile, time, collections
 from pathlib import Path
-from granwork.evolution import experiment as experiments, loop, afpo, memetic, parallel
+from granwork.evolution import experiment as experiments, loop, afpo
 from granwork.evolution.loop import Evolution
 from granwork.evolution.parallel import SerialRunner
 from granwork.evolution.runstore import RunFolder
