@@ -19,6 +19,14 @@ def _relaxed(m, model):
     return LinearEngine().relax(m, model).relaxed
 
 
+def _truth_case(name):
+    """(data, material, accurate model, relaxed packing) of the truth file tests/data/``name``."""
+    data = reference(name)
+    m = from_dict(data["material"])
+    model = model_for("accurate")
+    return data, m, model, _relaxed(m, model)
+
+
 def _random_material():
     rng = np.random.default_rng(5)
     return from_dict({"stiffness": np.round(rng.uniform(1, 10, 30), 1).tolist(), "input1": 8, "input2": 20})
@@ -771,10 +779,7 @@ def test_pseudo_transient_rescue_reaches_the_orbit_no_newton_start_finds(fresh_o
     all stall (a fold), where pseudo-transient continuation from rest reaches the orbit the
     packing settles on (measured: gain 0.4390 at 8 harmonics against the truth's 0.4383, the
     truncation; 13 steps). The cases whose Newton converged are not touched (the same bits)."""
-    data = reference("hb_fold_unfound_truth.json")
-    m = from_dict(data["material"])
-    model = model_for("accurate")
-    pos = _relaxed(m, model)
+    data, m, model, pos = _truth_case("hb_fold_unfound_truth.json")
     items = [(c, 20.0) for c in CASES]
     i = CASES.index(data["case"])
     t = np.array(data["truth"]["20.0"])
@@ -806,10 +811,7 @@ def test_a_multiplier_near_one_is_confirmed_on_a_finer_tangent(fresh_orbits):
     period-1 orbit's multiplier on its own samples is 1.009, within floquet.MULTIPLIER_ERROR of 1
     (taken as stable before); on CONFIRM_SAMPLES a period it is 1.016, unstable beyond
     CONFIRMED_ERROR, and the start is the stable period-2 orbit past its flip."""
-    data = reference("hb_near_one_truth.json")
-    m = from_dict(data["material"])
-    model = model_for("accurate")
-    pos = _relaxed(m, model)
+    data, m, model, pos = _truth_case("hb_near_one_truth.json")
     item = [(data["case"], 20.0)]
     o = orbit.items_orbits(m, model, pos, item, orbit.START_HARMONICS, True)[0]
     own = orbit.multiplier(o, model, orbit._mass(m, model, True))
@@ -848,10 +850,7 @@ def test_an_unstable_restarted_orbit_is_not_an_md_start(fresh_orbits):
     pseudo-transient rescue finds for case 11 past its fold is unstable (multiplier 1.014 on the
     finer tangent; the packing leaves it: 2.1e-2 off the truth when started there), so that copy
     starts on the linear state and says so; case 10's restarted orbit (1.005) is a start."""
-    data = reference("hb_unstable_restart_truth.json")
-    m = from_dict(data["material"])
-    model = model_for("accurate")
-    pos = _relaxed(m, model)
+    data, m, model, pos = _truth_case("hb_unstable_restart_truth.json")
     on = orbit.initial_states(m, model, pos, full_scene([20.0]), "opening")[1]
     assert on[CASES.index("11")] == "linear (orbit unstable)"
     assert on[CASES.index("10")] == "orbit (restarted past a fold)"
