@@ -35,8 +35,8 @@ class Evaluation:
     passes: int = 1  # driven runs it took (adaptive fidelity: more where contacts open)
     engine: str | None = None  # the engine that produced the gains (auto: linear or lammps)
     # omega -> {case: how its MD run started} where a case started on its nonlinear orbit or fell
-    # back from it ("orbit", "orbit (restarted past a fold)", "linear", "linear (harmonic balance did not converge)",
-    # "orbit (period doubled)", "orbit (restarted past a fold, period doubled)", "linear (orbit
+    # back from it ("orbit", "orbit (restarted)", "linear", "linear (harmonic balance did not converge)",
+    # "orbit (period doubled)", "orbit (restarted, period doubled)", "linear (orbit
     # unstable)"; Model.orbit_start, orbit.initial_states)
     start: dict[float, dict[str, str]] | None = None
     # omega -> {"settle", "record", "dt_ratio"} of the run its gains come from, where it was run again

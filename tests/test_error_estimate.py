@@ -154,7 +154,7 @@ def test_default_starts_on_the_orbit_the_pseudo_transient_rescue_finds_past_the_
     m, truth = from_dict(data["material"]), np.array(data["truth"]["20.0"])
     ev = evaluate(m, model_for("accurate"), [20.0], make_engine("lammps"))
     err = float(np.max(np.abs(ev.gains[20.0] - truth) / np.maximum(truth, 0.1)))
-    assert ev.passes == 1 and ev.start[20.0]["01"] == "orbit (restarted past a fold)"
+    assert ev.passes == 1 and ev.start[20.0]["01"] == "orbit (restarted)"
     assert err <= 1.5e-3 and err <= ev.error_estimate[20.0] <= 10 * max(err, 1e-3)
 
 

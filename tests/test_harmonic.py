@@ -853,4 +853,4 @@ def test_an_unstable_restarted_orbit_is_not_an_md_start(fresh_orbits):
     data, m, model, pos = _truth_case("hb_unstable_restart_truth.json")
     on = orbit.initial_states(m, model, pos, full_scene([20.0]), "opening")[1]
     assert on[CASES.index("11")] == "linear (orbit unstable)"
-    assert on[CASES.index("10")] == "orbit (restarted past a fold)"
+    assert on[CASES.index("10")] == "orbit (restarted)"

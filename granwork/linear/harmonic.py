@@ -301,7 +301,10 @@ def solve_cases(pos, k, diameter, lx, ly, ports, port_amplitudes, port_phases, o
 # fold9012 cases each (docs/studies/harmonic_balance/README.md, 2026-12-22, branch ptc).
 PTC_TAU = 0.3
 PTC_TAU_MAX = 1e12
-PTC_STEPS = 40  # the converging runs took at most 16 steps from rest (34 from the linear start)
+# the converging runs took at most 16 steps from rest; those that failed (the published seed-1
+# best at amplitude 1e-2 and 3e-2, where most contacts open) wandered at 0.1-1 of their first
+# residual for 40 steps, where the rescues after this one found 2 of the 3 (amplitude 1e-2)
+PTC_STEPS = 24
 PTC_RTOL = 1e-3  # each step's linear solve: the step is a pseudo-time step, exact only at the end
 
 

@@ -299,12 +299,13 @@ def initial_states(m: Material, model: Model, positions: np.ndarray, scene: Scen
     the harmonic-balance orbit of the discrete recurrence instead of the linear steady state.
     v^0 is chosen, as there, so that the first velocity-Verlet step lands on the orbit's x^1, here
     with the nonlinear force at x^0. With ``where`` "opening" a scene in the linear regime gets
-    exactly ``discrete.initial_states``. Per copy: "orbit", "orbit (restarted past a fold)"
-    (``harmonic.Orbit.restarted``), "linear" (not asked for), "linear (harmonic balance did not
+    exactly ``discrete.initial_states``. Per copy: "orbit", "orbit (restarted)"
+    (``harmonic.Orbit.restarted``: Newton from the linear start failed, past a fold of the response
+    or a drive that opens most contacts, and a restart found the orbit), "linear" (not asked for), "linear (harmonic balance did not
     converge)": a copy whose Newton fails keeps the linear start and says so, "orbit (period
     doubled)": the orbit was unstable through a real negative multiplier and the copy starts on the
-    stable orbit of period 2T past that doubling (:func:`_doubled`; "orbit (restarted past a fold,
-    period doubled)" where that orbit was a restart's), or "linear (orbit unstable)":
+    stable orbit of period 2T past that doubling (:func:`_doubled`; "orbit (restarted, period
+    doubled)" where that orbit was a restart's), or "linear (orbit unstable)":
     the orbit's largest Floquet multiplier is above 1 (:func:`unstable`) and no such orbit was
     found, the MD would leave it (held-out material held4 #3 at omega 20, case 11: after about 16
     time units, docs/history/accuracy.md), and the copy keeps the linear start. ``orbit_positions``: the packing to solve the orbits on (default ``positions``; the
@@ -343,7 +344,7 @@ def initial_states(m: Material, model: Model, positions: np.ndarray, scene: Scen
             v0 = _velocity(o, n)
         states[r, :, :2] = x0.reshape(n, 2)
         states[r, :, 2:] = v0.reshape(n, 2)
-        notes = [note for note, yes in (("restarted past a fold", o.restarted), ("period doubled", o.period == 2))
+        notes = [note for note, yes in (("restarted", o.restarted), ("period doubled", o.period == 2))
                  if yes]
         on.append(f"orbit ({', '.join(notes)})" if notes else "orbit")
     return states, on
