@@ -202,6 +202,19 @@ def test_harmonic_engine_refuses_simultaneous_drives(best_seed1):
     assert not ev.ok and "one frequency" in ev.reason
 
 
+@pytest.mark.parametrize("name, how", [("hb_flip_truth.json", "through a period doubling"),
+                                       ("hb_unstable_restart_truth.json", "(Floquet multiplier 1.01")])
+def test_harmonic_engine_refuses_an_unstable_orbit(name, how, fresh_orbits):
+    """held4 #3 (a flip) and fold9012 #8 (an orbit past a fold) at omega 20: case 11's periodic
+    orbit is unstable, and its gain was reported 2.8e-2 and 2.1e-2 off the truth with estimates
+    under 1e-3; the engine refuses the material instead, saying which case and why."""
+    from granwork.evaluation import evaluate, make_engine
+    m = from_dict(reference(name)["material"])
+    ev = evaluate(m, model_for("accurate"), [20.0], make_engine("harmonic"))
+    assert not ev.ok and f"case 11 at omega 20 is unstable {how}" in ev.reason
+    assert len(ev.reason.splitlines()) == 1
+
+
 def _opening_setup():
     data = reference("hb_opening_truth.json")
     m = from_dict(data["material"])

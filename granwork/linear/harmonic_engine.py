@@ -9,8 +9,9 @@ against converged MD (docs/history/accuracy.md), plus ``FLOOR``.
 
 One frequency per copy: a copy with extra frequencies or port noise (polycomputation drives, the
 robustness analysis) is refused, and so is a copy whose Newton does not converge (past a fold
-of the response, where also the scaled restarts of ``harmonic.JUMP_SCALES`` find no orbit), each
-with its reason.
+of the response, where also the rescues of ``harmonic.solve_cases`` find no orbit) or whose orbit
+is unstable (``orbit.unstable``, or past a period doubling: the packing leaves it, and its gain is
+no steady state), each with its reason.
 """
 from __future__ import annotations
 
@@ -50,13 +51,22 @@ class HarmonicEngine(LinearEngine):
         for w in sorted({float(item[1]) for item in scene}):
             rows = [r for r, item in enumerate(scene) if float(item[1]) == w]
             cases = [scene[r][0] for r in rows]
-            full = orbit.cases_orbits(m, model, pos, cases, w, H)
+            # the orbits with their stability checked (orbit._checked): the gain of an orbit the
+            # packing leaves is no steady state (held4 #3 at omega 20, a flip: 2.8e-2 off the
+            # truth; fold9012 #8, past a fold: 2.1e-2; both with estimates under 1e-3)
+            full = orbit.items_orbits(m, model, pos, [(c, w) for c in cases], H, stability=True)
             half = orbit.cases_orbits(m, model, pos, cases, w, max(1, H // 2),
                                       samples=max(32, 8 * H) // 2)
-            bad = [c for c, o in zip(cases, full + half) if not o.converged]
+            bad = [c for c, o in zip(cases + cases, full + half) if not o.converged]
             if bad:
                 raise SimulationFailed(f"harmonic balance did not converge (case {bad[0]} at omega {w:g}; "
                                        "the drive may be past a fold of the periodic orbit: use --engine lammps)")
+            for c, o in zip(cases, full):
+                if o.period != 1 or orbit.unstable(o):
+                    how = ("through a period doubling" if o.period != 1
+                           else f"(Floquet multiplier {o.multiplier:.3f})")
+                    raise SimulationFailed(f"the periodic orbit of case {c} at omega {w:g} is unstable {how}: "
+                                           "the packing leaves it (use --engine lammps)")
             worst = 0.0
             for r, c, o, oh in zip(rows, cases, full, half):
                 z = run.traces[r].phasors[w].copy()
