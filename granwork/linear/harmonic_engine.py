@@ -51,17 +51,22 @@ class HarmonicEngine(LinearEngine):
         for w in sorted({float(item[1]) for item in scene}):
             rows = [r for r, item in enumerate(scene) if float(item[1]) == w]
             cases = [scene[r][0] for r in rows]
-            # the orbits with their stability checked (orbit._checked): the gain of an orbit the
-            # packing leaves is no steady state (held4 #3 at omega 20, a flip: 2.8e-2 off the
-            # truth; fold9012 #8, past a fold: 2.1e-2; both with estimates under 1e-3)
-            full = orbit.items_orbits(m, model, pos, [(c, w) for c in cases], H, stability=True)
+            # the orbits whose linear response comes near opening a contact (orbit.on_orbit's rule)
+            # with their stability checked (orbit._checked): the gain of an orbit the packing
+            # leaves is no steady state (held4 #3 at omega 20, a flip: 2.8e-2 off the truth;
+            # fold9012 #8, past a fold: 2.1e-2; both with estimates under 1e-3). Where no contact
+            # opens the orbit is the damped linear response, stable.
+            near = orbit.on_orbit(m, model, pos, tuple((c, w) for c in cases), "opening")
+            checked = orbit.items_orbits(m, model, pos, [(c, w) for c, ok in zip(cases, near) if ok], H,
+                                         stability=True)  # first: it keeps the orbits it checks
+            full = orbit.cases_orbits(m, model, pos, cases, w, H)
             half = orbit.cases_orbits(m, model, pos, cases, w, max(1, H // 2),
                                       samples=max(32, 8 * H) // 2)
             bad = [c for c, o in zip(cases + cases, full + half) if not o.converged]
             if bad:
                 raise SimulationFailed(f"harmonic balance did not converge (case {bad[0]} at omega {w:g}; "
                                        "the drive may be past a fold of the periodic orbit: use --engine lammps)")
-            for c, o in zip(cases, full):
+            for c, o in zip([c for c, ok in zip(cases, near) if ok], checked):
                 if o.period != 1 or orbit.unstable(o):
                     how = ("through a period doubling" if o.period != 1
                            else f"(Floquet multiplier {o.multiplier:.3f})")
