@@ -686,68 +686,25 @@ def test_correction_of_a_run_of_some_cases_solves_only_their_orbits(monkeypatch)
     orbit._CACHE.clear()
 
 
-def test_a_case_past_a_fold_starts_from_the_superposed_orbits_of_the_others(fresh_orbits, monkeypatch):
-    """held2 #2 at omega 20 (tests/data/hb_fold_truth.json): case 11's Newton, continuation and
-    both JUMP_SCALES restarts stall (on the discrete orbit of the default's D/40, as the MD start
-    solves it); from X_01 + X_10 - X_00 (its drive is the sum of theirs less 00's: the linear
-    start's own superposition) Newton converges to the orbit of the truth's gain. Without that
-    start the case stays unconverged; the other cases' orbits are the same to the bit."""
-    data = reference("hb_fold_truth.json")
-    m = from_dict(data["material"])
-    model = model_for("accurate")
-    pos = _relaxed(m, model)
+def test_a_case_past_a_fold_is_rescued_on_its_own(fresh_orbits):
+    """held2 #2 at omega 20 (tests/data/hb_fold_truth.json): cases 01 and 11 are past a fold
+    (their first Newton fails, the pseudo-transient rescue finds both); each case's orbit is the
+    same solved alone as among all four (to Newton's tolerance: the batch shares the forcing of
+    its linear solves), so what the orbit cache keeps does not depend on the calls before."""
+    data, m, model, pos = _truth_case("hb_fold_truth.json")
     items = [(c, 20.0) for c in CASES]
-    i = CASES.index("11")
+    together = orbit.items_orbits(m, model, pos, items, orbit.START_HARMONICS, True)
+    assert all(o.converged for o in together)
+    assert [o.restarted for o in together] == [False, True, False, True]
     t = np.array(data["truth"]["20.0"])
-    monkeypatch.setattr(harmonic, "PTC_STEPS", 0)  # (which finds both: the rescues where it fails)
-    got = orbit.items_orbits(m, model, pos, items, orbit.START_HARMONICS, True)
-    assert all(o.converged for o in got) and got[i].restarted
-    g = harmonic.orbit_gains(got, m.output_index, got[0].free, model.amplitude, CASES)
-    assert abs(g[i] - t[i]) / max(t[i], 0.1) < data["hb_tolerance"]
-    orbit._CACHE.clear()
-    monkeypatch.setattr(harmonic, "_superpose", lambda *a, **k: False)
-    without = orbit.items_orbits(m, model, pos, items, orbit.START_HARMONICS, True)
-    assert not without[i].converged
-    for j in range(len(CASES)):
-        if j != i:
-            assert np.array_equal(without[j].coefficients, got[j].coefficients)
-
-
-def test_superposition_partners_are_the_cases_whose_drives_sum_to_the_case():
-    """11 = 01 + 10 - 00 and each case's partners likewise; none across omegas or operators."""
-    a = 0.01
-    amps = np.array([port_amplitudes(c, a) for c in CASES])
-    om = np.full(4, 20.0)
-    cs = np.ones((4, 3), complex)
-    assert harmonic._partners(amps, om, cs, 3) == (1, 2, 0)
-    assert harmonic._partners(amps, om, cs, 1) == (0, 3, 2)
-    assert harmonic._partners(amps, om, cs, 0) == (1, 2, 3)
-    om2 = om.copy()
-    om2[0] = 10.0
-    assert harmonic._partners(amps, om2, cs, 3) is None
-    cs2 = cs.copy()
-    cs2[2, 1] = 2.0
-    assert harmonic._partners(amps, om, cs2, 3) is None
-    assert harmonic._partners(amps[:3], om[:3], cs[:3], 0) is None
-
-
-def test_a_case_whose_partner_was_restarted_tries_the_superposed_start_first(fresh_orbits, monkeypatch):
-    """held2 #2 at omega 20: case 01 is restarted past its fold (JUMP_SCALES), so case 11, whose
-    superposition 01 + 10 - 00 carries that branch, is started from it before any continuation or
-    restart of its own (which all stall there, ~90 ms); a case whose partners all converged from
-    their first Newton is rescued first (held2 #0's case 01)."""
-    data = reference("hb_fold_truth.json")
-    m = from_dict(data["material"])
-    model = model_for("accurate")
-    pos = _relaxed(m, model)
-    rescued = []
-    monkeypatch.setattr(harmonic, "PTC_STEPS", 0)  # (which finds both: the rescues where it fails)
-    real = harmonic._rescue
-    monkeypatch.setattr(harmonic, "_rescue", lambda *a, **k: rescued.append(a[6]) or real(*a, **k))
-    got = orbit.items_orbits(m, model, pos, [(c, 20.0) for c in CASES], orbit.START_HARMONICS, True)
-    assert rescued == [CASES.index("01")]
-    assert got[CASES.index("01")].restarted and got[CASES.index("11")].restarted
-    assert all(o.converged for o in got)
+    g = harmonic.orbit_gains(together, m.output_index, together[0].free, model.amplitude, CASES)
+    past = [1, 3]  # the rescued orbits at the truth's (the others: the discrete orbits' time-step error)
+    assert np.all(np.abs(g[past] - t[past]) / np.maximum(t[past], 0.1) < data["hb_tolerance"])
+    for it, o in zip(items, together):
+        orbit._CACHE.clear()
+        alone = orbit.items_orbits(m, model, pos, [it], orbit.START_HARMONICS, True)[0]
+        assert alone.converged and alone.restarted == o.restarted
+        assert np.max(np.abs(alone.coefficients - o.coefficients)) <= 1e-8 * np.max(np.abs(o.coefficients))
 
 
 def test_force_stacks_anchored_on_the_packing_select_their_pairs_once():
@@ -788,8 +745,7 @@ def test_force_stacks_anchored_on_the_packing_select_their_pairs_once():
 
 def test_pseudo_transient_rescue_reaches_the_orbit_no_newton_start_finds(fresh_orbits, monkeypatch):
     """held2 #3 at omega 20 (tests/data/hb_fold_unfound_truth.json), case 01, continuous model:
-    Newton from the linear start, the continuation, the scaled restarts and the superposed start
-    all stall (a fold), where pseudo-transient continuation from rest reaches the orbit the
+    Newton from the linear start, the continuation and the scaled restarts all stall (a fold), where pseudo-transient continuation from rest reaches the orbit the
     packing settles on (measured: gain 0.4390 at 8 harmonics against the truth's 0.4383, the
     truncation; 13 steps). The cases whose Newton converged are not touched (the same bits)."""
     data, m, model, pos = _truth_case("hb_fold_unfound_truth.json")

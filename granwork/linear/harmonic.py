@@ -81,9 +81,10 @@ class Orbit:
     # partner orbit is solved)
     forces: np.ndarray | None = field(default=None, repr=False)
     tangent: np.ndarray | None = field(default=None, repr=False)
-    # found by a restart after Newton from its start failed (past a fold: pseudo-transient
-    # continuation, JUMP_SCALES, superposition), not by Newton from the start or by following the
-    # drive up from rest: where several orbits coexist it may not be the one the packing reaches
+    # found by a rescue after Newton from its start failed (past a fold of the response, or where
+    # most contacts open): pseudo-transient continuation from rest or a scaled restart
+    # (JUMP_SCALES). Where several orbits coexist a scaled restart's may not be the one the
+    # packing reaches from rest
     restarted: bool = False
     # max |Floquet multiplier| of the orbit from above (``granwork.linear.floquet``), None where
     # not checked (``orbit.items_orbits``' ``stability``)
@@ -243,14 +244,14 @@ def solve_cases(pos, k, diameter, lx, ly, ports, port_amplitudes, port_phases, o
             the first evaluation.
         continuation: a case whose Newton from its start fails is first solved by
             pseudo-transient continuation from rest (:func:`_pseudo_transient`: the drive's
-            slow flow followed to its orbit; the orbit is ``restarted``). Where that fails too,
-            it is solved again along the drive amplitude, in this many equal steps, each
-            starting from the last orbit scaled (the kink at touching can trap Newton far from
-            the orbit of a strongly opening drive). Where that stalls part way up (a fold),
-            Newton at the full drive from the linear start scaled by each of ``JUMP_SCALES``
-            (:func:`_jump`; ``restarted``); where those fail too, from the superposition of the
-            orbits of the cases whose drives sum to its own (:func:`_superpose`, also
-            ``restarted``). Below 2: no rescue at all.
+            slow flow followed to its orbit, at most PTC_STEPS steps whatever ``maxiter``; the
+            orbit is ``restarted``). Where that fails too, it is solved again along the drive
+            amplitude, in this many equal steps, each starting from the last orbit scaled (the
+            kink at touching can trap Newton far from the orbit of a strongly opening drive),
+            and where that stalls part way up (a fold), Newton at the full drive from the
+            linear start scaled by each of ``JUMP_SCALES`` (:func:`_jump`; ``restarted``).
+            Below 2: no rescue at all. Each case is rescued on its own: its orbit does not
+            depend on the other cases of the call.
     Returns one :class:`Orbit` per case (``converged`` False when Newton did not get below
     ``tol`` in ``maxiter`` steps or stalled before (``STALL_STEPS``), continuation and restarts
     included), each with its forces and tangent. The
@@ -265,27 +266,12 @@ def solve_cases(pos, k, diameter, lx, ly, ports, port_amplitudes, port_phases, o
         return out
     failed = [ci for ci, o in enumerate(out) if not o.converged]
     for ci, o in zip(failed, _pseudo_transient(sys_, amps, omegas, cs, tol, failed)):
-        o.iterations += out[ci].iterations
+        its = out[ci].iterations + o.iterations
         if o.converged:
+            o.iterations = its
             out[ci] = o
         else:
-            out[ci].iterations = o.iterations
-    # the superposed start (_superpose) first where a partner was restarted past a fold: it then
-    # carries that branch, far from the linear start; of partners all converged from their own
-    # first Newton it is about the linear start this case's Newton just failed from, and is tried
-    # last (past every rescue; tried first on the opening materials of rng 9012 it failed in 4 of
-    # 5 cases, each a Newton attempt to the stall rule; held2 #0 +60 ms)
-    partners = {ci: _partners(amps, omegas, cs, ci) for ci, o in enumerate(out) if not o.converged}
-    tried = set()
-    for ci, pa in partners.items():
-        if pa is not None and any(out[j].restarted for j in pa):
-            tried.add(ci)
-            if _superpose(sys_, amps, omegas, cs, tol, maxiter, out, ci, pa):
-                continue
-        out[ci] = _rescue(sys_, amps, omegas, cs, tol, maxiter, ci, continuation)
-    for ci, pa in partners.items():
-        if not out[ci].converged and ci not in tried:
-            _superpose(sys_, amps, omegas, cs, tol, maxiter, out, ci, pa)
+            out[ci] = _rescue(sys_, amps, omegas, cs, tol, maxiter, ci, continuation, its)
     return out
 
 
@@ -359,10 +345,11 @@ def _pseudo_transient(sys_, amps, omegas, cs, tol, cases) -> list["Orbit"]:
                   forces=state[a][2], tangent=state[a][3], restarted=done[a]) for a, ci in enumerate(cases)]
 
 
-def _rescue(sys_, amps, omegas, cs, tol, maxiter, ci, continuation) -> "Orbit":
-    """Case ``ci`` after its Newton failed: the continuation along the drive amplitude, then
-    where it stalls part way up the restarts of :func:`_jump` (``solve_cases``)."""
-    X, its = None, 0
+def _rescue(sys_, amps, omegas, cs, tol, maxiter, ci, continuation, its: int = 0) -> "Orbit":
+    """Case ``ci`` after its Newton and the pseudo-transient rescue failed (``its`` iterations
+    so far, counted on): the continuation along the drive amplitude, then where it stalls part
+    way up the restarts of :func:`_jump` (``solve_cases``)."""
+    X = None
     for f in np.arange(1, continuation + 1) / continuation:
         start = None if X is None else X * (f / (f - 1 / continuation))
         o = sys_.newton(f * amps[ci][None], omegas[ci:ci + 1], cs[ci:ci + 1], tol, maxiter, [start])[0]
@@ -374,46 +361,6 @@ def _rescue(sys_, amps, omegas, cs, tol, maxiter, ci, continuation) -> "Orbit":
         o, its = _jump(sys_, amps[ci], omegas[ci], cs[ci], tol, maxiter, o, its)
     o.iterations = its
     return o
-
-
-def _partners(amps: np.ndarray, omegas: np.ndarray, cs: np.ndarray, ci: int) -> tuple[int, int, int] | None:
-    """(a, b, d): three other cases of the same omega and operator whose drives superpose to
-    case ``ci``'s, amps[a] + amps[b] - amps[d] = amps[ci] (case 11 = 01 + 10 - 00: the source
-    is driven in every case), or None."""
-    same = [j for j in range(len(amps)) if j != ci and omegas[j] == omegas[ci] and np.array_equal(cs[j], cs[ci])]
-    for a in same:
-        for b in same:
-            for d in same:
-                if a < b and d not in (a, b) and np.allclose(amps[a] + amps[b] - amps[d], amps[ci],
-                                                             rtol=1e-12, atol=0.0):
-                    return a, b, d
-    return None
-
-
-def _superpose(sys_, amps, omegas, cs, tol, maxiter, out, ci, pa) -> bool:
-    """Whether case ``ci`` (whose Newton failed) converged from the superposition X_a + X_b - X_d
-    of the converged orbits of the three cases ``pa`` = (a, b, d) whose drives superpose to its
-    own (:func:`_partners`; None: there are none): one Newton (``maxiter`` steps), the orbit put in ``out`` (``restarted``)
-    where it converges; False where the partners are not all converged. Where the response is
-    linear that start is exact (the linear start of Newton is the same superposition of the
-    partners' linear starts); past a fold it carries the partners' nonlinear response, from the
-    branch they are on. held2 #2 at omega 20 (tests/data/hb_fold_truth.json), case 11: the
-    continuation and both JUMP_SCALES stall, the superposed start converges in 4 steps to the
-    orbit of gain 0.2099, the truth's 0.2097; the copy started on the linear state instead
-    (0.56 from that orbit), and the default ran it again at D/160 with a settle of 22 time units
-    (docs/studies/harmonic_balance/README.md, 2026-12-22)."""
-    if pa is None or not all(out[j].converged for j in pa):
-        return False
-    a, b, d = pa
-    start = out[a].coefficients + out[b].coefficients - out[d].coefficients
-    r = sys_.newton(amps[ci][None], omegas[ci:ci + 1], cs[ci:ci + 1], tol, maxiter, [start])[0]
-    r.iterations += out[ci].iterations
-    if r.converged:
-        r.restarted = True
-        out[ci] = r
-    else:
-        out[ci].iterations = r.iterations
-    return bool(r.converged)
 
 
 # Past a fold of the response (a drive beyond the amplitude where the low branch of an opening
