@@ -1,6 +1,7 @@
 """python folds.py SEED N: the materials of bench.speed.random_materials(N, default_rng(SEED)) with a
 linear opening ratio >= 1.2 (as truths.py) whose default evaluation's harmonic balance needed a
-rescue (a case's first Newton failed, harmonic._rescue) or a superposed start (harmonic._superpose):
+rescue (a case's first Newton failed: harmonic._pseudo_transient, then harmonic._rescue where that fails;
+before 2026-12-22 also a superposed start, since removed):
 index, ratio, CPU ms, driven runs, and per attempt (kind, case, converged[, restarted]). The 12 of
 SEED 9012, N 3000 are truths.py's set fold9012."""
 import sys, time
@@ -15,22 +16,22 @@ from granwork.system.model import model_for
 
 seed, N = int(sys.argv[1]), int(sys.argv[2])
 rec = []
-_sup, _res = harmonic._superpose, harmonic._rescue
+_ptc, _res = harmonic._pseudo_transient, harmonic._rescue
 
 
-def superpose(*a, **k):
-    r = _sup(*a, **k)
-    rec.append(("superposed", a[-1], r))
+def ptc(sys_, amps, omegas, cs, tol, cases):
+    r = _ptc(sys_, amps, omegas, cs, tol, cases)
+    rec.extend(("pseudo-transient", ci, o.converged) for ci, o in zip(cases, r))
     return r
 
 
 def rescue(*a, **k):
     r = _res(*a, **k)
-    rec.append(("rescue", a[-2], r.converged, r.restarted))
+    rec.append(("rescue", a[6], r.converged, r.restarted))
     return r
 
 
-harmonic._superpose, harmonic._rescue = superpose, rescue
+harmonic._pseudo_transient, harmonic._rescue = ptc, rescue
 eng, lin = make_engine("lammps"), LinearEngine()
 model = model_for("accurate")
 OM = [10.0, 20.0]
