@@ -134,6 +134,7 @@ def test_stall_restarts_the_chain_and_keeps_the_best(material):
 
 
 
+@pytest.mark.subprocess
 def test_chains_run_independent_searches_and_refine_the_best(material):
     """``chains = 2``: chain 0 is the one-chain search of the same seed (the same descents and best),
     chain 1 another (its own generator, in a child process); the result is the better chain's,
@@ -155,6 +156,21 @@ def test_chains_run_independent_searches_and_refine_the_best(material):
     assert two.after["md"].key == again.after["md"].key and list(two.material.k) == list(again.material.k)
     with pytest.raises(ValueError, match="chains"):
         MS.polish_multistart(material, model_for(), objs, chains=0, **kw)
+
+
+@pytest.mark.subprocess
+def test_a_chain_whose_process_fails_is_left_out(material):
+    """A chain that cannot run in its process (here its job cannot be sent: an engine holding a
+    lambda) is left out with its reason; the result is chain 0's, the one-chain search's."""
+    objs = parse_objectives("nand@10,nand@20")
+    eng = LinearEngine()
+    eng.hook = lambda: None  # not picklable
+    kw = dict(starts=2, hops=2, seed=3, max_seconds=120, rounds=0)
+    one = MS.polish_multistart(material, model_for(), objs, md_engine=LinearEngine(), **kw)
+    two = MS.polish_multistart(material, model_for(), objs, md_engine=eng, chains=2, **kw)
+    assert "failed" not in two.chains[0] and two.chains[1]["failed"]
+    assert len(two.chains[1]["failed"].splitlines()) == 1
+    assert two.after["md"].key == one.after["md"].key and list(two.material.k) == list(one.material.k)
 
 
 def test_starts_and_hops_are_seeded_and_in_bounds(material):

@@ -71,7 +71,6 @@ def test_snap():
     ([SEED1, "--index", "50"], "--index"),
     ([SEED1, "--grid", "20"], "--grid"),
     ([SEED1, "--local", "--chains", "2"], "--chains"),
-    ([SEED1, "--chains", "65"], "--chains"),
     ([SEED1, "--out", "/nonexistent/dir/x.json"], "--out"),
     ([SEED1, "--plot", "convergence.txt"], "--plot"),
     (["/nonexistent.json"], "/nonexistent.json"),
@@ -82,6 +81,15 @@ def test_bad_input_is_one_line_exit_2(argv, field, capsys, monkeypatch):
     assert cli.main(["polish", *argv]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("granwork: error: ") and field in err
+
+
+@pytest.mark.parametrize("value", ["0", "65", "x"])
+def test_chains_out_of_range_names_the_range(value, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(["polish", SEED1, "--chains", value])
+    err = capsys.readouterr().err
+    assert exit_.value.code == 2 and err.count("\n") == 1
+    assert f"--chains must be an integer in [1, 64], got '{value}'" in err
 
 
 def test_cli_json_md_first_and_out(tmp_path, capsys, monkeypatch):
@@ -129,6 +137,10 @@ def test_human_output_names_each_chain():
     out = io.StringIO()
     cmd._print_human(summary, ["nand@10"], out)
     assert "chains 0: F=0.12 (0.1181) after 204 descents, 1: F=0.02 (0.0196) after 150 descents" in out.getvalue()
+    summary["chains"][1] = {"chain": 1, "seed": [3, 1], "failed": "left out: MemoryError: "}
+    out = io.StringIO()
+    cmd._print_human(summary, ["nand@10"], out)
+    assert "chains 0: F=0.12 (0.1181) after 204 descents, 1: left out: MemoryError: " in out.getvalue()
 
 
 @pytest.mark.parametrize("argv, want", [

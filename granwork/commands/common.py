@@ -34,14 +34,16 @@ def finite_float(name: str):
     return parse
 
 
-def positive_int(name: str, minimum: int = 1):
+def positive_int(name: str, minimum: int = 1, maximum: int | None = None):
+    allowed = f"an integer >= {minimum}" if maximum is None else f"an integer in [{minimum}, {maximum}]"
+
     def parse(text: str) -> int:
         try:
             v = int(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer >= {minimum}, got {text!r}") from None
-        if v < minimum:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer >= {minimum}, got {text!r}")
+            raise argparse.ArgumentTypeError(f"{name} must be {allowed}, got {text!r}") from None
+        if v < minimum or (maximum is not None and v > maximum):
+            raise argparse.ArgumentTypeError(f"{name} must be {allowed}, got {text!r}")
         return v
     return parse
 

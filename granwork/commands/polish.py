@@ -97,9 +97,10 @@ def add_parser(sub):
     ms.add_argument("--hop-kind", choices=("perturb", "redraw", "split"),
                     help="every second hop redraws 2-8 stiffnesses (redraw) or at most half of the disks tied at "
                          "10 (split) instead of perturbing all (default perturb; measured no better yet, docs/history/gradient_design.md)")
-    ms.add_argument("--chains", type=positive_int("--chains"),
-                    help="independent chains of starts and hops run at once, each in its own process with the "
-                         f"whole work bound; the best is refined (default {CHAINS}, at most one a core; 1 under mpiexec)")
+    ms.add_argument("--chains", type=positive_int("--chains", 1, MAX_CHAINS),
+                    help="independent chains of starts and hops run at once (the first in this process, each other "
+                         "in a process of its own), each with the whole work and time bound; the best is refined "
+                         f"(default {CHAINS} where there are as many cores, else 1; 1 under mpiexec; at most {MAX_CHAINS})")
     p.add_argument("--out", metavar="FILE", help="write the polished material JSON")
     p.add_argument("--json", action="store_true", help="one JSON object: before and after, MD first")
     p.add_argument("--plot", metavar="FILE",
@@ -150,7 +151,8 @@ def _print_human(summary: dict, labels, out=sys.stdout) -> None:
         print(f"ports  screened {len(pr['screen'])} pairs in {pr['screen_seconds']:.1f} s; polished {tried}; "
               f"winner ({pr['winner'][0]}, {pr['winner'][1]})", file=out)
     if len(summary.get("chains") or []) > 1:
-        print("chains " + ", ".join(f"{c['chain']}: F={c['best_F']:.2f} ({c['best']:.4f}) after {c['descents']} descents"
+        print("chains " + ", ".join(f"{c['chain']}: {c['failed']}" if "failed" in c else
+                                    f"{c['chain']}: F={c['best_F']:.2f} ({c['best']:.4f}) after {c['descents']} descents"
                                     for c in summary["chains"]), file=out)
     print(f"{summary['seconds']:.1f} s, {summary['md_runs']} MD and {summary['linear_runs']} linear evaluations",
           file=out)
@@ -192,8 +194,6 @@ def run(args) -> int:
         raise InputError(flag, "is an option of the multistart search: leave out --local")
     if args.iterations is not None and not args.local:
         raise InputError("--iterations", "is the SLSQP iterations of --local: give --local too")
-    if args.chains is not None and args.chains > MAX_CHAINS:
-        raise InputError("--chains", f"must be in [1, {MAX_CHAINS}] (one process each), got {args.chains}")
     from granwork.evolution.parallel import launched_by_mpi
     if launched_by_mpi():
         # a chain's spawned process inherits the MPI job's environment and dies in MPI_Init

@@ -12,10 +12,12 @@ solve and its adjoint, ~6 ms on 5 x 6), so a global search of local descents cos
    moved by N(0, s) (:func:`hop`), descended again with that point's MD offset (``abandon``: a
    restart still above ABANDON[1] times the best V after ABANDON[0] iterations is given up;
    ``stall = N``: the chain of hops restarts from a fresh random point after N hops without an
-   MD-confirmed gain of STALL_GAIN, the search's best kept across chains; ``least_squares = E``:
-   every descent first takes E bounded least-squares evaluations, :func:`least_squares_stage`,
-   so that a new chain reaches its corner in a few descents; both measured options, not the
-   default: docs/history/gradient_design.md);
+   MD-confirmed gain of STALL_GAIN, the search's best kept across those restarts;
+   ``least_squares = E``: every descent first takes E bounded least-squares evaluations,
+   :func:`least_squares_stage`, so that a restarted chain of hops reaches its corner in a few
+   descents; both measured options, not the default: docs/history/gradient_design.md); steps 1-2
+   run as ``chains`` independent searches at once (:func:`polish_multistart`), the best of them
+   going on to step 4;
 3. MD decides: a descent whose linear value beats the best is scored by MD (the caller's engine),
    and kept only if its MD-corrected value V (the offset measured there) is lower. So the search
    never keeps a design the linear model alone likes (measured: linear 0.054 / MD 0.25 and linear
@@ -40,6 +42,7 @@ the MD-corrected V first.
 from __future__ import annotations
 
 import math
+import multiprocessing
 import time
 from dataclasses import dataclass, field
 
@@ -53,6 +56,9 @@ from granwork.system.model import Model
 TRUST0 = 1.0  # the refinement's first trust box half-width (as polish.TRUST0)
 TRUST_MIN = 1e-3
 LINEAR_SHARE = 0.6  # share of max_seconds the linear search may use before refinement starts
+# seconds a chain of another process is waited for after the search's share of the time bound:
+# its last descent and MD check (a descent took 0.2-3 s on 5 x 6 at the default settings)
+CHAIN_GRACE = 30.0
 HOP_SIGMA = 1.0  # scale of the perturbed restarts (polycomputation from published single-NAND
 # bests, linear search: 0.039 after 300 hops at 0.5, 0.063 at 1.0, 0.023 at 2.0; no scale best on all)
 STOP = 0.004  # a linear worst error below this rounds to F = 0.00 with room for the MD offset
@@ -340,6 +346,10 @@ def polish_multistart(material: Material, model: Model, objectives, starts: int 
     generator (so ``chains = 1`` is the search as before), chain c in a child process with
     ``default_rng([seed, c])``, each with the whole work bound (``starts``, ``hops``) and the time
     bound; the chain whose best ranks first (MD F, then V; ties to the lower chain) is refined.
+    A chain whose process fails, or has no result CHAIN_GRACE seconds after the search's share of
+    the time bound, is left out (its row in ``chains`` says why), and so are the others once chain
+    0 reaches ``stop``; ``log`` sees chain 0 alone. The children are spawned: a script calling
+    this with ``chains > 1`` needs multiprocessing's ``if __name__ == "__main__":`` guard.
     Why: a chain leaves the 0.10-0.12 corner only by a rare hop, late (descents 66-135 of 204 in
     the runs that reached 0.05), and shorter chains (``stall``) did not escape more often, so the
     chance of a run is that of its best full-length chain: independent chains on the other core.
@@ -370,42 +380,49 @@ def polish_multistart(material: Material, model: Model, objectives, starts: int 
                 share=LINEAR_SHARE * max_seconds)
     jobs, pool = [], None
     if chains > 1:  # the other chains in their own processes, started before chain 0 runs here
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
-        # spawn, not fork: this process holds an MPI/LAMMPS instance; a child makes its own
-        pool = ProcessPoolExecutor(max_workers=chains - 1, mp_context=multiprocessing.get_context("spawn"))
+        # spawn, not fork: this process holds an MPI/LAMMPS instance; a child makes its own. (A
+        # script calling this needs multiprocessing's `if __name__ == "__main__":` guard.)
+        pool = multiprocessing.get_context("spawn").Pool(processes=chains - 1)
         child_md = None if getattr(md_engine, "name", None) == "lammps" else md_engine
-        elapsed = time.perf_counter() - t_start
-        jobs = [pool.submit(_chain_worker, dict(material=material, model=model, objectives=tuple(objectives),
-                                                md_engine=child_md, linear_engine=linear_engine,
-                                                k_bounds=p.k_bounds, md0=md0, deltas=deltas, seed=[seed, c],
-                                                opts=opts, elapsed=elapsed))
-                for c in range(1, chains)]
+        # the caller's start in wall-clock time: a child's clock is the caller's, its spawn included
+        wall_start = time.time() - (time.perf_counter() - t_start)
+        jobs = [pool.apply_async(_chain_worker, (dict(
+            material=material, model=model, objectives=tuple(objectives), md_engine=child_md,
+            linear_engine=linear_engine, k_bounds=p.k_bounds, md0=md0, off0=off0, v_before=v_before,
+            deltas=deltas, seed=[seed, c], opts=opts, wall_start=wall_start),)) for c in range(1, chains)]
+    failed: dict[int, str] = {}
     try:
-        results = [_chain(p, k_orig, md0, deltas, rng, opts, t_start, log)]
-        results += [j.result() for j in jobs]
+        results = [_chain(p, k_orig, md0, off0, v_before, deltas, rng, opts, t_start, log)]
+        for c, j in enumerate(jobs, start=1):
+            results.append(_chain_result(j, results[0]["best"][2] < stop,
+                                         opts["share"] - (time.perf_counter() - t_start)))
+            if isinstance(results[-1], str):
+                failed[c], results[-1] = results[-1], None
     finally:
         if pool is not None:
-            pool.shutdown(cancel_futures=True)
+            pool.terminate()  # what is still running is not waited for
+            pool.join()
     chain_rows = []
     for c, r in enumerate(results):
+        if r is None:
+            chain_rows.append({"chain": c, "seed": [seed, c], "failed": failed[c]})
+            continue
         _, bmd, bv = r["best"]
         chain_rows.append({"chain": c, "seed": seed if c == 0 else [seed, c], "descents": len(r["trace"]),
                            "iterations": r["iterations"], "md_runs": r["md_runs"], "linear_runs": r["linear_runs"],
                            "best": bv, "best_F": bmd.key[0]})
     # the winner: the command's ranking (MD F, then the worst error; robust: V), ties to the lower chain
-    win = min(range(len(results)), key=lambda c: (_rank(results[c]["best"][1], results[c]["best"][2], is_robust), c))
+    done = [c for c, r in enumerate(results) if r is not None]
+    win = min(done, key=lambda c: (_rank(results[c]["best"][1], results[c]["best"][2], is_robust), c))
     best, rows, trace = results[win]["best"], results[win]["rows"], results[win]["trace"]
     for r in rows:
         r["chain"] = win
-    p.md_runs += sum(r["md_runs"] for r in results[1:])
-    p.linear_runs += sum(r["linear_runs"] for r in results[1:])
+    p.md_runs += sum(r["md_runs"] for r in results[1:] if r is not None)
+    p.linear_runs += sum(r["linear_runs"] for r in results[1:] if r is not None)
     if not results[win]["moved"]:
         best = (k_orig, before["md"], v_before)
-    refined = []
     if results[win]["moved"]:
         got = refine(p, best[0], deltas, rounds, steps, t_start, max_seconds, history, "search", is_robust, log)
-        refined.append(got)
         if _rank(got[1], got[2], is_robust) < _rank(best[1], best[2], is_robust):
             best = got
     k_best, md_best, v_best = best
@@ -428,20 +445,20 @@ def polish_multistart(material: Material, model: Model, objectives, starts: int 
     return res
 
 
-def _chain(p: _Problem, k_orig: np.ndarray, md0, deltas: np.ndarray, rng: np.random.Generator, opts: dict,
-           t_start: float, log=None) -> dict:
-    """One chain of the search (module docstring, steps 1-3): the starts, then the hops of the best
-    MD-confirmed point, until ``opts["hops"]`` or ``opts["share"]`` seconds after ``t_start``.
-    Returns {"best": (k, md Score, V), "rows": improvements, "trace", "iterations", "md_runs",
-    "linear_runs"} (the runs this chain made on ``p``)."""
+def _chain(p: _Problem, k_orig: np.ndarray, md0, off0: np.ndarray, v_before: float, deltas: np.ndarray,
+           rng: np.random.Generator, opts: dict, t_start: float, log=None) -> dict:
+    """One chain of the search (module docstring, steps 1-3) from ``k_orig`` (its MD gains
+    ``md0``, their offset ``off0`` and value ``v_before``, as the caller measured them): the
+    starts, then the hops of the best MD-confirmed point, until ``opts["hops"]`` or
+    ``opts["share"]`` seconds after ``t_start``. Returns {"best": (k, md Score, V), "rows":
+    improvements, "trace", "iterations", "md_runs", "linear_runs"} (the runs this chain made on
+    ``p``)."""
     md_runs0, linear_runs0 = p.md_runs, p.linear_runs
     starts, hops, perturb, stop = opts["starts"], opts["hops"], opts["perturb"], opts["stop"]
     linear_steps, abandon, least_squares = opts["linear_steps"], opts["abandon"], opts["least_squares"]
     stall, hop_kind = opts["stall"], opts["hop_kind"]
     n, box = len(k_orig), p.k_bounds
     before_md = p.score(md0)
-    off0 = _offset(p, k_orig, md0)
-    v_before = value(p, k_orig, deltas, off0) if md0 is not None else math.inf
     rows: list[dict] = []  # every MD-confirmed improvement of the search, in order
     trace: list[dict] = []  # after each descent: the best MD-corrected V so far (the convergence curve)
     iterations = 0
@@ -450,8 +467,8 @@ def _chain(p: _Problem, k_orig: np.ndarray, md0, deltas: np.ndarray, rng: np.ran
     best_off = off0
     pen = opening_penalty(p) if opts["guard"] else None
 
-    # the chain's state (``stall``: a chain that stops improving is restarted from a new random
-    # start; the search's best above is kept across chains): its best point, MD score, V, offset
+    # the chain of hops' state (``stall``: one that stops improving is restarted from a new random
+    # start; the search's best above is kept across those restarts): its best point, MD score, V, offset
     chain = {"k": k_orig, "md": before_md, "v": v_before, "off": off0, "since": 0}
 
     def run(kind, k0, idx, offset):
@@ -514,14 +531,29 @@ def _chain(p: _Problem, k_orig: np.ndarray, md0, deltas: np.ndarray, rng: np.ran
             "md_runs": p.md_runs - md_runs0, "linear_runs": p.linear_runs - linear_runs0}
 
 
+def _chain_result(job, done: bool, left: float) -> dict | str:
+    """The result of another process's chain (``job``, an AsyncResult), or why there is none: not
+    waited for where chain 0 is ``done`` (it reached ``stop``: no chain ranks above it), no result
+    CHAIN_GRACE seconds after the ``left`` seconds of its share of the time bound, or its error."""
+    if done:
+        return "not waited for: chain 0 reached the stop value"
+    try:
+        return job.get(timeout=max(0.0, left) + CHAIN_GRACE)
+    except multiprocessing.TimeoutError:
+        return f"left out: no result {CHAIN_GRACE:g} s after its share of the time bound"
+    except Exception as err:  # the chain's process failed: the others' results stand
+        return "left out: " + (f"{type(err).__name__}: {err}".splitlines() or [type(err).__name__])[0]
+
+
 def _chain_worker(job: dict) -> dict:
     """:func:`_chain` in a child process (``chains``): its own problem, engines and generator
-    ``default_rng(job["seed"])``; its clock starts ``job["elapsed"]`` seconds in, as the caller's."""
-    t_start = time.perf_counter() - job["elapsed"]
+    ``default_rng(job["seed"])``; its clock the caller's (``job["wall_start"]``, wall-clock time)."""
+    t_start = time.perf_counter() - (time.time() - job["wall_start"])
     p = _Problem(job["material"], job["model"], job["objectives"], job["md_engine"], job["linear_engine"])
     p.k_bounds = job["k_bounds"]
     rng = np.random.default_rng(job["seed"])
-    return _chain(p, job["material"].k.copy(), job["md0"], job["deltas"], rng, job["opts"], t_start)
+    return _chain(p, job["material"].k.copy(), job["md0"], job["off0"], job["v_before"], job["deltas"], rng,
+                  job["opts"], t_start)
 
 
 def linear_grid_search(p: _Problem, k: np.ndarray, step: float, offset: np.ndarray, passes: int = 10):

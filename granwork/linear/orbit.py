@@ -231,7 +231,10 @@ def _doubled(m: Material, model: Model, pos: np.ndarray, o: harmonic.Orbit, exac
     if d is None:
         return None
     d.restarted = o.restarted
-    d.multiplier = _confirmed_multiplier(m, model, pos, d, exact)
+    try:
+        d.multiplier = _confirmed_multiplier(m, model, pos, d, exact)
+    except ValueError:  # a non-finite tangent (as in _checked): no start
+        return None
     return None if unstable(d) else d
 
 
