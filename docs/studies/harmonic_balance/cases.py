@@ -4,7 +4,7 @@ balance): its worst gain error against the truth, its error estimate, B where th
 error and T where it is within 10x of it (or 1e-3), CPU ms per material; then per set the counts,
 the worst error and the CPU ms (mean / max), and over the held-out sets (all but tune) the share
 bounded, within 10x, and both. FIDELITY (a preset, default accurate) and ENGINE (default lammps) choose
-what is scored. Sets default to published,tune,held,held2,held3,held4,held5,held6 (fold9012 on request)."""
+what is scored. Sets default to published,tune,held,held2,held3,held4,held5,held6,held7 (fold9012 on request)."""
 import json, os, sys, time
 import granwork  # noqa: F401  first: one BLAS thread (granwork/__init__.py), as the command line has
 import numpy as np
@@ -19,7 +19,7 @@ db = json.load(open(os.environ.get("TRUTHS", os.path.join(os.path.dirname(os.pat
 OM = [10.0, 20.0]
 eng = make_engine(os.environ.get("ENGINE", "lammps"))  # ENGINE=linear: the linear engine on the same cases
 model = model_for(os.environ.get("FIDELITY", "accurate"))
-sets = sys.argv[1].split(",") if len(sys.argv) > 1 else ["published", "tune", "held", "held2", "held3", "held4", "held5", "held6"]
+sets = sys.argv[1].split(",") if len(sys.argv) > 1 else ["published", "tune", "held", "held2", "held3", "held4", "held5", "held6", "held7"]
 evaluate(from_dict(db["published"][0]["material"]), model, OM, eng)  # warm-up
 held = np.zeros(4, int)
 for s in sets:

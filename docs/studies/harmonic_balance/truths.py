@@ -3,7 +3,7 @@ Sets: 'published' (the 5 of bench accuracy), 'tune' (rng seed 2012), 'held' (rng
 drawn later to check the default on materials nobody had looked at: 'held2' (rng seed 4012), 'held3'
 (5012), 'held4' (6012); held2 and held3 were then used to choose the fold restarts and the 8-harmonic
 start (docs/history/accuracy.md), so only held4 is still held out; 'held5' (7012, 8 materials) was drawn to check
-the per-material cost cuts of branch `cost` (docs/history/accuracy.md), after they were made; 'held6' (8012, 8 materials) drawn before the cuts of branch `fold` to check them:
+the per-material cost cuts of branch `cost` (docs/history/accuracy.md), after they were made; 'held6' (8012, 8 materials) drawn before the cuts of branch `fold` to check them; 'held7' (10012, 8) drawn after branch `ptc` (the pseudo-transient rescue, the confirmed multipliers) was made, to check it:
 random 5x6 materials (bench.speed.random_materials) whose linear opening ratio >= 1.2 at omega 10
 or 20, kept when the linear engine is >1% off the checked truth."""
 import json, sys, time, os
@@ -56,7 +56,7 @@ elif which == "fold9012":
         print(which, i, f"lin err {row['linear_error']:.2e} {row['seconds']:.1f}s", row["check"], flush=True)
 else:
     seed, want = {"tune": (2012, 4), "held": (3012, 8), "held2": (4012, 8), "held3": (5012, 8), "held4": (6012, 8),
-                  "held5": (7012, 8), "held6": (8012, 8)}[which]
+                  "held5": (7012, 8), "held6": (8012, 8), "held7": (10012, 8)}[which]
     db.setdefault(which, [])
     mats = bench.random_materials(300, np.random.default_rng(seed))
     done = {r["index"] for r in db[which]} | {r["index"] for r in db["rejected"] if r["set"] == which}
