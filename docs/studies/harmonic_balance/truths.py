@@ -31,22 +31,26 @@ def truth_of(m):
     return {"material": mdict(m), "truth": {str(w): tr[w].tolist() for w in OM},
             "check": {str(w): chk[w] for w in OM}, "linear_error": lerr, "seconds": time.perf_counter() - t0}
 which = sys.argv[1]
+FOLDS = {"fold9012": (9012, [590, 601, 711, 826, 1135, 1242, 1360, 1397, 1856, 1933, 2521, 2822]),
+         "fold11012": (11012, [0, 77, 297, 315, 343, 364, 557, 1548, 1743, 1799, 1821, 2338, 2922])}
 if which == "published":
     ref = [m for m, _ in bench.reference_materials()]
     shared = ref[:: max(1, len(ref) // 5)][:5]
     for i, m in enumerate(shared[len(db["published"]):], start=len(db["published"])):
         row = truth_of(m); row["index"] = i; db["published"].append(row); save()
         print("published", i, f"lin err {row['linear_error']:.2e} {row['seconds']:.1f}s", row["check"], flush=True)
-elif which == "fold9012":
-    # the 12 materials of bench.speed.random_materials(3000, default_rng(9012)) with a linear opening
-    # ratio >= 1.2 whose default harmonic balance needed a rescue (a case's first Newton failed;
-    # found by the per-material cost branch `fold`, README issue 12), kept whatever
-    # the linear engine's error: drawn after harmonic._superpose was designed (on held2 #2), to check it
-    FOLD9012 = [590, 601, 711, 826, 1135, 1242, 1360, 1397, 1856, 1933, 2521, 2822]
+elif which in FOLDS:
+    # fold9012: the 12 materials of bench.speed.random_materials(3000, default_rng(9012)) with a
+    # linear opening ratio >= 1.2 whose default harmonic balance needed a rescue (a case's first
+    # Newton failed; found by the per-material cost branch `fold`, README issue 12), kept whatever
+    # the linear engine's error: drawn after harmonic._superpose was designed (on held2 #2), to
+    # check it; fold11012: the same recipe (folds.py 11012 3000, 13 materials), drawn after branch
+    # `ptc` (the pseudo-transient rescue, whose tau was chosen on fold9012), to check it
+    seed, indices = FOLDS[which]
     db.setdefault(which, [])
-    mats = bench.random_materials(3000, np.random.default_rng(9012))
+    mats = bench.random_materials(3000, np.random.default_rng(seed))
     done = {r["index"] for r in db[which]} | {r["index"] for r in db["rejected"] if r.get("set") == which}
-    for i in FOLD9012:
+    for i in indices:
         if i in done: continue
         row = truth_of(mats[i]); row["index"] = i; row["set"] = which
         # a truth the check could not settle (2822 at omega 20: 0.11 apart after 160 time units,
