@@ -421,7 +421,7 @@ def polish_multistart(material: Material, model: Model, objectives, starts: int 
     p.linear_runs += sum(r["linear_runs"] for r in results[1:] if r is not None)
     if not results[win]["moved"]:
         best = (k_orig, before["md"], v_before)
-    if results[win]["moved"]:
+    else:
         got = refine(p, best[0], deltas, rounds, steps, t_start, max_seconds, history, "search", is_robust, log)
         if _rank(got[1], got[2], is_robust) < _rank(best[1], best[2], is_robust):
             best = got

@@ -22,7 +22,10 @@ from granwork.linear import dense, packing as linear
 class _Stack:
     """The dense kernel's energy, gradient and Hessian for ``b`` materials of one lattice."""
 
-    def __init__(self, ks: np.ndarray, diameter: float, lx: float, ly: float, mixing: str):
+    def __init__(self, ks: np.ndarray, diameter: float, lx: float, ly: float, mixing: str,
+                 reference: np.ndarray | None = None):
+        """``reference`` ``[b, 2n]``: every material's first reference of the pair selection (the
+        configurations its later calls stay within dense.DRIFT of), else its first call's."""
         linear._check(mixing, "harmonic")
         ks = np.asarray(ks, float)
         self.b, self.n = ks.shape
@@ -37,6 +40,8 @@ class _Stack:
         self.half_kw, self.neg_kw, self.c2w = 0.5 * ks, -ks, ks / (self.radius * self.radius)
         self._ref = np.full((self.b, 2 * self.n), np.inf)  # per material, as dense.Packing
         self._bins = None  # set with the pair selection (_reach)
+        if reference is not None:
+            self._reach(np.arange(self.b), np.asarray(reference, float))
 
     def _kept(self, keep: np.ndarray) -> np.ndarray:
         """``self.flat`` mapped to the flat index in ``[k, k]`` of the kept DOFs, k*k elsewhere."""

@@ -185,9 +185,8 @@ class _Forces:
         N = len(q)
         if self._batched:
             if N not in self._stacks:
-                st = self._stacks[N] = batch._Stack(np.tile(k, (N, 1)), diameter, lx, ly, mixing)
-                if self.anchor is not None:
-                    st._reach(np.arange(N), np.tile(self.anchor, (N, 1)))
+                ref = None if self.anchor is None else np.tile(self.anchor, (N, 1))
+                self._stacks[N] = batch._Stack(np.tile(k, (N, 1)), diameter, lx, ly, mixing, reference=ref)
             _, g, hess, _ = self._stacks[N].at(np.arange(N), q, lift=False, keep=keep, hessian=hessian)
             return -g, hess
         f = np.empty((N, 2 * self.n))

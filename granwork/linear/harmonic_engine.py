@@ -57,7 +57,8 @@ class HarmonicEngine(LinearEngine):
             # fold9012 #8, past a fold: 2.1e-2; both with estimates under 1e-3). Where no contact
             # opens the orbit is the damped linear response, stable.
             near = orbit.on_orbit(m, model, pos, tuple((c, w) for c in cases), "opening")
-            checked = orbit.items_orbits(m, model, pos, [(c, w) for c, ok in zip(cases, near) if ok], H,
+            opening = [c for c, ok in zip(cases, near) if ok]
+            checked = orbit.items_orbits(m, model, pos, [(c, w) for c in opening], H,
                                          stability=True)  # first: it keeps the orbits it checks
             full = orbit.cases_orbits(m, model, pos, cases, w, H)
             half = orbit.cases_orbits(m, model, pos, cases, w, max(1, H // 2),
@@ -66,7 +67,7 @@ class HarmonicEngine(LinearEngine):
             if bad:
                 raise SimulationFailed(f"harmonic balance did not converge (case {bad[0]} at omega {w:g}; "
                                        "the drive may be past a fold of the periodic orbit: use --engine lammps)")
-            for c, o in zip([c for c, ok in zip(cases, near) if ok], checked):
+            for c, o in zip(opening, checked):
                 if o.period != 1 or orbit.unstable(o):
                     how = ("through a period doubling" if o.period != 1
                            else f"(Floquet multiplier {o.multiplier:.3f})")

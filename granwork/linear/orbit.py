@@ -303,9 +303,10 @@ def initial_states(m: Material, model: Model, positions: np.ndarray, scene: Scen
     v^0 is chosen, as there, so that the first velocity-Verlet step lands on the orbit's x^1, here
     with the nonlinear force at x^0. With ``where`` "opening" a scene in the linear regime gets
     exactly ``discrete.initial_states``. Per copy: "orbit", "orbit (restarted)"
-    (``harmonic.Orbit.restarted``: Newton from the linear start failed, past a fold of the response
-    or a drive that opens most contacts, and a restart found the orbit), "linear" (not asked for), "linear (harmonic balance did not
-    converge)": a copy whose Newton fails keeps the linear start and says so, "orbit (period
+    (``harmonic.Orbit.restarted``: Newton from the linear start failed, past a fold of the
+    response or a drive that opens most contacts, and a restart found the orbit), "linear" (not
+    asked for), "linear (harmonic balance did not converge)": a copy whose Newton fails keeps the
+    linear start and says so, "orbit (period
     doubled)": the orbit was unstable through a real negative multiplier and the copy starts on the
     stable orbit of period 2T past that doubling (:func:`_doubled`; "orbit (restarted, period
     doubled)" where that orbit was a restart's), or "linear (orbit unstable)":
