@@ -193,7 +193,12 @@ class PoolRunner:
             try:
                 return self._map(tasks)
             except BrokenProcessPool:
-                self._pool.shutdown(wait=False, cancel_futures=True)
+                # waited for: a broken pool's manager thread still closing its wakeup pipe when the
+                # interpreter exits races concurrent.futures' exit hook, which writes to that pipe
+                # unlocked (CPython 3.11: "Exception ignored ... OSError: Bad file descriptor" on
+                # stderr after WorkerLost; once in this test suite's runs under load). Its workers
+                # are dead or terminated by then, so the wait is short.
+                self._pool.shutdown(wait=True, cancel_futures=True)
                 self._pool = self._new_pool()
                 self.restarts += 1
         raise WorkerLost(f"worker processes died {self.RETRIES + 1} times in one batch of evaluations")
