@@ -708,10 +708,12 @@ def test_a_case_past_a_fold_is_rescued_on_its_own(fresh_orbits):
 
 
 def test_force_stacks_anchored_on_the_packing_select_their_pairs_once():
-    """harmonic._Forces with the relaxed packing as anchor: configurations near it, in calls whose
-    rows hold different configurations each time, keep one pair selection per stack (no
-    dense.within_reach after the first), with the same bits as stacks that follow each row."""
-    from granwork.linear import dense
+    """harmonic._Forces with the relaxed packing as anchor: configurations within dense.DRIFT of
+    it, in calls of any size whose rows hold different configurations each time, are rows of one
+    one-material stack that selects its pairs once (one dense.within_reach in all), with the same
+    forces and Hessians as a stack whose every row is its own reference; a call with a row past
+    the drift takes such a stack, with the same numbers."""
+    from granwork.linear import batch, dense
     m = _random_material()
     model = model_for("accurate")
     pos = _relaxed(m, model)
@@ -719,26 +721,27 @@ def test_force_stacks_anchored_on_the_packing_select_their_pairs_once():
     q0 = pos.ravel()
     rng = np.random.default_rng(0)
     args = (m.k, lat.diameter, lat.lx, lat.ly, model.mixing, contact_law(model))
-    anchored, plain = harmonic._Forces(*args, anchor=q0), harmonic._Forces(*args)
+    anchored = harmonic._Forces(*args, anchor=q0)
     calls = []
     real = dense.within_reach
     dense.within_reach = lambda *a, **k: calls.append(1) or real(*a, **k)
     try:
-        moved = 0
-        for t in range(6):
-            # rows 0.06 D to either side of the packing in turn (a row's first configuration
-            # 0.12 D from its next), plus small noise
-            q = q0 + rng.normal(0, 1e-3 * lat.diameter, (64, len(q0)))
+        for t, rows in enumerate((64, 128, 64, 192, 64, 32)):
+            # rows 0.06 D to either side of the packing in turn, plus small noise
+            q = q0 + rng.normal(0, 1e-3 * lat.diameter, (rows, len(q0)))
             q[:, 0::2] += (-1) ** t * 0.06 * lat.diameter
-            calls.clear()
             fa, ha = anchored.at(q)
-            na = len(calls)
-            calls.clear()
-            fp, hp = plain.at(q)
-            moved += len(calls) > 0
-            assert np.array_equal(fa, fp) and np.array_equal(ha, hp)
-            assert na == (1 if t == 0 else 0)  # once, as the stack is made
-        assert moved == 6  # the unanchored stack selected its pairs again at every call
+            plain = batch._Stack(np.tile(m.k, (rows, 1)), lat.diameter, lat.lx, lat.ly, model.mixing)
+            _, g, hp, _ = plain.at(np.arange(rows), q, lift=False)
+            assert np.array_equal(fa, -g) and np.array_equal(ha, hp)
+            calls.pop()  # the plain stack's own selection
+        assert len(calls) == 1  # the anchored stack's, as it was made
+        q = q0 + rng.normal(0, 1e-3 * lat.diameter, (64, len(q0)))
+        q[5, 0] += 0.15 * lat.diameter  # one sample past the drift
+        fa, ha = anchored.at(q)
+        plain = batch._Stack(np.tile(m.k, (64, 1)), lat.diameter, lat.lx, lat.ly, model.mixing)
+        _, g, hp, _ = plain.at(np.arange(64), q, lift=False)
+        assert np.array_equal(fa, -g) and np.array_equal(ha, hp)
     finally:
         dense.within_reach = real
 

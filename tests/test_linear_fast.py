@@ -187,7 +187,8 @@ def test_evaluate_batch_with_prefetch_equals_one_by_one(tmp_path, capsys):
 
 def test_stack_hessian_of_kept_dofs_is_the_full_hessians_rows_and_columns():
     # batch._Stack.at(keep=...): harmonic balance's free-free tangent assembled directly, the
-    # same sums as the full Hessian's entries (bit for bit), the ports' rows and columns left out
+    # same terms as the full Hessian's entries summed by a sparse product (equal to round-off,
+    # each row's bits independent of the rows beside it), the ports' rows and columns left out
     from granwork.linear import batch
     from granwork.linear.engine import LinearEngine
     from granwork.system.material import from_dict
@@ -201,8 +202,11 @@ def test_stack_hessian_of_kept_dofs_is_the_full_hessians_rows_and_columns():
     keep = np.setdiff1d(np.arange(60), [0, 1, 16, 17, 40, 41])
     _, g, h, _ = st.at(np.arange(64), q, lift=False)
     _, g2, h2, _ = st.at(np.arange(64), q, lift=False, keep=keep)
-    assert np.array_equal(h[:, keep[:, None], keep[None, :]], h2) and np.array_equal(g, g2)
+    want = h[:, keep[:, None], keep[None, :]]
+    assert np.abs(h2 - want).max() <= 1e-13 * np.abs(want).max() and np.array_equal(g, g2)
     assert np.any(h2 != 0)
+    _, _, h4, _ = st.at(np.arange(5, 8), q[5:8], lift=False, keep=keep)
+    assert np.array_equal(h4, h2[5:8])
     # hessian=False: the same gradients, no Hessian (the residual where no Newton step follows)
     _, g3, h3, _ = st.at(np.arange(64), q, lift=False, keep=keep, hessian=False)
     assert h3 is None and np.array_equal(g, g3)

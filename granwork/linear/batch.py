@@ -15,8 +15,12 @@ need not agree to the last bit); the all-pairs list (n <= ``packing._ALL_PAIRS_M
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse
 
 from granwork.linear import dense, packing as linear
+
+
+_KEPT_ROWS = 32  # rows a block of at()'s kept Hessians (16-32 measured best for 256 samples)
 
 
 class _Stack:
@@ -43,17 +47,28 @@ class _Stack:
         if reference is not None:
             self._reach(np.arange(self.b), np.asarray(reference, float))
 
-    def _kept(self, keep: np.ndarray) -> np.ndarray:
-        """``self.flat`` mapped to the flat index in ``[k, k]`` of the kept DOFs, k*k elsewhere."""
+    def _kept(self, keep: np.ndarray):
+        """csr ``[k*k, 3P + n]``: the kept DOFs' Hessian entries (row-major ``[k, k]``) as signed
+        sums of each pair's three distinct terms (xx, yy, xy of its 2 x 2 block, ``3p + 0, 1, 2``)
+        and each disk's wall yy (``3P + disk``), the entries outside ``keep`` left out."""
         key = keep.tobytes()  # reset by _reach when the pair selection moves
         if getattr(self, "_kept_key", None) != key:
-            n2, kk = 2 * self.n, len(keep)
+            n2, kk, m = 2 * self.n, len(keep), self.i.size
             pos = np.full(n2, -1)
             pos[keep] = np.arange(kk)
             r, c = pos[self.flat // n2], pos[self.flat % n2]
-            self._kept_map = np.where((r >= 0) & (c >= 0), r * kk + c, kk * kk)
+            ok = (r >= 0) & (c >= 0)
+            # the layout's entries [group ii, jj, ij, ji][xx, xy, yx, yy][pair], then the walls
+            term = np.empty((4, 4, m), int)
+            term[:, 0], term[:, 3], term[:, 1], term[:, 2] = (3 * np.arange(m) + t for t in (0, 1, 2, 2))
+            sign = np.repeat([1.0, 1.0, -1.0, -1.0], 16 * m // 4)
+            terms = np.concatenate([term.ravel(), 3 * m + np.arange(self.n)])
+            signs = np.concatenate([sign, np.ones(self.n)])
+            op = scipy.sparse.csr_matrix((signs[ok], ((r * kk + c)[ok], terms[ok])), shape=(kk * kk, 3 * m + self.n))
+            op.sum_duplicates()
+            self._kept_op = op
             self._kept_key = key
-        return self._kept_map
+        return self._kept_op
 
     def _reach(self, rows: np.ndarray, q: np.ndarray) -> None:
         """Move the references of the materials that drifted (dense.DRIFT) and evaluate every
@@ -88,7 +103,9 @@ class _Stack:
         ``[r, 2n, 2n]`` themselves in place of the lifted pairs, and no energies (None): what harmonic
         balance needs at the samples of an orbit, which its ports hold (no zero mode to lift);
         with ``keep`` (ascending DOF indices ``[k]``) only their rows and columns, ``[r, k, k]``
-        (the same sums, without assembling the rest)."""
+        (the same terms, summed by a sparse product without assembling the rest: each row's
+        bits do not depend on the other rows, but may differ from the full Hessian's in the
+        last place)."""
         n, lx, ly, cut, R = self.n, self.lx, self.ly, self.diameter, self.radius
         b = len(rows)
         self._reach(rows, q)
@@ -108,20 +125,20 @@ class _Stack:
         wall = bot | top
         s = 1.0 - r / cut
         s *= on
-        e = self.half_k[rows] * s * s
-        de = self.neg_k[rows] * s / cut
-        d2e = self.c2[rows] * on
+        # one material's constants broadcast over its rows (harmonic balance's samples), not gathered
+        pick = slice(None) if self.b == 1 else rows
+        de = self.neg_k[pick] * s / cut
+        d2e = self.c2[pick] * on
         sw = 1.0 - dw / R
         sw *= wall
-        ew = self.half_kw[rows] * sw * sw
-        dew = self.neg_kw[rows] * sw / R
-        d2w = self.c2w[rows] * wall
+        dew = self.neg_kw[pick] * sw / R
+        d2w = self.c2w[pick] * wall
         rb = r[:, None, :]
         g = (de[:, None, :] * dxy / rb).reshape(b, -1)
         bin_i, bin_j, bin_h = self._bins_of(b)
         f = (np.bincount(bin_i, g.ravel(), b * n2) - np.bincount(bin_j, g.ravel(), b * n2)).reshape(b, n2)
         f[:, 1::2] -= np.where(bot, dew, -dew)
-        energy = None if not lift else _energies(e, on, ew, bot, top)
+        energy = None if not lift else _energies(self.half_k[pick] * s * s, on, self.half_kw[pick] * sw * sw, bot, top)
         if not hessian:  # forces only (harmonic balance's residual where no step follows)
             return energy, -f, None, None
         # the Hessian, as dense.Packing.hessian
@@ -130,6 +147,18 @@ class _Stack:
         kd = d2e[:, None, :] * nxy * nxy + t[:, None, :] * (1 - nxy * nxy)
         kxy = (d2e - t) * nxy[:, 0] * nxy[:, 1]
         m = r.shape[1]
+        if keep is not None:
+            terms = np.empty((b, 3 * m + n))
+            terms[:, 0:3 * m:3], terms[:, 1:3 * m:3], terms[:, 2:3 * m:3] = kd[:, 0], kd[:, 1], kxy
+            terms[:, 3 * m:] = d2w
+            op, kk = self._kept(keep), len(keep)
+            # the sparse product in row blocks, each block's [k*k, rows] result transposed while in
+            # cache: 3.1 -> 1.4 ms for 256 samples of a 5 x 6 packing against one bincount over all
+            # the 16P + n entries (its 6 MB [b, k*k] output, mostly zeros, zeroed and then scattered)
+            hess = np.empty((b, kk * kk))
+            for r0 in range(0, b, _KEPT_ROWS):
+                hess[r0:r0 + _KEPT_ROWS] = (op @ terms[r0:r0 + _KEPT_ROWS].T).T
+            return energy, -f, hess.reshape(b, kk, kk), None
         vals = np.empty((b, 16 * m + n))
         v = vals[:, :16 * m].reshape(b, 4, 4, m)
         v[:, 0, 0::3] = kd
@@ -137,12 +166,6 @@ class _Stack:
         v[:, 1] = v[:, 0]
         np.negative(v[:, :2], out=v[:, 2:])
         vals[:, 16 * m:] = d2w
-        if keep is not None:
-            kk = len(keep)
-            flat = self._kept(keep)  # entries outside keep go to a last bin, dropped
-            bins = (flat.reshape(1, -1) + ((kk * kk + 1) * np.arange(b))[:, None]).ravel()
-            hess = np.bincount(bins, vals.ravel(), b * (kk * kk + 1)).reshape(b, kk * kk + 1)[:, :-1]
-            return energy, -f, hess.reshape(b, kk, kk), None
         hess = np.bincount(bin_h, vals.ravel(), b * n2 * n2).reshape(b, n2, n2)
         if not lift:
             return energy, -f, hess, None

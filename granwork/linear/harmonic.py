@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg
 
-from granwork.linear import batch, packing as linear
+from granwork.linear import batch, dense, packing as linear
 
 # inexact Newton: each step's linear solve to this fraction of the residual (the quadratic
 # convergence then still reaches tol in one more step at most; measured: same gains to 1e-12)
@@ -164,18 +164,20 @@ class _Forces:
     batched small-packing kernel (``granwork.linear.batch``) for harmonic contacts, else the
     general ``granwork.linear.packing`` one configuration at a time."""
 
-    def __init__(self, k, diameter, lx, ly, mixing, contact, anchor: np.ndarray | None = None):
+    def __init__(self, k, diameter, lx, ly, mixing, contact, anchor: np.ndarray):
         self.args = (np.asarray(k, float), diameter, lx, ly, mixing, contact)
         self.n = len(self.args[0])
-        self._stacks: dict = {}  # by batch size: a stack keeps its pair selection (dense.DRIFT)
         self._batched = (contact == "harmonic" and self.n <= linear._ALL_PAIRS_MAX_N and ly >= diameter)
-        # ``anchor`` [2n]: the relaxed packing, every row's first reference of its pair selection.
-        # An orbit's samples stay within dense.DRIFT of it, so a stack selects its pairs once; with
-        # each row's reference its first configuration, a row that held another case's sample in an
-        # earlier call (the cases still iterating vary call by call) was taken as drifted, and the
-        # selection, its bins and kept map were made again (18 of 37 calls of held2 #2's first
-        # Newton). Which superset of the contacts is evaluated changes no bit (dense.DRIFT).
-        self.anchor = None if anchor is None else np.asarray(anchor, float).ravel()
+        # ``anchor`` [2n]: the relaxed packing, the reference of the pair selection. An orbit's
+        # samples stay within dense.DRIFT of it, so every sample of every call is one row of a
+        # one-material stack (rows all 0) whose pairs are selected once: a stack per batch size,
+        # each row its own reference, made the selection again for every size and for every row
+        # that had held another case's sample (batch._Stack's construction and within_reach were
+        # 5% of an opening material's CPU). A call with a sample past the drift takes a stack of
+        # its own rows (``_drifted``). Which superset of the contacts is evaluated changes no bit.
+        self.anchor = np.asarray(anchor, float).ravel()
+        self._stack = None
+        self._drifted: dict = {}  # by batch size, each row its own reference
 
     def at(self, q: np.ndarray, keep: np.ndarray | None = None, hessian: bool = True):
         """(forces [N, 2n], Hessians [N, 2n, 2n], or with ``keep`` only those DOFs' rows and
@@ -184,10 +186,15 @@ class _Forces:
         k, diameter, lx, ly, mixing, contact = self.args
         N = len(q)
         if self._batched:
-            if N not in self._stacks:
-                ref = None if self.anchor is None else np.tile(self.anchor, (N, 1))
-                self._stacks[N] = batch._Stack(np.tile(k, (N, 1)), diameter, lx, ly, mixing, reference=ref)
-            _, g, hess, _ = self._stacks[N].at(np.arange(N), q, lift=False, keep=keep, hessian=hessian)
+            if np.abs(q - self.anchor).max() < dense.DRIFT * diameter:
+                if self._stack is None:
+                    self._stack = batch._Stack(k[None], diameter, lx, ly, mixing, reference=self.anchor[None])
+                stack, rows = self._stack, np.zeros(N, int)
+            else:
+                if N not in self._drifted:
+                    self._drifted[N] = batch._Stack(np.tile(k, (N, 1)), diameter, lx, ly, mixing)
+                stack, rows = self._drifted[N], np.arange(N)
+            _, g, hess, _ = stack.at(rows, q, lift=False, keep=keep, hessian=hessian)
             return -g, hess
         f = np.empty((N, 2 * self.n))
         hs = np.empty((N, 2 * self.n, 2 * self.n))
