@@ -711,8 +711,8 @@ def test_force_stacks_anchored_on_the_packing_select_their_pairs_once():
     """harmonic._Forces with the relaxed packing as anchor: configurations within dense.DRIFT of
     it, in calls of any size whose rows hold different configurations each time, are rows of one
     one-material stack that selects its pairs once (one dense.within_reach in all), with the same
-    forces and Hessians as a stack whose every row is its own reference; a call with a row past
-    the drift takes such a stack, with the same numbers."""
+    forces and Hessians as a stack whose every row is its own reference; calls with a row past
+    the drift take one stack of twice the drift, with the same numbers."""
     from granwork.linear import batch, dense
     m = _random_material()
     model = model_for("accurate")
@@ -736,12 +736,15 @@ def test_force_stacks_anchored_on_the_packing_select_their_pairs_once():
             assert np.array_equal(fa, -g) and np.array_equal(ha, hp)
             calls.pop()  # the plain stack's own selection
         assert len(calls) == 1  # the anchored stack's, as it was made
-        q = q0 + rng.normal(0, 1e-3 * lat.diameter, (64, len(q0)))
-        q[5, 0] += 0.15 * lat.diameter  # one sample past the drift
-        fa, ha = anchored.at(q)
-        plain = batch._Stack(np.tile(m.k, (64, 1)), lat.diameter, lat.lx, lat.ly, model.mixing)
-        _, g, hp, _ = plain.at(np.arange(64), q, lift=False)
-        assert np.array_equal(fa, -g) and np.array_equal(ha, hp)
+        for t in range(3):  # a sample past the drift: the stack of drift 2 DRIFT, made once
+            q = q0 + rng.normal(0, 1e-3 * lat.diameter, (64, len(q0)))
+            q[5 + t, 0] += (0.12 + 0.03 * t) * lat.diameter
+            fa, ha = anchored.at(q)
+            plain = batch._Stack(np.tile(m.k, (64, 1)), lat.diameter, lat.lx, lat.ly, model.mixing)
+            _, g, hp, _ = plain.at(np.arange(64), q, lift=False)
+            assert np.array_equal(fa, -g) and np.array_equal(ha, hp)
+            calls.pop()
+        assert len(calls) == 2 and sorted(anchored._stacks) == [0, 1]
     finally:
         dense.within_reach = real
 

@@ -27,9 +27,10 @@ class _Stack:
     """The dense kernel's energy, gradient and Hessian for ``b`` materials of one lattice."""
 
     def __init__(self, ks: np.ndarray, diameter: float, lx: float, ly: float, mixing: str,
-                 reference: np.ndarray | None = None):
+                 reference: np.ndarray | None = None, drift: float = dense.DRIFT):
         """``reference`` ``[b, 2n]``: every material's first reference of the pair selection (the
-        configurations its later calls stay within dense.DRIFT of), else its first call's."""
+        configurations its later calls stay within ``drift`` diameters of), else its first call's;
+        a reference moves when a configuration drifts further."""
         linear._check(mixing, "harmonic")
         ks = np.asarray(ks, float)
         self.b, self.n = ks.shape
@@ -42,6 +43,7 @@ class _Stack:
         kij = linear.pair_stiffness(ks[:, i], ks[:, j], mixing)
         self._per_pair = (0.5 * kij, -kij, kij / (diameter * diameter))
         self.half_kw, self.neg_kw, self.c2w = 0.5 * ks, -ks, ks / (self.radius * self.radius)
+        self.drift = float(drift)
         self._ref = np.full((self.b, 2 * self.n), np.inf)  # per material, as dense.Packing
         self._bins = None  # set with the pair selection (_reach)
         if reference is not None:
@@ -71,14 +73,14 @@ class _Stack:
         return self._kept_op
 
     def _reach(self, rows: np.ndarray, q: np.ndarray) -> None:
-        """Move the references of the materials that drifted (dense.DRIFT) and evaluate every
+        """Move the references of the materials that drifted (``self.drift``) and evaluate every
         pair within reach of any reference (a superset of each material's own)."""
-        drifted = np.abs(q - self._ref[rows]).max(axis=1) >= dense.DRIFT * self.diameter
+        drifted = np.abs(q - self._ref[rows]).max(axis=1) >= self.drift * self.diameter
         if not drifted.any():
             return
         self._ref[rows[drifted]] = q[drifted]
         _, _, gi, gj, _ = self._layout
-        sel = np.flatnonzero(dense.within_reach(self._ref, gi, gj, self.lx, self.diameter).any(axis=0))
+        sel = np.flatnonzero(dense.within_reach(self._ref, gi, gj, self.lx, self.diameter, self.drift).any(axis=0))
         self.i, self.j, self.gi, self.gj, self.flat = dense.select(sel, *self._layout)
         self.half_k, self.neg_k, self.c2 = (v[:, sel] for v in self._per_pair)
         self._kept_key = None

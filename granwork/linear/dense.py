@@ -58,14 +58,17 @@ DRIFT = 0.1  # diameters
 CANDIDATE_REACH = 1.0 + 2.0 * np.sqrt(2.0) * DRIFT + 1e-9  # diameters
 
 
-def within_reach(q: np.ndarray, gi: np.ndarray, gj: np.ndarray, lx: float, diameter: float) -> np.ndarray:
-    """Mask ``[..., P]`` of the pairs (DOF index arrays ``gi``, ``gj`` ``[2, P]``) closer than
-    ``CANDIDATE_REACH`` diameters at q ``[..., 2n]`` (minimum image in x)."""
+def within_reach(q: np.ndarray, gi: np.ndarray, gj: np.ndarray, lx: float, diameter: float,
+                 drift: float = DRIFT) -> np.ndarray:
+    """Mask ``[..., P]`` of the pairs (DOF index arrays ``gi``, ``gj`` ``[2, P]``) that can touch
+    while no disk has moved by ``drift`` diameters (in x or y) from q ``[..., 2n]``: closer than
+    ``CANDIDATE_REACH`` diameters at the default drift (minimum image in x)."""
+    reach = CANDIDATE_REACH if drift == DRIFT else 1.0 + 2.0 * np.sqrt(2.0) * drift + 1e-9
     dxy = q[..., gj] - q[..., gi]
     dx = dxy[..., 0, :]
     dx -= np.rint(dx / lx) * lx
     dy = dxy[..., 1, :]
-    return dx * dx + dy * dy < (CANDIDATE_REACH * diameter) ** 2
+    return dx * dx + dy * dy < (reach * diameter) ** 2
 
 
 def select(sel: np.ndarray, i, j, gi, gj, flat):

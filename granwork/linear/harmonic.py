@@ -173,11 +173,13 @@ class _Forces:
         # one-material stack (rows all 0) whose pairs are selected once: a stack per batch size,
         # each row its own reference, made the selection again for every size and for every row
         # that had held another case's sample (batch._Stack's construction and within_reach were
-        # 5% of an opening material's CPU). A call with a sample past the drift takes a stack of
-        # its own rows (``_drifted``). Which superset of the contacts is evaluated changes no bit.
+        # 5% of an opening material's CPU), and for every call of a Newton iterate far from any
+        # orbit (a failing first Newton of a fold case, whose samples move by more: 13-18 ms a
+        # call of 4 cases, against 4 ms). A call whose samples moved further than DRIFT takes the
+        # stack of the next drift DRIFT * 2^j, with the pairs that can touch within it (made once).
+        # Which superset of the contacts is evaluated changes no bit.
         self.anchor = np.asarray(anchor, float).ravel()
-        self._stack = None
-        self._drifted: dict = {}  # by batch size, each row its own reference
+        self._stacks: dict = {}  # by drift level j
 
     def at(self, q: np.ndarray, keep: np.ndarray | None = None, hessian: bool = True):
         """(forces [N, 2n], Hessians [N, 2n, 2n], or with ``keep`` only those DOFs' rows and
@@ -186,15 +188,13 @@ class _Forces:
         k, diameter, lx, ly, mixing, contact = self.args
         N = len(q)
         if self._batched:
-            if np.abs(q - self.anchor).max() < dense.DRIFT * diameter:
-                if self._stack is None:
-                    self._stack = batch._Stack(k[None], diameter, lx, ly, mixing, reference=self.anchor[None])
-                stack, rows = self._stack, np.zeros(N, int)
-            else:
-                if N not in self._drifted:
-                    self._drifted[N] = batch._Stack(np.tile(k, (N, 1)), diameter, lx, ly, mixing)
-                stack, rows = self._drifted[N], np.arange(N)
-            _, g, hess, _ = stack.at(rows, q, lift=False, keep=keep, hessian=hessian)
+            moved = float(np.abs(q - self.anchor).max()) / (dense.DRIFT * diameter)
+            # moved < 2^j (a non-finite sample: level 0, its NaN forces end the iterate as before)
+            j = math.floor(math.log2(moved)) + 1 if 1.0 <= moved < math.inf else 0
+            if j not in self._stacks:
+                self._stacks[j] = batch._Stack(k[None], diameter, lx, ly, mixing, reference=self.anchor[None],
+                                               drift=dense.DRIFT * 2.0 ** j)
+            _, g, hess, _ = self._stacks[j].at(np.zeros(N, int), q, lift=False, keep=keep, hessian=hessian)
             return -g, hess
         f = np.empty((N, 2 * self.n))
         hs = np.empty((N, 2 * self.n, 2 * self.n))
