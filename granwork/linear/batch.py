@@ -20,9 +20,6 @@ import scipy.sparse
 from granwork.linear import dense, packing as linear
 
 
-_KEPT_ROWS = 32  # rows a block of at()'s kept Hessians (16-32 measured best for 256 samples)
-
-
 class _Stack:
     """The dense kernel's energy, gradient and Hessian for ``b`` materials of one lattice."""
 
@@ -50,9 +47,11 @@ class _Stack:
             self._reach(np.arange(self.b), np.asarray(reference, float))
 
     def _kept(self, keep: np.ndarray):
-        """csr ``[k*k, 3P + n]``: the kept DOFs' Hessian entries (row-major ``[k, k]``) as signed
-        sums of each pair's three distinct terms (xx, yy, xy of its 2 x 2 block, ``3p + 0, 1, 2``)
-        and each disk's wall yy (``3P + disk``), the entries outside ``keep`` left out."""
+        """The kept DOFs' Hessian entries (row-major ``[k, k]``) as signed sums of each pair's three
+        distinct terms (xx, yy, xy of its 2 x 2 block, ``3p + 0, 1, 2``) and each disk's wall yy
+        (``3P + disk``), the entries outside ``keep`` left out: (the entries of one term
+        ``[s]``, that term ``[s]``, its sign ``[s]``; the entries of several ``[u]``, csr ``[u, 3P + n]``
+        of their sums). Most entries (a pair's ij block) have one term."""
         key = keep.tobytes()  # reset by _reach when the pair selection moves
         if getattr(self, "_kept_key", None) != key:
             n2, kk, m = 2 * self.n, len(keep), self.i.size
@@ -68,7 +67,9 @@ class _Stack:
             signs = np.concatenate([sign, np.ones(self.n)])
             op = scipy.sparse.csr_matrix((signs[ok], ((r * kk + c)[ok], terms[ok])), shape=(kk * kk, 3 * m + self.n))
             op.sum_duplicates()
-            self._kept_op = op
+            count = np.diff(op.indptr)
+            one, several = np.flatnonzero(count == 1), np.flatnonzero(count > 1)
+            self._kept_op = (one, op.indices[op.indptr[one]], op.data[op.indptr[one]], several, op[several])
             self._kept_key = key
         return self._kept_op
 
@@ -153,13 +154,14 @@ class _Stack:
             terms = np.empty((b, 3 * m + n))
             terms[:, 0:3 * m:3], terms[:, 1:3 * m:3], terms[:, 2:3 * m:3] = kd[:, 0], kd[:, 1], kxy
             terms[:, 3 * m:] = d2w
-            op, kk = self._kept(keep), len(keep)
-            # the sparse product in row blocks, each block's [k*k, rows] result transposed while in
-            # cache: 3.1 -> 1.4 ms for 256 samples of a 5 x 6 packing against one bincount over all
-            # the 16P + n entries (its 6 MB [b, k*k] output, mostly zeros, zeroed and then scattered)
-            hess = np.empty((b, kk * kk))
-            for r0 in range(0, b, _KEPT_ROWS):
-                hess[r0:r0 + _KEPT_ROWS] = (op @ terms[r0:r0 + _KEPT_ROWS].T).T
+            (one, term, sign, several, sums), kk = self._kept(keep), len(keep)
+            # the entries of one term copied (a product by +-1, exact), the rest (the diagonal
+            # blocks, a sixth) by a sparse product: 3.1 -> 0.55 ms for 256 samples of a 5 x 6
+            # packing against one bincount over all 16P + n entries (its 6 MB [b, k*k] output,
+            # mostly zeros, zeroed and then scattered into), 1.2 ms for a sparse product of all
+            hess = np.zeros((b, kk * kk))
+            hess[:, one] = terms[:, term] * sign
+            hess[:, several] = (sums @ terms.T).T
             return energy, -f, hess.reshape(b, kk, kk), None
         vals = np.empty((b, 16 * m + n))
         v = vals[:, :16 * m].reshape(b, 4, 4, m)
