@@ -187,7 +187,7 @@ def test_evaluate_batch_with_prefetch_equals_one_by_one(tmp_path, capsys):
 
 def test_stack_hessian_of_kept_dofs_is_the_full_hessians_rows_and_columns():
     # batch._Stack.at(keep=...): harmonic balance's free-free tangent assembled directly, the
-    # same terms as the full Hessian's entries summed by a sparse product (equal to round-off,
+    # same terms as the full Hessian's entries summed in another order (equal to round-off,
     # each row's bits independent of the rows beside it), the ports' rows and columns left out
     from granwork.linear import batch
     from granwork.linear.engine import LinearEngine

@@ -106,9 +106,8 @@ class _Stack:
         ``[r, 2n, 2n]`` themselves in place of the lifted pairs, and no energies (None): what harmonic
         balance needs at the samples of an orbit, which its ports hold (no zero mode to lift);
         with ``keep`` (ascending DOF indices ``[k]``) only their rows and columns, ``[r, k, k]``
-        (the same terms, summed by a sparse product without assembling the rest: each row's
-        bits do not depend on the other rows, but may differ from the full Hessian's in the
-        last place)."""
+        (the same terms, without assembling the rest: the full Hessian's entries to round-off,
+        each row's bits independent of the rows beside it)."""
         n, lx, ly, cut, R = self.n, self.lx, self.ly, self.diameter, self.radius
         b = len(rows)
         self._reach(rows, q)

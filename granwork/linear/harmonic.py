@@ -168,15 +168,13 @@ class _Forces:
         self.args = (np.asarray(k, float), diameter, lx, ly, mixing, contact)
         self.n = len(self.args[0])
         self._batched = (contact == "harmonic" and self.n <= linear._ALL_PAIRS_MAX_N and ly >= diameter)
-        # ``anchor`` [2n]: the relaxed packing, the reference of the pair selection. An orbit's
-        # samples stay within dense.DRIFT of it, so every sample of every call is one row of a
-        # one-material stack (rows all 0) whose pairs are selected once: a stack per batch size,
-        # each row its own reference, made the selection again for every size and for every row
-        # that had held another case's sample (batch._Stack's construction and within_reach were
-        # 5% of an opening material's CPU), and for every call of a Newton iterate far from any
-        # orbit (a failing first Newton of a fold case, whose samples move by more: 13-18 ms a
-        # call of 4 cases, against 4 ms). A call whose samples moved further than DRIFT takes the
-        # stack of the next drift DRIFT * 2^j, with the pairs that can touch within it (made once).
+        # ``anchor`` [2n]: the relaxed packing, the reference of the pair selection. Every sample of
+        # every call is a row of one one-material stack (rows all 0) whose pairs are selected once
+        # about the anchor: per-row references made the selection again for each batch size and
+        # each row that had held another case's sample (5% of an opening material's CPU), and for
+        # every call of a Newton iterate far from any orbit (13-18 ms a 4-case call against 4).
+        # An orbit's samples stay within dense.DRIFT of the anchor; a call whose samples moved
+        # further takes the stack of drift DRIFT * 2^j, with the pairs that can touch within it.
         # Which superset of the contacts is evaluated changes no bit.
         self.anchor = np.asarray(anchor, float).ravel()
         self._stacks: dict = {}  # by drift level j
