@@ -106,3 +106,29 @@ def test_non_finite_or_unphysical_input_is_refused():
     for omega, mass in ((0.0, 1.0), (-10.0, 1.0), (10.0, 0.0)):
         with pytest.raises(ValueError, match="must be > 0"):
             floquet.monodromy(K, omega, mass, 1.0)
+
+
+@pytest.mark.parametrize("substeps", [1, 3])
+def test_sparse_products_of_a_large_sparse_tangent_give_the_dense_monodromy(monkeypatch, substeps):
+    """From floquet.SPARSE_MIN_DOF free DOFs the leapfrog multiplies by each sample's tangent as a
+    csr matrix (a packing's tangent: a handful of neighbours a DOF); its monodromy is the dense
+    products' to round-off, with samples interpolated between (substeps) and nonzeros that come
+    and go over the period (contacts that open)."""
+    rng = np.random.default_rng(5)
+    nf, N = floquet.SPARSE_MIN_DOF + 10, 16
+    base = np.zeros((nf, nf))
+    for i in range(nf):
+        for j in rng.choice(nf, 4, replace=False):
+            base[i, j] = base[j, i] = -rng.uniform(1, 20)
+    base[np.arange(nf), np.arange(nf)] = -base.sum(axis=1) + 3
+    K = np.array([base * (1 + 0.3 * np.sin(2 * np.pi * s / N)) for s in range(N)])
+    K[3:7, 0, 1] = K[3:7, 1, 0] = 0.0  # a contact open for part of the period
+    made = []
+    real = floquet._SparseSamples
+    monkeypatch.setattr(floquet, "_SparseSamples", lambda Am: made.append(1) or real(Am))
+    sparse, g = floquet._undamped(K, 12.0, 1.1, 0.4, substeps)
+    assert made == [1]
+    monkeypatch.setattr(floquet, "SPARSE_MIN_DOF", nf + 1)
+    dense, g2 = floquet._undamped(K, 12.0, 1.1, 0.4, substeps)
+    assert made == [1]  # the dense products this time
+    assert g == g2 and np.abs(sparse - dense).max() <= 1e-12 * np.abs(dense).max()

@@ -66,18 +66,52 @@ def _undamped(tangent: np.ndarray, omega: float, mass: float, damping: float, su
     U[idx, idx] = 1.0
     V[idx, idx] = g
     V[idx, nf + idx] = 1.0
+    sparse = _SparseSamples(Am) if nf >= SPARSE_MIN_DOF else None
+
+    def tangent_at(i: int, w: float):
+        """The matrix at sample i, or w of the way to sample i + 1 (K linear between samples)."""
+        if sparse is not None:
+            return sparse.at(i % N, (i + 1) % N, w)
+        return Am[i % N] if w == 0 else (1 - w) * Am[i % N] + w * Am[(i + 1) % N]
+
     # velocity Verlet, the half kicks of consecutive steps merged (leapfrog)
-    a = Am[0] @ U
-    V -= 0.5 * h * a
+    V -= 0.5 * h * (tangent_at(0, 0.0) @ U)
     steps = N * substeps
     for k in range(1, steps + 1):
         U += h * V
         s, j = divmod(k, substeps)
-        A = Am[s % N] if j == 0 else (1 - j / substeps) * Am[s % N] + (j / substeps) * Am[(s + 1) % N]
-        np.matmul(A, U, out=a)
-        V -= (0.5 if k == steps else 1.0) * h * a
+        V -= (0.5 if k == steps else 1.0) * h * (tangent_at(s, j / substeps) @ U)
     # back to (y, y') at T: y = exp(-g T) u, y' = exp(-g T) (u' - g u)
     return np.vstack([U, V - g * U]), g * T
+
+
+# from this many DOFs the leapfrog's products take the tangent as a sparse matrix (its pattern
+# the union of every sample's nonzeros): a DOF touches a handful of neighbours, so at 10 x 10 (194
+# free DOFs, 7% of the entries nonzero) a monodromy took 162 ms dense, 8 of them 1.3 of an opening
+# material's 2 s; at 5 x 6 (54 DOFs, a third nonzero) the dense BLAS product is the faster
+SPARSE_MIN_DOF = 120
+
+
+class _SparseSamples:
+    """The samples' matrices ``[N, nf, nf]`` as csr matrices of one pattern (every sample's
+    nonzeros and the diagonal), each made when the leapfrog asks for it."""
+
+    def __init__(self, Am: np.ndarray):
+        import scipy.sparse
+        self._csr = scipy.sparse.csr_matrix
+        N, nf, _ = Am.shape
+        mask = np.any(Am != 0, axis=0)
+        mask[np.arange(nf), np.arange(nf)] = True
+        rows, cols = np.nonzero(mask)  # row-major: the csr order
+        self.shape = (nf, nf)
+        self.indices = cols.astype(np.int32)
+        self.indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=nf))]).astype(np.int32)
+        self.data = Am[:, rows, cols]  # [N, nnz]
+
+    def at(self, i: int, k: int, w: float):
+        """Sample i's matrix, or w of the way to sample k's."""
+        d = self.data[i] if w == 0 else (1 - w) * self.data[i] + w * self.data[k]
+        return self._csr((d, self.indices, self.indptr), shape=self.shape)
 
 
 def monodromy(tangent: np.ndarray, omega: float, mass: float, damping: float, substeps: int = 1) -> np.ndarray:
