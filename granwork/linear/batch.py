@@ -76,7 +76,8 @@ class _Stack:
     def _reach(self, rows: np.ndarray, q: np.ndarray) -> None:
         """Move the references of the materials that drifted (``self.drift``) and evaluate every
         pair within reach of any reference (a superset of each material's own)."""
-        drifted = np.abs(q - self._ref[rows]).max(axis=1) >= self.drift * self.diameter
+        ref = self._ref if self.b == 1 else self._ref[rows]  # one material: broadcast, not gathered
+        drifted = np.abs(q - ref).max(axis=1) >= self.drift * self.diameter
         if not drifted.any():
             return
         self._ref[rows[drifted]] = q[drifted]

@@ -55,15 +55,23 @@ def layout(n: int):
 # lattice neighbours (~1.65 D apart), a fifth of the 435 pairs of 5 x 6 remain. Which superset of
 # the contacts is evaluated changes no bit: the others only add zeros.
 DRIFT = 0.1  # diameters
-CANDIDATE_REACH = 1.0 + 2.0 * np.sqrt(2.0) * DRIFT + 1e-9  # diameters
+
+
+def candidate_reach(drift: float) -> float:
+    """Diameters within which a pair can touch while no disk moves by ``drift`` diameters (in x or
+    y) from the reference: its distance shrinks by at most 2 sqrt(2) drift."""
+    return 1.0 + 2.0 * np.sqrt(2.0) * drift + 1e-9
+
+
+CANDIDATE_REACH = candidate_reach(DRIFT)  # diameters
 
 
 def within_reach(q: np.ndarray, gi: np.ndarray, gj: np.ndarray, lx: float, diameter: float,
                  drift: float = DRIFT) -> np.ndarray:
     """Mask ``[..., P]`` of the pairs (DOF index arrays ``gi``, ``gj`` ``[2, P]``) that can touch
     while no disk has moved by ``drift`` diameters (in x or y) from q ``[..., 2n]``: closer than
-    ``CANDIDATE_REACH`` diameters at the default drift (minimum image in x)."""
-    reach = CANDIDATE_REACH if drift == DRIFT else 1.0 + 2.0 * np.sqrt(2.0) * drift + 1e-9
+    ``candidate_reach(drift)`` diameters (minimum image in x)."""
+    reach = candidate_reach(drift)
     dxy = q[..., gj] - q[..., gi]
     dx = dxy[..., 0, :]
     dx -= np.rint(dx / lx) * lx

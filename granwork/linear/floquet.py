@@ -18,13 +18,14 @@ sample interval cut into steps short enough for the stiffest mode (``STEP_OMEGA`
 unstable beyond h sqrt(lambda_max) = 2). The bound of :func:`largest_multiplier` is from above
 for the discretised monodromy, not for the equation.
 
-Pure numpy; no packing, no orbit object.
+numpy (and scipy.sparse for large tangents); no packing, no orbit object.
 """
 from __future__ import annotations
 
 import math
 
 import numpy as np
+import scipy.sparse
 
 # the largest |multiplier| from the orbit's own tangent samples (64 a period at 8 harmonics)
 # against 512: at most 0.024 off (3.0% of it) on the 186 orbit starts of the accuracy study's
@@ -97,8 +98,6 @@ class _SparseSamples:
     nonzeros and the diagonal), each made when the leapfrog asks for it."""
 
     def __init__(self, Am: np.ndarray):
-        import scipy.sparse
-        self._csr = scipy.sparse.csr_matrix
         N, nf, _ = Am.shape
         mask = np.any(Am != 0, axis=0)
         mask[np.arange(nf), np.arange(nf)] = True
@@ -111,7 +110,7 @@ class _SparseSamples:
     def at(self, i: int, k: int, w: float):
         """Sample i's matrix, or w of the way to sample k's."""
         d = self.data[i] if w == 0 else (1 - w) * self.data[i] + w * self.data[k]
-        return self._csr((d, self.indices, self.indptr), shape=self.shape)
+        return scipy.sparse.csr_matrix((d, self.indices, self.indptr), shape=self.shape)
 
 
 def monodromy(tangent: np.ndarray, omega: float, mass: float, damping: float, substeps: int = 1) -> np.ndarray:
